@@ -1,0 +1,108 @@
+"""Closed-loop oracle: sees the target and the particles, pushes the swarm into the target.
+
+It is the calibration of SwarmHand-v0's action design (how well region forces can form a
+preshape at all) and the upper reference in evaluation reports. Each step it
+
+1. matches particles to the target's raster cells (``task.Target.mask``, one cell per rest
+   spacing, so about one cell per particle) by a minimum-cost assignment of squared
+   distances: every particle gets a distinct goal where the target is under-filled;
+2. asks each particle for the PD acceleration ``gain * (goal - x) - damping * v``;
+3. finds the region forces whose bilinear interpolation (the env's own,
+   ``swarm_env.sph.sample_body_accel``) best delivers those accelerations, by ridge-
+   regularised least squares over all particles, and returns them as the action.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+from scipy.optimize import linear_sum_assignment
+
+from swarm_env.sph import sample_body_accel
+from swarm_env.task import EnvConfig, Target
+
+
+@njit(cache=True)
+def region_weights(pos, rows, cols, width, height):
+    """Interpolation weight of every region on every particle: float64 (N, rows * cols).
+
+    Column r is the acceleration a unit force in region r (row-major from the bottom-left)
+    gives each particle, by the env's bilinear interpolation. pos: float64 (N, 2) [m].
+    """
+    n = pos.shape[0]
+    weights = np.zeros((n, rows * cols))
+    unit = np.zeros((rows, cols, 2))
+    for r in range(rows * cols):
+        unit[r // cols, r % cols, 0] = 1.0
+        for p in range(n):
+            weights[p, r] = sample_body_accel(unit, pos[p, 0], pos[p, 1], width, height)[0]
+        unit[r // cols, r % cols, 0] = 0.0
+    return weights
+
+
+@dataclass(frozen=True)
+class OracleConfig:
+    """Gains of the oracle controller (SI units, per unit max_force where noted)."""
+
+    gain: float = 60.0
+    """Spring gain towards the assigned goal [1/s^2]."""
+    damping: float = 8.0
+    """Velocity damping on top of the medium's drag [1/s]."""
+    ridge: float = 1e-2
+    """Ridge weight of the least-squares fit, relative to the mean squared region weight."""
+
+    def __post_init__(self):
+        for name in ("gain", "damping", "ridge"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+
+
+def goal_sites(target: Target, cfg: EnvConfig) -> np.ndarray:
+    """Centres of the target's raster cells, float64 (M, 2) [m]."""
+    rows, cols = np.nonzero(target.mask)
+    cell = cfg.box_size / target.mask.shape[0]
+    return np.stack([(cols + 0.5) * cell, (rows + 0.5) * cell], axis=1)
+
+
+def oracle_action(pos: np.ndarray, vel: np.ndarray, sites: np.ndarray, cfg: EnvConfig,
+                  oracle: OracleConfig = OracleConfig()) -> np.ndarray:
+    """The oracle's action for one swarm: float32 (action_dim,) in [-1, 1].
+
+    pos, vel: float64 (N, 2) [m], [m/s]; sites: goal sites (M, 2) from goal_sites.
+    """
+    cost = ((pos[:, None, :] - sites[None, :, :]) ** 2).sum(axis=2)
+    particle, site = linear_sum_assignment(cost)
+    goals = pos.copy()
+    goals[particle] = sites[site]
+    if particle.size < pos.shape[0]:
+        # More particles than target cells: the rest head for their nearest cell.
+        free = np.setdiff1d(np.arange(pos.shape[0]), particle)
+        goals[free] = sites[cost[free].argmin(axis=1)]
+    desired = oracle.gain * (goals - pos) - oracle.damping * vel
+    weights = region_weights(pos, cfg.region_rows, cfg.region_cols, cfg.box_size, cfg.box_size)
+    gram = weights.T @ weights
+    ridge = oracle.ridge * np.trace(gram) / gram.shape[0]
+    forces = np.linalg.solve(gram + ridge * np.eye(gram.shape[0]), weights.T @ desired)
+    return np.clip(forces / cfg.max_force, -1.0, 1.0).astype(np.float32).ravel()
+
+
+class OracleController:
+    """Controller interface used by eval: ``act(env) -> action`` for a single SwarmHandEnv."""
+
+    name = "oracle"
+
+    def __init__(self, oracle: OracleConfig = OracleConfig()):
+        self.oracle = oracle
+        self._sites: np.ndarray | None = None
+        self._target: Target | None = None
+
+    def act(self, env) -> np.ndarray:
+        base = env.unwrapped
+        if base.target is not self._target:
+            self._target = base.target
+            self._sites = goal_sites(base.target, base.config)
+        pos, vel = base.particles
+        return oracle_action(pos, vel, self._sites, base.config, self.oracle)

@@ -1,0 +1,129 @@
+"""SwarmHand-v0: steer an SPH fluid swarm with region body forces into a hand preshape."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from swarm_env import task
+from swarm_env.render import render_frame
+
+
+class SwarmHandEnv(gym.Env):
+    """A 2D swarm of SPH fluid particles must take the shape of a human hand preshape.
+
+    At every reset a target preshape (line, u, v, two_curves, line_curve at an aperture in
+    [0, 1]) is rendered as an image, the paper's vision pipeline turns it into six features,
+    and its silhouette is placed in the box with its area equal to the swarm's. The agent only
+    sets body forces on a grid of regions; the swarm flows under SPH pressure, viscosity, wall
+    and drag forces (``swarm_env.sph``).
+
+    ## Action Space
+    ``Box(-1, 1, (2 * rows * cols,), float32)`` for ``region_grid = (rows, cols)`` (default
+    8 x 8, 128 entries): the (x, y) body force of each region, row-major from the bottom-left
+    region, scaled by ``max_force`` [m/s^2]. The force on a particle is the bilinear
+    interpolation between region centres, held constant within half a region of the walls.
+    Out-of-range values are clipped; NaN/inf or a wrong shape raise ValueError.
+
+    ## Observation Space
+    ``Box(float32)`` of ``6 + g^2 + 6`` entries (``g = obs_grid``, default 16: 268 entries),
+    plus ``g^2`` when the target map is observed (``randomize_pose`` or ``target_in_obs``):
+
+    | slice | content | range |
+    |---|---|---|
+    | ``[0:6]`` | preshape features (line_edge, u_fit, v_fit, two_curves_fit, one_curve_fit, aperture) | [0, 1] |
+    | ``[6:6+g^2]`` | occupancy grid, row-major from the bottom: particles per cell over the rest count, halved and clipped | [0, 1] |
+    | next 2 | swarm centroid (x, y), -1 .. 1 across the box | [-1, 1] |
+    | next 2 | spread (std of x, y) over half the box | [0, 1] |
+    | next 2 | mean velocity over the terminal speed | [-1, 1] |
+    | last g^2 (optional) | target map: covered share of each cell | [0, 1] |
+
+    ## Rewards
+    A sum of named terms, each in ``info`` every step as ``reward_<name>``:
+    ``overlap = reward_overlap * IoU`` (IoU of the swarm's density raster, threshold half the
+    rest density, with the target raster), ``progress = reward_progress * (IoU_t - IoU_{t-1})``
+    and ``force = -reward_force * mean(action^2)``. ``info["iou"]`` holds the IoU.
+
+    ## Starting State
+    A square block of ``n_particles`` at rest spacing, at rest, centred on the box centre
+    shifted by up to ``start_offset`` of the box. The target is drawn from ``np_random`` or
+    given by ``options={"preshape": kind, "aperture": a}``.
+
+    ## Episode End
+    Truncation after ``max_episode_steps`` env steps (default 128; each step is ``substeps``
+    SPH steps, ``EnvConfig.step_seconds`` of physical time). The episode never terminates:
+    the walls keep every particle in the box and a formed shape must still be held.
+
+    ## Arguments
+    ``gym.make("SwarmHand-v0", render_mode=None, **options)`` with any field of
+    ``swarm_env.task.EnvConfig`` as a keyword (or ``config=EnvConfig(...)``).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(self, render_mode: str | None = None, config: task.EnvConfig | None = None, **options):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                             f"got {render_mode!r}")
+        if config is not None and options:
+            raise TypeError("pass either config=EnvConfig(...) or keyword options, not both")
+        self.config = config if config is not None else task.EnvConfig.from_kwargs(**options)
+        self.render_mode = render_mode
+        cfg = self.config
+        self.action_space = spaces.Box(-1.0, 1.0, (cfg.action_dim,), np.float32)
+        low, high = task.observation_bounds(cfg)
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self._summary = task.Summary(cfg, 1)
+        self.target: task.Target | None = None
+        self._pos = np.zeros((1, cfg.n_particles, 2))
+        self._vel = np.zeros((1, cfg.n_particles, 2))
+        self._action = np.zeros((1, cfg.action_dim))
+        self._iou = np.zeros(1)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.target = task.draw_target(self.config, self.np_random, options)
+        self._pos[0] = task.start_positions(self.config, self.np_random)
+        self._vel[:] = 0.0
+        self._action[:] = 0.0
+        obs, self._iou = self._observe()
+        return obs[0], self._info({name: np.zeros(1) for name in task.REWARD_TERMS})
+
+    def step(self, action):
+        if self.target is None:
+            raise RuntimeError("call reset() before step()")
+        self._action = task.check_actions(action, self.config, 1)
+        task.advance(self._pos, self._vel, self._action, self.config)
+        previous = self._iou
+        obs, self._iou = self._observe()
+        terms = task.reward_terms(self._iou, previous, self._action, self.config)
+        reward = float(sum(terms.values())[0])
+        return obs[0], reward, False, False, self._info(terms)
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; use render_mode='rgb_array'")
+            return None
+        if self.target is None:
+            raise RuntimeError("call reset() before render()")
+        return render_frame(self.config, self.target, self._pos[0], self._vel[0], self._action[0])
+
+    def close(self):
+        pass
+
+    @property
+    def particles(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the particle positions and velocities, float64 (N, 2) [m], [m/s]."""
+        return self._pos[0].copy(), self._vel[0].copy()
+
+    def _observe(self):
+        t = self.target
+        return self._summary(self._pos, self._vel, t.mask[None], t.features[None], t.target_map[None])
+
+    def _info(self, terms):
+        info = {"iou": float(self._iou[0]), "preshape": self.target.kind,
+                "aperture": float(self.target.aperture)}
+        for name, value in terms.items():
+            info[f"reward_{name}"] = float(value[0])
+        return info

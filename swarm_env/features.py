@@ -1,0 +1,308 @@
+"""The paper's vision pipeline (section III.B): a hand image in, six features out.
+
+``extract_features(image)`` returns float32 ``[line_edge, u_fit, v_fit, two_curves_fit,
+one_curve_fit, aperture]``, each in [0, 1], following the pattern of the paper's matrix P:
+line -> [1 0 0 0 0 0], u -> [0 1 0 0 0 a], v -> [0 0 1 0 0 b], two_curves -> [0 0 0 1 1 c],
+line_curve -> [1 0 0 0 1 d].
+
+Pipeline (every stage is in ``analyse``, which the debugging CLI draws):
+
+1. Load and validate; rescale so the longer side is ``WORK_SIZE`` pixels.
+2. Segment: skin in YCrCb for colour images (Otsu on grey when no skin is found), Otsu for
+   grayscale, the hand being the class that touches the image border least; reject noise;
+   median filter, morphological opening, keep the largest component, fill pinholes.
+3. Sobel edges give the perimeter P; the mean stroke width is w = 2 A / P (A = hand area).
+4. Zhang-Suen skeleton; its longest path is the main stroke (tip to tip); spurs are pruned.
+5. The path is trimmed by w/2 at each tip (thinning forks there), smoothed on the scale of
+   w and resampled to ``PATH_POINTS`` points. It is split in two branches where two
+   least-squares parabolas fit it best (a V's vertex, the base of two fingers: a corner no
+   smooth branch fits); each branch's sagitta (largest distance from its chord, over its
+   length), away from the base, says whether it is straight or curved.
+6. Scores: the stroke is one straight line, or two straight branches (V), one straight and
+   one curved (line + curve), or two curved branches whose total turning tells a U (tips
+   parallel or flaring, about 180 degrees or less) from two curves bending toward each other
+   (well over 180 degrees). Each test is a logistic of its margin, so entries are near 0 or 1
+   when the shape is clear. The aperture is the tip gap over the stroke length.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+
+import cv2
+import numpy as np
+
+from swarm_env.preshapes import SKIN_CB, SKIN_CR
+from swarm_env.vision_kernels import best_branch_split, skeleton_longest_path, zhang_suen_thin
+
+FEATURE_NAMES = ("line_edge", "u_fit", "v_fit", "two_curves_fit", "one_curve_fit", "aperture")
+
+WORK_SIZE = 256  # the longer image side during analysis, pixels
+PATH_POINTS = 64  # points of the resampled main stroke
+MIN_SIDE = 8  # smallest accepted input side, pixels
+MIN_HAND_FRACTION = 0.003  # the hand covers at least this fraction of the working image
+MAX_HAND_FRACTION = 0.85  # ... and at most this (else there is no figure/ground split)
+MAX_NOISE_FLIPS = 0.12  # a 5x5 median filter may change at most this fraction of the pixels
+MIN_CONTRAST = 16  # grey levels between the darkest and brightest pixel
+MIN_SKIN_FRACTION = 0.002  # below this a colour image is segmented as grey instead
+PINHOLE_FRACTION = 0.02  # holes below this fraction of the hand's area are filled
+# Decision margins (dimensionless) and the logistic widths that soften them.
+LINE_SAG = 0.1  # whole stroke: sagitta / length below this -> one straight line
+LINE_SAG_WIDTH = 0.015
+BRANCH_SAG = 0.05  # one branch: sagitta / length below this -> straight
+BRANCH_SAG_WIDTH = 0.01
+# Total turning along the stroke above this -> the tips bend toward each other (a U's parallel
+# or flaring arms turn by 180 degrees or less).
+INWARD_TURN = math.radians(205.0)
+INWARD_TURN_WIDTH = math.radians(7.0)
+
+
+def _logistic(x: float) -> float:
+    return 1.0 / (1.0 + math.exp(-max(-60.0, min(60.0, x))))
+
+
+def _load(image) -> np.ndarray:
+    """Validated uint8 image, (H, W) or (H, W, 3) BGR, rescaled to a longer side of WORK_SIZE."""
+    if isinstance(image, (str, os.PathLike)):
+        path = os.fspath(image)
+        if not os.path.isfile(path):
+            raise ValueError(f"image path {path!r} does not exist or is not a file")
+        img = cv2.imread(path, cv2.IMREAD_ANYCOLOR)
+        if img is None:
+            raise ValueError(f"{path!r} is not an image OpenCV can read")
+    elif isinstance(image, np.ndarray):
+        img = image
+    else:
+        raise ValueError(f"image must be a path or a numpy array, got {type(image).__name__}")
+    if img.size == 0:
+        raise ValueError(f"image is empty (shape {img.shape})")
+    if img.dtype == np.bool_:
+        img = img.astype(np.uint8) * 255
+    elif np.issubdtype(img.dtype, np.floating):
+        if not np.all(np.isfinite(img)):
+            raise ValueError("float image contains NaN or infinite values")
+        if img.min() < 0.0 or img.max() > 1.0:
+            raise ValueError("float image values must lie in [0, 1]")
+        img = np.round(img * 255.0).astype(np.uint8)
+    elif img.dtype != np.uint8:
+        raise ValueError(f"image dtype must be uint8, bool or float in [0, 1], got {img.dtype}")
+    if img.ndim == 3 and img.shape[2] == 1:
+        img = img[:, :, 0]
+    elif img.ndim == 3 and img.shape[2] == 4:
+        img = img[:, :, :3]  # BGRA: the alpha channel carries no hand colour
+    if not (img.ndim == 2 or (img.ndim == 3 and img.shape[2] == 3)):
+        raise ValueError(f"image must be (H, W) or (H, W, 1|3|4) channels, got shape {img.shape}")
+    h, w = img.shape[:2]
+    if min(h, w) < MIN_SIDE:
+        raise ValueError(f"image is {h}x{w} pixels; at least {MIN_SIDE}x{MIN_SIDE} is needed")
+    scale = WORK_SIZE / max(h, w)
+    if scale != 1.0:
+        size = (max(MIN_SIDE, round(w * scale)), max(MIN_SIDE, round(h * scale)))
+        interp = cv2.INTER_AREA if scale < 1.0 else cv2.INTER_LINEAR
+        img = cv2.resize(np.ascontiguousarray(img), size, interpolation=interp)
+    return np.ascontiguousarray(img)
+
+
+def _otsu_figure(gray: np.ndarray) -> np.ndarray:
+    """Otsu threshold; the figure is the class that touches the image border least. uint8 {0,255}."""
+    if int(gray.max()) - int(gray.min()) < MIN_CONTRAST:
+        raise ValueError("no hand in the image: it is uniform (no contrast)")
+    _, binary = cv2.threshold(gray, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    border = np.concatenate([binary[0], binary[-1], binary[:, 0], binary[:, -1]])
+    if border.mean() > 127.5:
+        binary = 255 - binary
+    return binary
+
+
+def _segment(img: np.ndarray) -> np.ndarray:
+    """Hand mask, uint8 {0, 1}: one component, pinholes filled."""
+    if img.ndim == 3 and not (np.array_equal(img[..., 0], img[..., 1])
+                              and np.array_equal(img[..., 1], img[..., 2])):
+        ycc = cv2.cvtColor(img, cv2.COLOR_BGR2YCrCb)
+        binary = cv2.inRange(ycc, (0, SKIN_CR[0], SKIN_CB[0]), (255, SKIN_CR[1], SKIN_CB[1]))
+        if binary.mean() < 255.0 * MIN_SKIN_FRACTION:
+            binary = _otsu_figure(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY))
+    else:
+        binary = _otsu_figure(img if img.ndim == 2 else img[..., 0])
+    smooth = cv2.medianBlur(binary, 5)
+    if np.count_nonzero(smooth != binary) > MAX_NOISE_FLIPS * binary.size:
+        raise ValueError("no hand in the image: it looks like noise (no coherent region)")
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+    opened = cv2.morphologyEx(smooth, cv2.MORPH_OPEN, kernel)
+    contours, hierarchy = cv2.findContours(opened, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        raise ValueError("no hand in the image: nothing is left after noise filtering")
+    outer = [i for i in range(len(contours)) if hierarchy[0, i, 3] < 0]
+    areas = [cv2.contourArea(contours[i]) for i in outer]
+    best = outer[int(np.argmax(areas))]
+    area = max(areas)
+    if area < MIN_HAND_FRACTION * binary.size:
+        raise ValueError("no hand in the image: the largest region is too small")
+    if area > MAX_HAND_FRACTION * binary.size:
+        raise ValueError("no hand in the image: the foreground fills the whole image")
+    mask = np.zeros(binary.shape, np.uint8)
+    cv2.drawContours(mask, contours, best, 1, cv2.FILLED)
+    child = hierarchy[0, best, 2]
+    while child >= 0:
+        if cv2.contourArea(contours[child]) >= PINHOLE_FRACTION * area:
+            cv2.drawContours(mask, contours, child, 0, cv2.FILLED)
+        child = hierarchy[0, child, 0]
+    return mask
+
+
+def _smooth_resample(path: np.ndarray, width: float) -> np.ndarray:
+    """Trim, smooth and resample a pixel path ((n, 2) x, y) to PATH_POINTS points."""
+    seg = np.hypot(*np.diff(path, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    length = s[-1]
+    trim = 0.5 * width if length > 4.0 * width else 0.0
+    grid = np.arange(trim, length - trim + 1e-9, 1.0)
+    xy = np.stack([np.interp(grid, s, path[:, 0]), np.interp(grid, s, path[:, 1])], 1)
+    sigma = max(1.0, width / 3.0)
+    half = int(min(3.0 * sigma, (len(xy) - 1) // 2))
+    if half >= 1:
+        # Odd reflection about each tip keeps the ends on the stroke's straight continuation.
+        padded = np.vstack([2 * xy[0] - xy[half:0:-1], xy, 2 * xy[-1] - xy[-2:-half - 2:-1]])
+        t = np.arange(-half, half + 1)
+        kern = np.exp(-0.5 * (t / sigma) ** 2)
+        kern /= kern.sum()
+        xy = np.stack([np.convolve(padded[:, 0], kern, "valid"),
+                       np.convolve(padded[:, 1], kern, "valid")], 1)
+    seg = np.hypot(*np.diff(xy, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    grid = np.linspace(0.0, s[-1], PATH_POINTS)
+    return np.stack([np.interp(grid, s, xy[:, 0]), np.interp(grid, s, xy[:, 1])], 1)
+
+
+def _sagitta(pts: np.ndarray) -> float:
+    """Largest distance of the points from their end-to-end chord, over their arc length."""
+    length = float(np.hypot(*np.diff(pts, axis=0).T).sum())
+    chord = pts[-1] - pts[0]
+    norm = float(np.hypot(*chord))
+    rel = pts - pts[0]
+    if norm < 1e-9:
+        dist = np.hypot(rel[:, 0], rel[:, 1])
+    else:
+        dist = np.abs(rel[:, 0] * chord[1] - rel[:, 1] * chord[0]) / norm
+    return float(dist.max()) / max(length, 1e-9)
+
+
+def analyse(image) -> dict:
+    """Run the pipeline; returns the features and every intermediate (for debugging)."""
+    img = _load(image)
+    mask = _segment(img)
+    ys, xs = np.nonzero(mask)
+    r0, r1, c0, c1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+    crop = np.zeros((r1 - r0 + 4, c1 - c0 + 4), np.uint8)
+    crop[2:-2, 2:-2] = mask[r0:r1, c0:c1]
+    fmask = crop.astype(np.float32)
+    grad = np.hypot(cv2.Sobel(fmask, cv2.CV_32F, 1, 0), cv2.Sobel(fmask, cv2.CV_32F, 0, 1))
+    edges = grad > 1.0
+    # A step edge lights two pixel rows under the 3x3 Sobel, so the perimeter is half the count.
+    perimeter = max(1.0, 0.5 * np.count_nonzero(edges))
+    width = 2.0 * float(len(ys)) / perimeter
+    skel = zhang_suen_thin(crop)
+    path_rc = skeleton_longest_path(skel)
+    if len(path_rc) < 4:
+        raise ValueError("no hand-like shape in the image: the region has no elongated stroke")
+    pts = _smooth_resample(path_rc[:, ::-1].astype(np.float64), width)
+    length = float(np.hypot(*np.diff(pts, axis=0).T).sum())
+    k = best_branch_split(pts, PATH_POINTS // 8)
+    # Where two fingers merge, the skeleton forks above the true base and hooks into it: judge
+    # each branch's straightness on its part at least one stroke width away from the base.
+    skip = min(int(math.ceil(width * (PATH_POINTS - 1) / max(length, 1e-9))), k // 2,
+               (PATH_POINTS - 1 - k) // 2)
+    sag_total = _sagitta(pts)
+    sag_a, sag_b = _sagitta(pts[: k + 1 - skip]), _sagitta(pts[k + skip:])
+    heading = np.arctan2(np.diff(pts[:, 1]), np.diff(pts[:, 0]))
+    turn = np.diff(heading)
+    turning = abs(float(np.sum((turn + np.pi) % (2 * np.pi) - np.pi)))
+    gap = float(np.hypot(*(pts[-1] - pts[0]))) / max(length, 1e-9)
+
+    p_line = _logistic((LINE_SAG - sag_total) / LINE_SAG_WIDTH)
+    straight_a = _logistic((BRANCH_SAG - sag_a) / BRANCH_SAG_WIDTH)
+    straight_b = _logistic((BRANCH_SAG - sag_b) / BRANCH_SAG_WIDTH)
+    inward = _logistic((turning - INWARD_TURN) / INWARD_TURN_WIDTH)
+    bent = 1.0 - p_line
+    p_v = bent * straight_a * straight_b
+    p_lc = bent * (straight_a * (1 - straight_b) + straight_b * (1 - straight_a))
+    both_curved = bent * (1 - straight_a) * (1 - straight_b)
+    p_tc = both_curved * inward
+    p_u = both_curved * (1 - inward)
+    features = np.array([p_line + p_lc, p_u, p_v, p_tc, p_tc + p_lc, bent * min(1.0, gap)],
+                        dtype=np.float32)
+    return {
+        "features": np.clip(features, 0.0, 1.0),
+        "image": img, "mask": mask, "offset": (int(r0) - 2, int(c0) - 2), "edges": edges,
+        "skeleton": skel, "path": pts, "split": k, "width": width, "length": length,
+        "sagitta": (sag_total, sag_a, sag_b), "turning_deg": math.degrees(turning), "gap": gap,
+    }
+
+
+def extract_features(image) -> np.ndarray:
+    """Six features of a hand image: float32 (6,) in [0, 1], ordered as FEATURE_NAMES.
+
+    image: a path to an image file, a grayscale/binary array (H, W) (uint8, bool, or float in
+    [0, 1]), or a BGR(A) photo (H, W, 3|4). Raises ValueError for an empty, too small, wrongly
+    typed or shaped image, an unreadable path, or an image with no hand in it.
+    """
+    return analyse(image)["features"]
+
+
+def debug_picture(info: dict) -> np.ndarray:
+    """Mask, Sobel edges, skeleton and the fitted branches side by side, BGR uint8."""
+    h, w = info["mask"].shape
+    r0, c0 = info["offset"]
+
+    def place(crop_img):
+        full = np.zeros((h, w), np.uint8)
+        ch, cw = crop_img.shape
+        rr, cc = slice(max(r0, 0), min(r0 + ch, h)), slice(max(c0, 0), min(c0 + cw, w))
+        full[rr, cc] = crop_img[rr.start - r0:rr.stop - r0, cc.start - c0:cc.stop - c0]
+        return full
+
+    panels = [cv2.cvtColor(info["mask"] * 255, cv2.COLOR_GRAY2BGR),
+              cv2.cvtColor(place(info["edges"].astype(np.uint8) * 255), cv2.COLOR_GRAY2BGR),
+              cv2.cvtColor(place(info["skeleton"] * 255), cv2.COLOR_GRAY2BGR)]
+    fit = cv2.cvtColor(info["mask"] * 80, cv2.COLOR_GRAY2BGR)
+    pts = info["path"] + np.array([c0, r0])
+    k = info["split"]
+    for branch, colour in ((pts[: k + 1], (0, 200, 255)), (pts[k:], (255, 160, 0))):
+        cv2.polylines(fit, [np.round(branch).astype(np.int32).reshape(-1, 1, 2)], False, colour, 2)
+        vx, vy, x0, y0 = cv2.fitLine(branch.astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).ravel()
+        half = 0.5 * float(np.hypot(*(branch[-1] - branch[0])))
+        p0 = (int(x0 - vx * half), int(y0 - vy * half))
+        p1 = (int(x0 + vx * half), int(y0 + vy * half))
+        cv2.line(fit, p0, p1, (0, 255, 0), 1, cv2.LINE_AA)
+    cv2.circle(fit, tuple(int(v) for v in np.round(pts[k])), 4, (0, 0, 255), -1)
+    panels.append(fit)
+    return np.hstack(panels)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m swarm_env.features",
+        description="Print the six preshape features of a hand image.")
+    parser.add_argument("image", help="path to an image file (mask or photo)")
+    parser.add_argument("--out", help="save mask | edges | skeleton | fitted branches here")
+    args = parser.parse_args(argv)
+    try:
+        info = analyse(args.image)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    for name, value in zip(FEATURE_NAMES, info["features"]):
+        print(f"{name:>15s} {value:.3f}")
+    if args.out:
+        if not cv2.imwrite(args.out, debug_picture(info)):
+            print(f"error: could not write {args.out!r}", file=sys.stderr)
+            return 2
+        print(f"saved {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

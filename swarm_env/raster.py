@@ -1,0 +1,149 @@
+"""Numba kernels that turn a swarm's particles into the env's observation and score.
+
+Pure functions over arrays, like the physics in ``swarm_env.sph``; the task layer
+(``swarm_env.task``) calls them for one swarm (single env) or a batch (vector env).
+Raster convention everywhere: array (rows, cols), row 0 at the bottom of the box (y up),
+cell (j, i) covers [i W/cols, (i+1) W/cols] x [j H/rows, (j+1) H/rows].
+"""
+
+import numpy as np
+from numba import njit, prange
+
+from swarm_env.sph import SUPPORT_RADIUS
+
+# Feature vector, occupancy grid, then centroid (2), spread (2) and mean velocity (2).
+SUMMARY_SIZE = 6
+
+
+@njit(cache=True)
+def number_density_raster(pos, dx, h, width, height, out):
+    """SPH number density at raster cell centres, normalised by its lattice rest value.
+
+    n(x_c) = sum_j dx^2 W(|x_c - x_j|, h) / n_rest, with W the truncated Gaussian (eq. 3) and
+    n_rest the same sum over an infinite square lattice of spacing dx, so n = 1 inside a swarm
+    at rest spacing and n = 0.5 on its edge, half a spacing beyond the outer particles.
+    pos: float64 (N, 2) [m]; out: float64 (rows, cols), overwritten (dimensionless).
+    """
+    rows, cols = out.shape
+    out[:] = 0.0
+    cw = width / cols
+    ch = height / rows
+    support = SUPPORT_RADIUS * h
+    support2 = support * support
+    inv_h2 = 1.0 / (h * h)
+    # The lattice sum of dx^2 W, to normalise by; the common 1 / (pi h^2) cancels, so the
+    # pair loop below only evaluates exp(-r^2 / h^2) inside the cut (eq. 3).
+    lattice = 0.0
+    reach = int(support / dx) + 1
+    for a in range(-reach, reach + 1):
+        for b in range(-reach, reach + 1):
+            r2 = (a * dx) ** 2 + (b * dx) ** 2
+            if r2 < support2:
+                lattice += np.exp(-r2 * inv_h2)
+    scale = 1.0 / lattice
+    for p in range(pos.shape[0]):
+        x = pos[p, 0]
+        y = pos[p, 1]
+        i_lo = max(int((x - support) / cw), 0)
+        i_hi = min(int((x + support) / cw), cols - 1)
+        j_lo = max(int((y - support) / ch), 0)
+        j_hi = min(int((y + support) / ch), rows - 1)
+        for j in range(j_lo, j_hi + 1):
+            dy2 = ((j + 0.5) * ch - y) ** 2
+            for i in range(i_lo, i_hi + 1):
+                r2 = ((i + 0.5) * cw - x) ** 2 + dy2
+                if r2 < support2:
+                    out[j, i] += scale * np.exp(-r2 * inv_h2)
+
+
+@njit(cache=True)
+def mask_iou(swarm_mask, target_mask):
+    """Intersection over union |A and B| / |A or B| of two boolean rasters of equal shape.
+
+    Returns a float in [0, 1]; 0 when both are empty.
+    """
+    inter = 0
+    union = 0
+    for j in range(swarm_mask.shape[0]):
+        for i in range(swarm_mask.shape[1]):
+            a = swarm_mask[j, i]
+            b = target_mask[j, i]
+            inter += a and b
+            union += a or b
+    return inter / union if union > 0 else 0.0
+
+
+@njit(cache=True)
+def summarise_swarm(pos, vel, dx, h, width, height, max_speed, target_mask, density, out):
+    """Observation summary of one swarm and its IoU with the target.
+
+    Writes into out (float32, rows*cols + 6): the occupancy grid, count per cell times dx^2
+    over the cell area (1 = rest density), clipped to [0, 2] and halved into [0, 1], row-major,
+    rows x cols = out's grid (given by the square root of its length less 6); then the centroid
+    (x, y) mapped to [-1, 1] over the box; the spread (std of x, y) over half the box, in
+    [0, 1]; the mean velocity over max_speed, clipped to [-1, 1].
+    The IoU uses density (float64, raster), overwritten with the number density; the swarm's
+    shape is where it is >= 0.5 (see number_density_raster).
+    pos, vel: float64 (N, 2) [m], [m/s]; target_mask: bool raster of density's shape.
+    Returns the IoU in [0, 1].
+    """
+    n = pos.shape[0]
+    side = int(np.sqrt(out.shape[0] - SUMMARY_SIZE) + 0.5)
+    out[:] = 0.0
+    cw = width / side
+    ch = height / side
+    fill = dx * dx / (cw * ch)
+    sx = 0.0
+    sy = 0.0
+    svx = 0.0
+    svy = 0.0
+    for p in range(n):
+        x = pos[p, 0]
+        y = pos[p, 1]
+        i = min(int(x / cw), side - 1)
+        j = min(int(y / ch), side - 1)
+        out[j * side + i] += fill
+        sx += x
+        sy += y
+        svx += vel[p, 0]
+        svy += vel[p, 1]
+    for k in range(side * side):
+        out[k] = 0.5 * min(out[k], 2.0)
+    cx = sx / n
+    cy = sy / n
+    vx2 = 0.0
+    vy2 = 0.0
+    for p in range(n):
+        vx2 += (pos[p, 0] - cx) ** 2
+        vy2 += (pos[p, 1] - cy) ** 2
+    base = side * side
+    out[base + 0] = 2.0 * cx / width - 1.0
+    out[base + 1] = 2.0 * cy / height - 1.0
+    out[base + 2] = min(np.sqrt(vx2 / n) / (0.5 * width), 1.0)
+    out[base + 3] = min(np.sqrt(vy2 / n) / (0.5 * height), 1.0)
+    out[base + 4] = min(max(svx / n / max_speed, -1.0), 1.0)
+    out[base + 5] = min(max(svy / n / max_speed, -1.0), 1.0)
+    number_density_raster(pos, dx, h, width, height, density)
+    return mask_iou(density >= 0.5, target_mask)
+
+
+@njit(cache=True)
+def summarise_batch(pos, vel, dx, h, width, height, max_speed, target_masks, density, out, iou):
+    """summarise_swarm for each of B swarms, serially (for B = 1, where threads only cost).
+
+    pos, vel: float64 (B, N, 2); target_masks: bool (B, rows, cols); density: float64
+    (B, rows, cols) scratch; out: float32 (B, grid^2 + 6); iou: float64 (B,), written.
+    """
+    for b in range(pos.shape[0]):
+        iou[b] = summarise_swarm(pos[b], vel[b], dx, h, width, height, max_speed,
+                                 target_masks[b], density[b], out[b])
+
+
+@njit(cache=True, parallel=True)
+def summarise_batch_parallel(pos, vel, dx, h, width, height, max_speed, target_masks, density,
+                             out, iou):
+    """summarise_batch with one thread per swarm; each swarm's arithmetic is unchanged, so
+    results are bitwise equal to the serial version."""
+    for b in prange(pos.shape[0]):
+        iou[b] = summarise_swarm(pos[b], vel[b], dx, h, width, height, max_speed,
+                                 target_masks[b], density[b], out[b])

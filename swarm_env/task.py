@@ -1,0 +1,403 @@
+"""The SwarmHand task, for a batch of B swarms: configuration, targets, observation, reward.
+
+The single env (``swarm_env.env``) is a batch of one and the native vector env
+(``swarm_env.vector``) a batch of many; both call these functions and the same numba
+kernels, so their dynamics cannot drift apart.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+from dataclasses import dataclass, fields
+
+import cv2
+import numpy as np
+
+from swarm_env.features import FEATURE_NAMES, extract_features
+from swarm_env.physics import PhysicsConfig, lattice_block, step_swarms
+from swarm_env.preshapes import PRESHAPES, render_preshape
+from swarm_env.raster import SUMMARY_SIZE, summarise_batch, summarise_batch_parallel
+
+# The target raster is drawn at this many samples per cell side, then averaged: a cell
+# belongs to the target when at least half of it is covered.
+_SUPERSAMPLE = 4
+# Threshold of the binary mask images (render_preshape gives 0 / 255).
+_MASK_LEVEL = 127
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Parameters of SwarmHand-v0. Every field can be passed to ``gym.make`` as a keyword.
+
+    Derived values (properties): dx, physics, region_rows, region_cols, action_dim,
+    observation_dim, iou_cells, step_seconds, max_speed.
+    """
+
+    n_particles: int = 144
+    """Number of fluid particles in the swarm."""
+    fluid_area_fraction: float = 0.06
+    """Share of the box the swarm covers at rest spacing; sets dx = sqrt(fraction W H / N).
+    Small enough that the longest preshape (the line) still fits the box at matched area."""
+    box_size: float = 1.0
+    """Side of the square box [m]."""
+    region_grid: tuple[int, int] = (8, 8)
+    """Regions of the action (rows, cols); each region carries one 2D body force."""
+    max_force: float = 5.0
+    """Body acceleration at action +-1 in each component [m/s^2]; the force on a particle is
+    the bilinear interpolation between region centres (swarm_env.sph.sample_body_accel)."""
+    drag: float = 5.0
+    """Linear drag of the medium [1/s]; terminal speed is max_force / drag per axis."""
+    sound_speed_factor: float = 10.0
+    """Artificial sound speed over the largest expected speed (max_speed)."""
+    substeps: int = 8
+    """SPH time steps per env step (each of PhysicsConfig.dt)."""
+    max_episode_steps: int = 200
+    """Env steps per episode before truncation (the registered TimeLimit and the vector env)."""
+    obs_grid: int = 16
+    """Side of the occupancy grid (and of the target map) in the observation."""
+    preshapes: tuple[str, ...] = PRESHAPES
+    """Preshape kinds a reset draws from (uniformly)."""
+    aperture_range: tuple[float, float] = (0.0, 1.0)
+    """Apertures a reset draws from (uniformly), within [0, 1]."""
+    target_style: str = "mask"
+    """Image the features are extracted from: "mask" (clean silhouette) or "photo"."""
+    image_size: int = 256
+    """Side of the rendered preshape image [px]."""
+    randomize_pose: bool = False
+    """Draw the target's pose (rotation, proportions, position) at random instead of the
+    canonical centred, upright hand; the target map then joins the observation."""
+    target_in_obs: bool = False
+    """Append the coarse target map to the observation even in the canonical pose."""
+    start_offset: float = 0.1
+    """The starting block's centre is shifted from the box centre by up to this share of the
+    box in x and y (uniform)."""
+    iou_cells_per_dx: float = 1.0
+    """Resolution of the IoU raster: cells per rest spacing."""
+    reward_overlap: float = 1.0
+    """Weight of the IoU term (reward = weight * IoU, every step)."""
+    reward_progress: float = 5.0
+    """Weight of the IoU improvement term (weight * (IoU_t - IoU_{t-1}))."""
+    reward_force: float = 0.01
+    """Weight of the force penalty (-weight * mean squared action)."""
+
+    def __post_init__(self):
+        ints = ("n_particles", "substeps", "max_episode_steps", "obs_grid", "image_size")
+        for name in ints:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        reals = ("fluid_area_fraction", "box_size", "max_force", "drag", "sound_speed_factor",
+                 "start_offset", "iou_cells_per_dx", "reward_overlap", "reward_progress",
+                 "reward_force")
+        for name in reals:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+                    or not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, got {value!r}")
+        for name in ("box_size", "max_force", "drag", "sound_speed_factor", "iou_cells_per_dx"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if not 0 < self.fluid_area_fraction <= 0.5:
+            raise ValueError(f"fluid_area_fraction must be in (0, 0.5], got {self.fluid_area_fraction!r}")
+        if not 0 <= self.start_offset <= 0.25:
+            raise ValueError(f"start_offset must be in [0, 0.25], got {self.start_offset!r}")
+        for name in ("reward_overlap", "reward_progress", "reward_force"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        grid = tuple(self.region_grid)
+        if len(grid) != 2 or any(isinstance(g, bool) or not isinstance(g, (int, np.integer)) or g < 1
+                                 for g in grid):
+            raise ValueError(f"region_grid must be two integers >= 1 (rows, cols), got {self.region_grid!r}")
+        object.__setattr__(self, "region_grid", (int(grid[0]), int(grid[1])))
+        kinds = tuple(self.preshapes)
+        if not kinds:
+            raise ValueError("preshapes must name at least one preshape")
+        for kind in kinds:
+            if kind not in PRESHAPES:
+                raise ValueError(f"unknown preshape {kind!r} in preshapes; choose from {PRESHAPES}")
+        object.__setattr__(self, "preshapes", kinds)
+        lo, hi = self.aperture_range
+        if not (0.0 <= lo <= hi <= 1.0):
+            raise ValueError(f"aperture_range must satisfy 0 <= low <= high <= 1, got {self.aperture_range!r}")
+        object.__setattr__(self, "aperture_range", (float(lo), float(hi)))
+        if self.target_style not in ("mask", "photo"):
+            raise ValueError(f"target_style must be 'mask' or 'photo', got {self.target_style!r}")
+        if self.image_size < 32:
+            raise ValueError(f"image_size must be >= 32, got {self.image_size!r}")
+        if self.n_particles < 4:
+            raise ValueError(f"n_particles must be >= 4, got {self.n_particles!r}")
+        # Builds the PhysicsConfig once, so bad physics values fail here, naming their field.
+        _ = self.physics
+
+    @property
+    def dx(self) -> float:
+        """Rest spacing [m]: the swarm covers fluid_area_fraction of the box at rest."""
+        return math.sqrt(self.fluid_area_fraction * self.box_size ** 2 / self.n_particles)
+
+    @property
+    def max_speed(self) -> float:
+        """Terminal speed under the largest force along one axis, max_force / drag [m/s]
+        (a diagonal force at the limit of both components goes sqrt(2) faster: Mach 0.14)."""
+        return self.max_force / self.drag
+
+    @property
+    def physics(self) -> PhysicsConfig:
+        """The SPH world of this task (c0 = sound_speed_factor * max_speed)."""
+        return _physics(self.box_size, self.dx, self.sound_speed_factor * self.max_speed,
+                        self.drag, self.max_force * math.sqrt(2.0))
+
+    @property
+    def region_rows(self) -> int:
+        return self.region_grid[0]
+
+    @property
+    def region_cols(self) -> int:
+        return self.region_grid[1]
+
+    @property
+    def action_dim(self) -> int:
+        """2 force components per region."""
+        return 2 * self.region_rows * self.region_cols
+
+    @property
+    def observes_target(self) -> bool:
+        """Whether the coarse target map is part of the observation."""
+        return self.randomize_pose or self.target_in_obs
+
+    @property
+    def observation_dim(self) -> int:
+        """6 features + obs_grid^2 occupancy + 6 swarm statistics (+ obs_grid^2 target map)."""
+        grid = self.obs_grid ** 2
+        return len(FEATURE_NAMES) + grid + SUMMARY_SIZE + (grid if self.observes_target else 0)
+
+    @property
+    def iou_cells(self) -> int:
+        """Side of the IoU raster (cells)."""
+        return max(8, int(round(self.box_size / self.dx * self.iou_cells_per_dx)))
+
+    @property
+    def step_seconds(self) -> float:
+        """Physical time of one env step [s]."""
+        return self.substeps * self.physics.dt
+
+    @classmethod
+    def from_kwargs(cls, **kwargs) -> "EnvConfig":
+        """EnvConfig from keyword arguments, naming any that is not a field."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - names)
+        if unknown:
+            raise TypeError(f"unknown SwarmHand option(s) {unknown}; valid options: {sorted(names)}")
+        return cls(**kwargs)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+_PHYSICS_CACHE: dict = {}
+
+
+def _physics(box, dx, c0, drag, max_accel) -> PhysicsConfig:
+    # PhysicsConfig.rho0 sums a lattice: build each world once, not at every property access.
+    key = (box, dx, c0, drag, max_accel)
+    if key not in _PHYSICS_CACHE:
+        _PHYSICS_CACHE[key] = PhysicsConfig(box_width=box, box_height=box, dx=dx, c0=c0, drag=drag,
+                                            max_body_accel=max_accel)
+    return _PHYSICS_CACHE[key]
+
+
+@dataclass(frozen=True)
+class Target:
+    """One episode's target preshape.
+
+    kind, aperture: what was drawn; image: the rendered picture the features are extracted from
+    (uint8, mask or photo); silhouette: the hand's binary mask image (uint8 {0, 255});
+    features: float32 (6,); mask: bool (iou_cells, iou_cells), row 0 at the bottom; target_map:
+    float32 (obs_grid^2,) covered share of each observation cell; transform: (s, uc, vc, x0, y0)
+    mapping image pixel (u, v) to the box: x = x0 + s (u - uc), y = y0 - s (v - vc).
+    """
+
+    kind: str
+    aperture: float
+    image: np.ndarray
+    silhouette: np.ndarray
+    features: np.ndarray
+    mask: np.ndarray
+    target_map: np.ndarray
+    transform: tuple[float, float, float, float, float]
+
+
+def draw_target(cfg: EnvConfig, rng: np.random.Generator, options: dict | None = None) -> Target:
+    """Draw a target (kind and aperture from rng, or from options) and place it in the box.
+
+    options: {"preshape": kind, "aperture": a} (either may be left out). The silhouette is
+    scaled so its area equals the swarm's, N dx^2, and centred (canonical pose) or placed at a
+    random position (randomize_pose); where the matched area would not fit in 90 % of the box
+    it is scaled down to fit, and a perfect imitation then covers all of it. The scale is then
+    refined so the binary target raster holds as many cells as the swarm covers.
+    """
+    options = dict(options or {})
+    unknown = sorted(set(options) - {"preshape", "aperture"})
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {unknown}; valid: 'preshape', 'aperture'")
+    kind = options.get("preshape")
+    if kind is None:
+        kind = cfg.preshapes[int(rng.integers(len(cfg.preshapes)))]
+    elif kind not in PRESHAPES:
+        raise ValueError(f"unknown preshape {kind!r}; choose from {PRESHAPES}")
+    aperture = options.get("aperture")
+    if aperture is None:
+        aperture = float(rng.uniform(*cfg.aperture_range))
+    else:
+        aperture = float(aperture)
+        if not 0.0 <= aperture <= 1.0:
+            raise ValueError(f"aperture must be in [0, 1], got {options['aperture']!r}")
+    canonical = not cfg.randomize_pose
+    # render_preshape draws the hand's geometry first, whatever the style: a copy of the
+    # generator gives the photo of the very hand whose mask is the target.
+    photo_rng = copy.deepcopy(rng)
+    mask_img = render_preshape(kind, aperture, size=cfg.image_size, style="mask", rng=rng,
+                               canonical=canonical)
+    image = mask_img
+    if cfg.target_style == "photo":
+        image = render_preshape(kind, aperture, size=cfg.image_size, style="photo", rng=photo_rng,
+                                canonical=canonical)
+    features = extract_features(image)
+    transform = _placement(mask_img, cfg, rng)
+    mask = rasterise_target(mask_img, transform, cfg.box_size, cfg.iou_cells) >= 0.5
+    target_map = rasterise_target(mask_img, transform, cfg.box_size, cfg.obs_grid)
+    return Target(kind, aperture, image, mask_img, features, mask, target_map.astype(np.float32).ravel(), transform)
+
+
+def _placement(mask_img, cfg, rng):
+    ys, xs = np.nonzero(mask_img > _MASK_LEVEL)
+    if xs.size == 0:
+        raise ValueError("the rendered preshape is empty")
+    uc = 0.5 * (xs.min() + xs.max() + 1)
+    vc = 0.5 * (ys.min() + ys.max() + 1)
+    width_px = xs.max() + 1 - xs.min()
+    height_px = ys.max() + 1 - ys.min()
+    largest = 0.9 * cfg.box_size / max(width_px, height_px)
+    scale = min(math.sqrt(cfg.n_particles * cfg.dx ** 2 / xs.size), largest)
+    x0 = y0 = 0.5 * cfg.box_size
+    if cfg.randomize_pose:
+        margin = 0.05 * cfg.box_size
+        half_w = 0.5 * scale * width_px
+        half_h = 0.5 * scale * height_px
+        x0 = float(rng.uniform(half_w + margin, cfg.box_size - half_w - margin))
+        y0 = float(rng.uniform(half_h + margin, cfg.box_size - half_h - margin))
+    # Thin strokes binarise to more (or fewer) raster cells than their area: rescale until the
+    # target raster holds the swarm's area, so that a perfect imitation scores an IoU near 1.
+    cells = cfg.iou_cells
+    wanted = cfg.n_particles * (cfg.dx * cells / cfg.box_size) ** 2
+    best = None
+    for _ in range(4):
+        count = int((rasterise_target(mask_img, (scale, uc, vc, x0, y0), cfg.box_size, cells) >= 0.5).sum())
+        if best is None or abs(count - wanted) < abs(best[0] - wanted):
+            best = (count, scale)
+        if count == 0 or scale >= largest and count < wanted:
+            break
+        scale = min(scale * math.sqrt(wanted / count), largest)
+    return (best[1], uc, vc, x0, y0)
+
+
+def rasterise_target(mask_img, transform, box_size, cells, supersample=_SUPERSAMPLE):
+    """Covered share of each of cells x cells raster cells by the silhouette (float64 in
+    [0, 1], row 0 at the bottom), from the image through transform (see Target), sampled
+    supersample x supersample times per cell."""
+    s, uc, vc, x0, y0 = transform
+    fine = cells * supersample
+    cell = box_size / fine
+    # Inverse map (fine column c, fine row from the top r) -> image (u, v).
+    # x = (c + 0.5) cell, y = box - (r + 0.5) cell; u = uc + (x - x0)/s, v = vc - (y - y0)/s.
+    inv = np.array([[cell / s, 0.0, uc + (0.5 * cell - x0) / s],
+                    [0.0, cell / s, vc - (box_size - 0.5 * cell - y0) / s]])
+    warped = cv2.warpAffine((mask_img > _MASK_LEVEL).astype(np.float32), inv, (fine, fine),
+                            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                            borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+    share = warped.reshape(cells, supersample, cells, supersample).mean(axis=(1, 3))
+    return np.ascontiguousarray(share[::-1].astype(np.float64))
+
+
+def start_positions(cfg: EnvConfig, rng: np.random.Generator) -> np.ndarray:
+    """The starting block: a square lattice at rest spacing, ceil(sqrt(N)) particles wide,
+    centred on the box centre shifted by up to start_offset of the box. float64 (N, 2) [m]."""
+    n = cfg.n_particles
+    nx = int(math.ceil(math.sqrt(n)))
+    ny = int(math.ceil(n / nx))
+    shift = rng.uniform(-cfg.start_offset, cfg.start_offset, size=2) * cfg.box_size
+    origin = 0.5 * cfg.box_size + shift - 0.5 * cfg.dx * np.array([nx, ny])
+    return lattice_block(nx, ny, cfg.dx, origin=origin)[:n].copy()
+
+
+def check_actions(actions: np.ndarray, cfg: EnvConfig, batch: int) -> np.ndarray:
+    """Validated actions as float64 (batch, action_dim) clipped to [-1, 1].
+
+    Raises ValueError for a wrong shape or NaN/inf entries."""
+    arr = np.asarray(actions)
+    expected = (batch, cfg.action_dim)
+    if arr.shape != expected and not (batch == 1 and arr.shape == (cfg.action_dim,)):
+        shown = expected[1:] if batch == 1 else expected
+        raise ValueError(f"action must have shape {shown}, got {arr.shape}")
+    if not np.issubdtype(arr.dtype, np.number):
+        raise ValueError(f"action must be numeric, got dtype {arr.dtype}")
+    arr = arr.astype(np.float64).reshape(expected)
+    if not np.isfinite(arr).all():
+        raise ValueError("action contains NaN or infinite values")
+    return np.clip(arr, -1.0, 1.0)
+
+
+def advance(pos: np.ndarray, vel: np.ndarray, actions: np.ndarray, cfg: EnvConfig) -> None:
+    """Apply clipped actions (B, action_dim) as region forces for one env step, in place."""
+    field = actions.reshape(-1, cfg.region_rows, cfg.region_cols, 2) * cfg.max_force
+    step_swarms(pos, vel, np.ascontiguousarray(field), cfg.physics, cfg.substeps)
+
+
+class Summary:
+    """Scratch buffers and kernel call that fill observations and IoU for a batch."""
+
+    def __init__(self, cfg: EnvConfig, batch: int):
+        self.cfg = cfg
+        self.density = np.zeros((batch, cfg.iou_cells, cfg.iou_cells))
+        self.swarm = np.zeros((batch, cfg.obs_grid ** 2 + SUMMARY_SIZE), dtype=np.float32)
+        self.iou = np.zeros(batch)
+        self._kernel = summarise_batch if batch == 1 else summarise_batch_parallel
+
+    def __call__(self, pos, vel, target_masks, features, target_maps) -> tuple[np.ndarray, np.ndarray]:
+        """Observations float32 (B, observation_dim) and IoU float64 (B,), fresh arrays."""
+        cfg = self.cfg
+        phys = cfg.physics
+        self._kernel(pos, vel, phys.dx, phys.h, phys.box_width, phys.box_height, cfg.max_speed,
+                     target_masks, self.density, self.swarm, self.iou)
+        parts = [features, self.swarm]
+        if cfg.observes_target:
+            parts.append(target_maps)
+        return np.concatenate(parts, axis=1), self.iou.copy()
+
+
+def observation_bounds(cfg: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Low and high of the observation Box: [0, 1] but for centroid and mean velocity."""
+    low = np.zeros(cfg.observation_dim, dtype=np.float32)
+    high = np.ones(cfg.observation_dim, dtype=np.float32)
+    stats = len(FEATURE_NAMES) + cfg.obs_grid ** 2
+    low[stats:stats + 2] = -1.0      # centroid
+    low[stats + 4:stats + 6] = -1.0  # mean velocity
+    return low, high
+
+
+REWARD_TERMS = ("overlap", "progress", "force")
+
+
+def reward_terms(iou: np.ndarray, previous_iou: np.ndarray, actions: np.ndarray,
+                 cfg: EnvConfig) -> dict[str, np.ndarray]:
+    """The named reward terms (each float64 (B,)); the reward is their sum.
+
+    overlap = w_overlap IoU_t; progress = w_progress (IoU_t - IoU_{t-1});
+    force = -w_force mean(a^2) over the clipped action.
+    """
+    return {
+        "overlap": cfg.reward_overlap * iou,
+        "progress": cfg.reward_progress * (iou - previous_iou),
+        "force": -cfg.reward_force * np.mean(actions ** 2, axis=1),
+    }

@@ -1,0 +1,149 @@
+"""Validation of the SPH core against experiment.
+
+    python -m swarm_env.validate dam_break --json [--png PATH] [--dx 0.03]
+
+dam_break: a water column L wide and 2L high (L = 1 m) collapses under gravity in a 4 x 4 m
+tank (the setup of PySPH's dam_break_2d). The surge front Z (the right edge of the
+foremost particle, x_max + dx/2) over L is compared, as a function of T = t sqrt(2 g / L),
+with the experiment of Koshizuka & Oka (1996) for 0 < T <= 2.5; the error is the mean of
+|Z_sim - Z_exp| / Z_exp over the experimental points (the simulated front is interpolated
+linearly in time). Gravity is the body force; the same kernels, walls and integrator as
+the environment; c0 = 10 sqrt(2 g 2L), ten times the largest free-fall speed.
+"""
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from swarm_env.physics import PhysicsConfig, lattice_block, step_swarms
+
+GRAVITY = 9.81
+T_MAX = 2.5
+# Koshizuka & Oka, Nucl. Sci. Eng. 123, 421-434 (1996), DOI 10.13182/NSE96-A24205: surge
+# front Z/L against T = t sqrt(2g/L), read off the published plot (the project's
+# shared/data/dam_break_koshizuka_oka.csv, kept here so an installed package can validate).
+EXPERIMENT_T = (0.000, 0.381, 0.769, 1.153, 1.537, 1.935, 2.323, 2.719, 3.096)
+EXPERIMENT_Z = (1.000, 1.111, 1.252, 1.505, 1.892, 2.241, 2.615, 3.003, 3.624)
+
+
+def load_experiment(path=None):
+    """Koshizuka & Oka (1996) surge front (T, Z/L) arrays; from a CSV with columns T,Z_over_L if given."""
+    if path is None:
+        return np.array(EXPERIMENT_T), np.array(EXPERIMENT_Z)
+    data = np.genfromtxt(path, delimiter=",", comments="#", names=True)
+    return np.asarray(data["T"], dtype=float), np.asarray(data["Z_over_L"], dtype=float)
+
+
+def dam_break(dx=0.03, t_max=T_MAX, samples_per_unit_t=20, experiment=None):
+    """Run the dam break and compare it with the experiment. Returns a JSON-ready dict.
+
+    dx: particle spacing [m]; t_max: last T = t sqrt(2g/L); samples_per_unit_t: front
+    samples per unit of T; experiment: (T, Z/L) arrays, default the Koshizuka & Oka CSV.
+    """
+    column = 1.0
+    nx = max(1, round(column / dx))
+    ny = max(1, round(2.0 * column / dx))
+    width = nx * dx  # L: the column the particles actually fill
+    cfg = PhysicsConfig(box_width=4.0, box_height=4.0, dx=dx, c0=10.0 * math.sqrt(2.0 * GRAVITY * 2.0 * width),
+                        drag=0.0, max_body_accel=GRAVITY)
+    pos = lattice_block(nx, ny, dx)[None].copy()
+    vel = np.zeros_like(pos)
+    field = np.zeros((1, 1, 1, 2))
+    field[..., 1] = -GRAVITY
+    t_scale = math.sqrt(2.0 * GRAVITY / width)  # T = t * t_scale
+    n_total = int(math.ceil(t_max / t_scale / cfg.dt))
+    n_chunk = max(1, int(round(1.0 / samples_per_unit_t / t_scale / cfg.dt)))
+    times = [0.0]
+    fronts = [(pos[0, :, 0].max() + 0.5 * dx) / width]
+    steps = 0
+    pairs = 0
+    start = time.perf_counter()
+    while steps < n_total:
+        n = min(n_chunk, n_total - steps)
+        pairs += step_swarms(pos, vel, field, cfg, n)
+        steps += n
+        times.append(steps * cfg.dt * t_scale)
+        fronts.append((pos[0, :, 0].max() + 0.5 * dx) / width)
+    seconds = time.perf_counter() - start
+    t_exp, z_exp = experiment if experiment is not None else load_experiment()
+    keep = (t_exp > 0) & (t_exp <= t_max)
+    z_sim = np.interp(t_exp[keep], times, fronts)
+    rel = np.abs(z_sim - z_exp[keep]) / z_exp[keep]
+    return {
+        "case": "dam_break",
+        "T": [round(t, 6) for t in times],
+        "front": [round(float(z), 6) for z in fronts],
+        "T_experiment": t_exp[keep].tolist(),
+        "front_experiment": z_exp[keep].tolist(),
+        "front_at_experiment": [round(float(z), 6) for z in z_sim],
+        "rel_error": [round(float(e), 6) for e in rel],
+        "mean_rel_error": float(rel.mean()),
+        "max_rel_error": float(rel.max()),
+        "particles": int(pos.shape[1]),
+        "steps": steps,
+        "dt": cfg.dt,
+        "dx": dx,
+        "column_width": width,
+        "pair_evaluations": int(pairs),
+        "seconds": seconds,
+        "particle_steps_per_s": pos.shape[1] * steps / seconds,
+        "finite": bool(np.isfinite(pos).all() and np.isfinite(vel).all()),
+        "final_positions": pos[0],
+    }
+
+
+def save_plot(result, path):
+    """Front Z/L against T, simulation and experiment, as a PNG at path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t_exp, z_exp = load_experiment()
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
+    ax.plot(result["T"], result["front"], "-", label=f"swarm_env SPH ({result['particles']} particles)")
+    ax.plot(t_exp, z_exp, "o", label="Koshizuka & Oka 1996")
+    ax.axvline(T_MAX, color="0.7", lw=0.8)
+    ax.set_xlabel("T = t sqrt(2g/L)")
+    ax.set_ylabel("Z / L")
+    ax.set_title(f"dam break surge front, mean rel. error {100 * result['mean_rel_error']:.1f} %")
+    ax.legend()
+    final = result["final_positions"]
+    ax2.scatter(final[:, 0], final[:, 1], s=1)
+    ax2.set_xlim(0, 4)
+    ax2.set_ylim(0, 4)
+    ax2.set_aspect("equal")
+    ax2.set_title(f"particles at T = {result['T'][-1]:.2f}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+CASES = {"dam_break": dam_break}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("case", choices=sorted(CASES))
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--png", type=Path, help="save a plot of the front against the experiment")
+    parser.add_argument("--dx", type=float, default=0.03, help="particle spacing [m]")
+    args = parser.parse_args(argv)
+    result = CASES[args.case](dx=args.dx)
+    if args.png:
+        save_plot(result, args.png)
+    result.pop("final_positions")
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"{args.case}: mean relative error {100 * result['mean_rel_error']:.2f} % "
+              f"(max {100 * result['max_rel_error']:.2f} %), {result['particles']} particles, "
+              f"{result['steps']} steps in {result['seconds']:.1f} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,246 @@
+"""numba kernels of the feature extractor: skeletonisation and the skeleton's longest path.
+
+Pure functions over arrays; coordinates are (row, col) pixel indices.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def neighbour_offsets():
+    """(row, col) offsets of the 8-neighbourhood in Zhang-Suen order P2..P9: north, clockwise.
+
+    Returns two (8,) int64 arrays.
+    """
+    return (np.array([-1, -1, 0, 1, 1, 1, 0, -1], dtype=np.int64),
+            np.array([0, 1, 1, 1, 0, -1, -1, -1], dtype=np.int64))
+
+
+@njit(cache=True)
+def zhang_suen_thin(mask):
+    """Zhang-Suen thinning (Zhang & Suen 1984, CACM 27(3)) with Lu & Wang's correction (1986,
+    CACM 29(3)) of a binary image.
+
+    mask: (H, W) uint8, nonzero = foreground; its outermost rows and columns must be 0.
+    Returns an (H, W) uint8 skeleton with values {0, 1}, about one pixel wide, 8-connected.
+
+    With P2..P9 the 8 neighbours (clockwise from north), B = sum(P2..P9) and A the number of
+    0 -> 1 transitions in the cyclic sequence P2, P3, ..., P9, P2, a foreground pixel is deleted
+    in sub-iteration 1 when 3 <= B <= 6 (Zhang-Suen's 2 <= B erases two-pixel-thick diagonal
+    strokes entirely), A == 1, P2*P4*P6 == 0 and P4*P6*P8 == 0, and in
+    sub-iteration 2 when the last two conditions read P2*P4*P8 == 0 and P2*P6*P8 == 0;
+    the two alternate until neither deletes a pixel. Only foreground pixels are visited, so
+    the cost scales with the hand's area, not with the image's.
+    """
+    dr, dc = neighbour_offsets()
+    h, w = mask.shape
+    img = (mask != 0).astype(np.uint8)
+    n = 0
+    for r in range(h):
+        for c in range(w):
+            if img[r, c]:
+                n += 1
+    rows = np.empty(n, np.int64)
+    cols = np.empty(n, np.int64)
+    k = 0
+    for r in range(h):
+        for c in range(w):
+            if img[r, c]:
+                rows[k] = r
+                cols[k] = c
+                k += 1
+    kill = np.empty(n, np.bool_)
+    p = np.empty(8, np.uint8)
+    changed = True
+    while changed:
+        changed = False
+        for step in range(2):
+            for i in range(n):
+                r = rows[i]
+                c = cols[i]
+                kill[i] = False
+                b = 0
+                for j in range(8):
+                    p[j] = img[r + dr[j], c + dc[j]]
+                    b += p[j]
+                if b < 3 or b > 6:
+                    continue
+                a = 0
+                for j in range(8):
+                    if p[j] == 0 and p[(j + 1) % 8] == 1:
+                        a += 1
+                if a != 1:
+                    continue
+                if step == 0:
+                    if p[0] * p[2] * p[4] == 0 and p[2] * p[4] * p[6] == 0:
+                        kill[i] = True
+                else:
+                    if p[0] * p[2] * p[6] == 0 and p[0] * p[4] * p[6] == 0:
+                        kill[i] = True
+            m = 0
+            for i in range(n):
+                if kill[i]:
+                    img[rows[i], cols[i]] = 0
+                    changed = True
+                else:
+                    rows[m] = rows[i]
+                    cols[m] = cols[i]
+                    m += 1
+            n = m
+    return img
+
+
+@njit(cache=True)
+def _bfs(skel, index, rows, cols, start, dist, parent, queue):
+    """Breadth-first search over 8-connected skeleton pixels from pixel number ``start``.
+
+    Fills dist (hops, -1 = unreached) and parent; returns the farthest pixel number.
+    """
+    dr, dc = neighbour_offsets()
+    dist[:] = -1
+    dist[start] = 0
+    parent[start] = -1
+    head = 0
+    tail = 1
+    queue[0] = start
+    far = start
+    while head < tail:
+        i = queue[head]
+        head += 1
+        if dist[i] > dist[far]:
+            far = i
+        for j in range(8):
+            rr = rows[i] + dr[j]
+            cc = cols[i] + dc[j]
+            if rr < 0 or cc < 0 or rr >= skel.shape[0] or cc >= skel.shape[1]:
+                continue
+            nb = index[rr, cc]
+            if nb >= 0 and dist[nb] < 0:
+                dist[nb] = dist[i] + 1
+                parent[nb] = i
+                queue[tail] = nb
+                tail += 1
+    return far
+
+
+@njit(cache=True)
+def skeleton_longest_path(skel):
+    """Longest path of a skeleton graph (pixels = nodes, 8-neighbours = edges), by double sweep.
+
+    skel: (H, W) uint8 skeleton, nonzero = skeleton pixel, one connected component expected
+    (other components are ignored). A breadth-first search from any pixel ends at a tip u; a
+    second search from u ends at the farthest tip v; the u -> v path (hop count, exact on a
+    tree) is the hand's main stroke, and every branch off it (a spur) is pruned by construction.
+    Returns an (n, 2) int64 array of (row, col) from u to v; n = 0 for an empty skeleton.
+    """
+    h, w = skel.shape
+    n = 0
+    for r in range(h):
+        for c in range(w):
+            if skel[r, c]:
+                n += 1
+    rows = np.empty(n, np.int64)
+    cols = np.empty(n, np.int64)
+    index = np.full((h, w), -1, np.int64)
+    k = 0
+    for r in range(h):
+        for c in range(w):
+            if skel[r, c]:
+                rows[k] = r
+                cols[k] = c
+                index[r, c] = k
+                k += 1
+    if n == 0:
+        return np.empty((0, 2), np.int64)
+    dist = np.empty(n, np.int64)
+    parent = np.empty(n, np.int64)
+    queue = np.empty(n, np.int64)
+    u = _bfs(skel, index, rows, cols, 0, dist, parent, queue)
+    v = _bfs(skel, index, rows, cols, u, dist, parent, queue)
+    m = dist[v] + 1
+    out = np.empty((m, 2), np.int64)
+    i = v
+    for k in range(m - 1, -1, -1):
+        out[k, 0] = rows[i]
+        out[k, 1] = cols[i]
+        i = parent[i]
+    return out
+
+
+@njit(cache=True)
+def _parabola_rss(pts, lo, hi):
+    """Residual sum of squares of the least-squares parabola v = c0 + c1 u + c2 u^2 through
+    pts[lo:hi+1] ((n, 2) float64, pixels), in the points' principal-axis frame (u along the
+    major axis of their scatter, v across it). Units: pixels squared."""
+    n = hi - lo + 1
+    mx = 0.0
+    my = 0.0
+    for i in range(lo, hi + 1):
+        mx += pts[i, 0]
+        my += pts[i, 1]
+    mx /= n
+    my /= n
+    sxx = 0.0
+    sxy = 0.0
+    syy = 0.0
+    for i in range(lo, hi + 1):
+        dx = pts[i, 0] - mx
+        dy = pts[i, 1] - my
+        sxx += dx * dx
+        sxy += dx * dy
+        syy += dy * dy
+    phi = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+    cs = np.cos(phi)
+    sn = np.sin(phi)
+    scale = np.sqrt((sxx + syy) / n) + 1e-12  # u in units of the spread keeps the system conditioned
+    # Normal equations of the fit: moments s_j = sum u^j, t_j = sum v u^j.
+    s0 = float(n)
+    s1 = s2 = s3 = s4 = 0.0
+    t0 = t1 = t2 = 0.0
+    vv = 0.0
+    for i in range(lo, hi + 1):
+        dx = pts[i, 0] - mx
+        dy = pts[i, 1] - my
+        u = (dx * cs + dy * sn) / scale
+        v = -dx * sn + dy * cs
+        u2 = u * u
+        s1 += u
+        s2 += u2
+        s3 += u2 * u
+        s4 += u2 * u2
+        t0 += v
+        t1 += v * u
+        t2 += v * u2
+        vv += v * v
+    # Cramer's rule on [[s0 s1 s2] [s1 s2 s3] [s2 s3 s4]] c = t (numba's solve needs SciPy).
+    det = s0 * (s2 * s4 - s3 * s3) - s1 * (s1 * s4 - s3 * s2) + s2 * (s1 * s3 - s2 * s2)
+    if abs(det) < 1e-12 * s0 * s0 * s0:
+        # Too few distinct points for a parabola: the residual about the mean line.
+        return max(0.0, vv - t0 * t0 / s0)
+    c0 = (t0 * (s2 * s4 - s3 * s3) - s1 * (t1 * s4 - s3 * t2) + s2 * (t1 * s3 - s2 * t2)) / det
+    c1 = (s0 * (t1 * s4 - t2 * s3) - t0 * (s1 * s4 - s3 * s2) + s2 * (s1 * t2 - t1 * s2)) / det
+    c2 = (s0 * (s2 * t2 - s3 * t1) - s1 * (s1 * t2 - t1 * s2) + t0 * (s1 * s3 - s2 * s2)) / det
+    return max(0.0, vv - (c0 * t0 + c1 * t1 + c2 * t2))
+
+
+@njit(cache=True)
+def best_branch_split(pts, margin):
+    """Split of a stroke into two branches: the index k in [margin, n-1-margin] minimising
+    rss(pts[:k+1]) + rss(pts[k:]), rss being the residual of a least-squares parabola in each
+    branch's principal-axis frame (``_parabola_rss``). A straight or smoothly curved finger fits
+    a parabola; a corner (a V's vertex, the base of two fingers) does not, so k lands there.
+
+    pts: (n, 2) float64 stroke points in order, pixels; margin: int >= 2. Returns k (int).
+    """
+    n = pts.shape[0]
+    best = margin
+    best_cost = np.inf
+    for k in range(margin, n - margin):
+        cost = _parabola_rss(pts, 0, k) + _parabola_rss(pts, k, n - 1)
+        if cost < best_cost:
+            best_cost = cost
+            best = k
+    return best

@@ -1,0 +1,189 @@
+"""Known-answer tests of the SPH swarm kernels (swarm_env.sph through swarm_env.physics)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from swarm_env import sph
+from swarm_env.physics import PhysicsConfig, lattice_block, step_swarms, summation_density
+
+
+def _uniform(b, ax=0.0, ay=0.0):
+    field = np.zeros((b, 1, 1, 2))
+    field[..., 0] = ax
+    field[..., 1] = ay
+    return field
+
+
+def _radial_integral(kernel, h):
+    edges = np.linspace(0.0, 2.0 * h, 200_001)
+    r = 0.5 * (edges[1:] + edges[:-1])
+    return np.sum(kernel(r, h) * 2.0 * np.pi * r) * (edges[1] - edges[0])
+
+
+def test_kernel_integrates_to_truncated_gaussian_mass():
+    h = 0.039
+    assert _radial_integral(sph.kernel_w, h) == pytest.approx(1.0 - math.exp(-4.0), rel=1e-8)
+    # lowered by W(2h) over the disc of radius 2h: 4 e^-4 less
+    assert _radial_integral(sph.density_kernel_w, h) == pytest.approx(1.0 - 5.0 * math.exp(-4.0), rel=1e-8)
+    beyond = np.array([2.0 * h * (1 + 1e-12)])
+    assert sph.kernel_w(beyond, h)[0] == 0.0 and sph.density_kernel_w(beyond, h)[0] == 0.0
+
+
+def test_rest_density_is_the_lattice_sum():
+    cfg = PhysicsConfig(dx=0.03)
+    h, dx = cfg.h, cfg.dx
+    i = np.arange(-5, 6)
+    r = np.hypot(*np.meshgrid(i * dx, i * dx)).ravel()
+    inside = r < 2 * h
+    bare = cfg.mass * np.sum(np.exp(-(r / h) ** 2)[inside]) / (np.pi * h * h)
+    # the K = 2 trap: the bare truncated lattice sum is 1.5 % short of rho_ref
+    assert bare / cfg.rho_ref == pytest.approx(0.9848, abs=1e-4)
+    expected = bare - cfg.mass * inside.sum() * math.exp(-4.0) / (np.pi * h * h)
+    assert cfg.rho0 == pytest.approx(expected, rel=1e-12)
+    # a block touching the bottom-left corner: interior and wall particles all at rho0
+    pos = lattice_block(12, 12, dx)[None]
+    rho = summation_density(pos, cfg)[0].reshape(12, 12)
+    assert np.allclose(rho[:7, :7], cfg.rho0, rtol=1e-12)
+    # the free edges (top, right) lack neighbours
+    assert rho[-1, 5] < 0.8 * cfg.rho0
+
+
+def test_lattice_at_rest_stays_at_rest():
+    cfg = PhysicsConfig(dx=0.04, drag=0.0)
+    pos = lattice_block(10, 8, cfg.dx, origin=(0.0, 0.0))[None].copy()
+    start = pos.copy()
+    vel = np.zeros_like(pos)
+    step_swarms(pos, vel, _uniform(1), cfg, 400)
+    assert np.abs(vel).max() < 1e-9
+    assert np.abs(pos - start).max() < 1e-9
+
+
+def test_pair_forces_conserve_momentum_away_from_walls():
+    cfg = PhysicsConfig(box_width=2.0, box_height=2.0, dx=0.04, drag=0.0, alpha=0.5, beta=0.5)
+    rng = np.random.default_rng(0)
+    pos = lattice_block(12, 12, cfg.dx, origin=(0.76, 0.76))[None]
+    pos = np.ascontiguousarray(pos + rng.uniform(-0.3, 0.3, pos.shape) * cfg.dx)
+    vel = rng.normal(0.0, 0.3, pos.shape)
+    p0 = vel.sum(axis=1)
+    step_swarms(pos, vel, _uniform(1), cfg, 200)
+    margin = 2 * cfg.h
+    assert pos.min() > margin and pos.max() < 2.0 - margin  # no wall ever involved
+    assert np.abs(vel).max() > 0.01
+    assert np.allclose(vel.sum(axis=1), p0, rtol=0, atol=1e-11)
+
+
+def test_hydrostatic_tank_settles():
+    cfg = PhysicsConfig(box_width=0.6, box_height=0.6, dx=0.03, drag=5.0)
+    pos = lattice_block(20, 8, cfg.dx)[None].copy()
+    vel = np.zeros_like(pos)
+    field = _uniform(1, ay=-cfg.max_body_accel)
+    step_swarms(pos, vel, field, cfg, 6000)
+    # the square lattice repacks under load, so a few particles still creep: bound against
+    # the free-fall speed sqrt(g H) = 1.1 m/s of the column
+    speed = np.hypot(vel[..., 0], vel[..., 1])
+    assert speed.max() < 0.03 and np.median(speed) < 3e-3
+    # hydrostatic pressure at the bottom row: p = rho0 g (surface - y), Tait inverted
+    rho = summation_density(pos, cfg)[0]
+    bottom = pos[0, :, 1] < cfg.dx
+    depth = pos[0, :, 1].max() + 0.5 * cfg.dx - pos[0, bottom, 1]
+    expected = (1.0 + cfg.rho0 * cfg.max_body_accel * depth / cfg.pressure_constant) ** (1.0 / cfg.gamma)
+    # the settled packing is no longer the square lattice rho0 refers to: 30 % slack
+    assert np.mean(rho[bottom] / cfg.rho0 - 1.0) == pytest.approx(np.mean(expected - 1.0), rel=0.3)
+
+
+@pytest.mark.parametrize("direction", [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0), (1.0, 1.0), (-1.0, -1.0)])
+def test_max_force_into_walls_never_leaks(direction):
+    cfg = PhysicsConfig(dx=0.04, drag=0.0)
+    d = np.array(direction) / np.hypot(*direction)
+    pos = lattice_block(8, 8, cfg.dx, origin=(0.34, 0.34))[None].copy()
+    vel = np.zeros_like(pos)
+    field = _uniform(1, *(cfg.max_body_accel * d))
+    for _ in range(20):
+        step_swarms(pos, vel, field, cfg, 150)
+        assert np.isfinite(pos).all() and np.isfinite(vel).all()
+        assert pos[..., 0].min() >= 0 and pos[..., 0].max() <= cfg.box_width
+        assert pos[..., 1].min() >= 0 and pos[..., 1].max() <= cfg.box_height
+
+
+def test_batch_is_bitwise_equal_to_single_swarms():
+    cfg = PhysicsConfig(dx=0.05)
+    rng = np.random.default_rng(3)
+    nb = 5
+    pos = np.stack([lattice_block(9, 9, cfg.dx, origin=rng.uniform(0.0, 0.5, 2)) for _ in range(nb)])
+    vel = rng.normal(0.0, 0.5, pos.shape)
+    field = rng.uniform(-3.0, 3.0, (nb, 4, 5, 2))
+    single = [(pos[b : b + 1].copy(), vel[b : b + 1].copy()) for b in range(nb)]
+    step_swarms(pos, vel, field, cfg, 60)
+    for b, (p, v) in enumerate(single):
+        step_swarms(p, v, field[b : b + 1], cfg, 60)
+        assert np.array_equal(p[0], pos[b]) and np.array_equal(v[0], vel[b])
+    # substeps split over calls give the same bits (no hidden integrator state)
+    p2, v2 = single[0][0].copy(), single[0][1].copy()
+    p3, v3 = p2.copy(), v2.copy()
+    step_swarms(p2, v2, field[:1], cfg, 10)
+    step_swarms(p3, v3, field[:1], cfg, 4)
+    step_swarms(p3, v3, field[:1], cfg, 6)
+    assert np.array_equal(p2, p3) and np.array_equal(v2, v3)
+
+
+def test_body_force_field_is_bilinear_between_region_centres():
+    field = np.zeros((2, 3, 2))
+    field[:, :, 0] = np.array([[0.0, 1.0, 2.0], [10.0, 11.0, 12.0]])
+    # centres at x = 1/6, 1/2, 5/6 and y = 1/4, 3/4 of a unit box
+    assert sph.sample_body_accel(field, 1 / 3, 0.25, 1.0, 1.0)[0] == pytest.approx(0.5)
+    assert sph.sample_body_accel(field, 0.5, 0.5, 1.0, 1.0)[0] == pytest.approx(6.0)
+    assert sph.sample_body_accel(field, 0.0, 0.0, 1.0, 1.0)[0] == pytest.approx(0.0)
+    assert sph.sample_body_accel(field, 1.0, 1.0, 1.0, 1.0)[0] == pytest.approx(12.0)
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [({"dx": 0.0}, "dx"), ({"dx": float("nan")}, "dx"), ({"c0": -1.0}, "c0"), ({"h_over_dx": 0}, "h_over_dx"),
+     ({"drag": -0.1}, "drag"), ({"box_width": float("inf")}, "box_width"), ({"no_slip": 1}, "no_slip"),
+     ({"alpha": "0.1"}, "alpha"), ({"dx": 2.0}, "dx")],
+)
+def test_config_validation_names_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        PhysicsConfig(**kwargs)
+
+
+def test_config_derived_values():
+    cfg = PhysicsConfig(dx=0.03, c0=10.0, max_body_accel=5.0, drag=5.0)
+    assert cfg.h == pytest.approx(0.039)
+    assert cfg.mass == pytest.approx(0.9)
+    assert cfg.pressure_constant == pytest.approx(cfg.rho0 * 100.0 / 7.0)
+    assert cfg.dt == pytest.approx(0.25 * 0.039 / 10.0)
+    assert PhysicsConfig(dx=0.03, c0=1000.0, drag=0.0, max_body_accel=0.0).dt == pytest.approx(0.25 * 0.039 / 1000.0)
+    assert PhysicsConfig(dx=0.03, c0=1.0, drag=0.0, max_body_accel=1e4).dt == pytest.approx(0.25 * math.sqrt(0.039 / 1e4))
+
+
+def test_bad_arrays_raise_value_error():
+    cfg = PhysicsConfig()
+    pos = lattice_block(4, 4, cfg.dx, origin=(0.3, 0.3))[None].copy()
+    vel = np.zeros_like(pos)
+    ok = _uniform(1)
+    bad = [
+        (pos[0], vel, ok, 1, "pos"),
+        (pos.astype(np.float32), vel, ok, 1, "pos"),
+        (np.asfortranarray(np.repeat(pos, 2, 0)), np.zeros((2, 16, 2)), _uniform(2), 1, "pos"),
+        (np.where(np.arange(32).reshape(1, 16, 2) == 3, np.nan, pos), vel, ok, 1, "pos"),
+        (pos + 1.0, vel, ok, 1, "outside"),
+        (pos, vel[:, :8], ok, 1, "vel"),
+        (pos, np.full_like(vel, np.inf), ok, 1, "vel"),
+        (pos, vel, np.zeros((1, 2, 2)), 1, "force_field"),
+        (pos, vel, np.zeros((2, 1, 1, 2)), 1, "force_field"),
+        (pos, vel, _uniform(1, ay=np.nan), 1, "force_field"),
+        (pos, vel, _uniform(1, ay=2 * cfg.max_body_accel), 1, "max_body_accel"),
+        (pos, vel, ok, 0, "n_substeps"),
+        (pos, vel, ok, 2.0, "n_substeps"),
+        (pos, pos, ok, 1, "share"),
+    ]
+    for p, v, f, n, msg in bad:
+        with pytest.raises(ValueError, match=msg):
+            step_swarms(p, v, f, cfg, n)
+    with pytest.raises(ValueError, match="cfg"):
+        step_swarms(pos, vel, ok, {"dx": 0.03}, 1)
+    with pytest.raises(ValueError, match="nx"):
+        lattice_block(0, 3, 0.03)
