@@ -94,10 +94,18 @@ class MLPConfig:
 
     def __post_init__(self) -> None:
         # Saved configs come back as lists; store tuples so the config stays hashable.
-        object.__setattr__(
-            self, "train_apertures", tuple(tuple(float(a) for a in row) for row in self.train_apertures)
-        )
-        object.__setattr__(self, "test_apertures", tuple(float(a) for a in self.test_apertures))
+        try:
+            train = tuple(tuple(float(a) for a in row) for row in self.train_apertures)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"train_apertures must be a tuple of tuples of numbers, got {self.train_apertures!r}"
+            ) from None
+        try:
+            test = tuple(float(a) for a in self.test_apertures)
+        except (TypeError, ValueError):
+            raise ValueError(f"test_apertures must be a tuple of numbers, got {self.test_apertures!r}") from None
+        object.__setattr__(self, "train_apertures", train)
+        object.__setattr__(self, "test_apertures", test)
         if not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         if not isinstance(self.hidden, (int, np.integer)) or self.hidden < 1:
@@ -340,7 +348,9 @@ def _features_of(kinds_apertures, *, size: int, style: str, canonical: bool, rng
     from swarm_env.preshapes import render_preshape
 
     rows = [
-        extract_features(render_preshape(kind, aperture, size=size, style=style, rng=rng, canonical=canonical))
+        extract_features(
+            render_preshape(kind, aperture, size=size, style=style, rng=rng, canonical=canonical)
+        )
         for kind, aperture in kinds_apertures
     ]
     return np.asarray(rows, dtype=np.float64)
@@ -427,6 +437,8 @@ def paper_table(model: PaperMLP) -> dict:
     Returns a dict with, per class in ``BODY_FORCE_CLASS`` order: ``kinds``,
     ``apertures``, ``features`` (5 x 6), ``target``, ``output`` (this model),
     ``paper_y``, ``abs_error``; and ``max_abs_error`` and ``all_within_0.25``.
+    ``render_preshape`` ignores the aperture of ``line``, so the line test image is
+    its training image; the other four are unseen apertures.
     """
     x, t, pairs = paper_test_set(model.config)
     y = model.predict(x)
@@ -444,7 +456,9 @@ def paper_table(model: PaperMLP) -> dict:
     }
 
 
-def rounding_report(model: PaperMLP, n_images: int = 300, seed: int = 0, *, photo_fraction: float = 0.5) -> dict:
+def rounding_report(
+    model: PaperMLP, n_images: int = 300, seed: int = 0, *, photo_fraction: float = 0.5
+) -> dict:
     """Accuracy of rounding the output to the nearest class over generated images.
 
     Image i shows kind ``i mod 5`` (so classes are balanced) at an aperture drawn
@@ -471,7 +485,9 @@ def rounding_report(model: PaperMLP, n_images: int = 300, seed: int = 0, *, phot
         kind = _KINDS[i % len(_KINDS)]
         aperture = float(rng.uniform(0.0, 1.0))
         style = "photo" if rng.random() < photo_fraction else "mask"
-        image = render_preshape(kind, aperture, size=model.config.image_size, style=style, rng=rng, canonical=False)
+        image = render_preshape(
+            kind, aperture, size=model.config.image_size, style=style, rng=rng, canonical=False
+        )
         try:
             predicted.append(model.classify(extract_features(image))[0])
         except ValueError:
@@ -480,7 +496,8 @@ def rounding_report(model: PaperMLP, n_images: int = 300, seed: int = 0, *, phot
         kinds.append(kind)
         styles.append(style)
     correct = np.array([p == k for p, k in zip(predicted, kinds)])
-    kinds_arr, styles_arr, predicted_arr = np.array(kinds), np.array(styles), np.array(predicted, dtype=object)
+    kinds_arr, styles_arr = np.array(kinds), np.array(styles)
+    predicted_arr = np.array(predicted, dtype=object)
 
     def accuracy(mask: np.ndarray) -> float | None:
         return float(correct[mask].mean()) if mask.any() else None
@@ -498,9 +515,79 @@ def rounding_report(model: PaperMLP, n_images: int = 300, seed: int = 0, *, phot
     }
 
 
-def rounding_accuracy(model: PaperMLP, n_images: int = 300, seed: int = 0, *, photo_fraction: float = 0.5) -> float:
+def rounding_accuracy(
+    model: PaperMLP, n_images: int = 300, seed: int = 0, *, photo_fraction: float = 0.5
+) -> float:
     """Fraction of generated images whose rounded output is the right class (see ``rounding_report``)."""
     return rounding_report(model, n_images, seed, photo_fraction=photo_fraction)["accuracy"]
+
+
+PATTERN_APERTURE = 0.5
+"""Aperture of the canonical preshape each class's force pattern is built for."""
+
+
+def class_force_pattern(kind: str, env_config) -> np.ndarray:
+    """The paper's body-force distribution of one class: a static action (action_dim,) float32.
+
+    The class's canonical preshape (aperture ``PATTERN_APERTURE``) is placed in the box as the
+    env places its targets; every IoU-raster cell outside it is pushed towards its nearest
+    target cell (full force from one region's width away, proportionally less closer in),
+    cells inside are left alone, and each region's force is the mean over its cells. The
+    pattern depends only on the class, as in the paper (Fig. 4/5): it is open-loop in the
+    particles and blind to the target's actual aperture.
+    """
+    from scipy.ndimage import distance_transform_edt
+
+    from swarm_env.task import draw_target
+
+    target = draw_target(env_config, np.random.default_rng(0),
+                         {"preshape": kind, "aperture": PATTERN_APERTURE})
+    mask = target.mask
+    distance, (near_rows, near_cols) = distance_transform_edt(~mask, return_indices=True)
+    rows_idx, cols_idx = np.indices(mask.shape)
+    toward = np.stack([near_cols - cols_idx, near_rows - rows_idx], axis=-1).astype(np.float64)
+    length = np.maximum(distance, 1e-12)[..., None]
+    region_cells = mask.shape[0] / max(env_config.region_grid)
+    push = toward / length * np.minimum(distance / region_cells, 1.0)[..., None]
+    push[mask] = 0.0
+    rows, cols = env_config.region_grid
+    # Region (j, i) averages the raster cells whose centres fall inside it.
+    region_row = (rows_idx + 0.5) * rows // mask.shape[0]
+    region_col = (cols_idx + 0.5) * cols // mask.shape[1]
+    field = np.zeros((rows, cols, 2))
+    counts = np.zeros((rows, cols))
+    np.add.at(field, (region_row.astype(int), region_col.astype(int)), push)
+    np.add.at(counts, (region_row.astype(int), region_col.astype(int)), 1.0)
+    field /= np.maximum(counts, 1.0)[..., None]
+    return np.clip(field, -1.0, 1.0).astype(np.float32).ravel()
+
+
+class PaperMLPController:
+    """The paper's controller in SwarmHand-v0: features -> MLP class -> that class's pattern.
+
+    ``act(env)`` reads the episode's six features (the first six observation entries, also
+    ``env.unwrapped.target.features``), classifies them once per target with the MLP and
+    returns the class's static force pattern (``class_force_pattern``) at every step.
+    """
+
+    name = "mlp"
+
+    def __init__(self, model: PaperMLP):
+        self.model = model
+        self._patterns: dict[str, np.ndarray] = {}
+        self._target = None
+        self._action: np.ndarray | None = None
+        self.predicted_kind: str | None = None
+
+    def act(self, env) -> np.ndarray:
+        base = env.unwrapped
+        if base.target is not self._target:
+            self._target = base.target
+            self.predicted_kind = self.model.classify(base.target.features)[0]
+            if self.predicted_kind not in self._patterns:
+                self._patterns[self.predicted_kind] = class_force_pattern(self.predicted_kind, base.config)
+            self._action = self._patterns[self.predicted_kind]
+        return self._action.copy()
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -252,13 +252,15 @@ def candidate_pair_bound(cstart, ncx, ncy):
 
 
 @njit(cache=True)
-def real_pairs(xs, ys, cstart, ncx, ncy, h, mass, rho, pair_ij, pair_f):
+def real_pairs(xs, ys, flags, cstart, ncx, ncy, h, mass, rho, pair_ij, pair_f, near_wall):
     """Summation density over real particles, rho_a = sum_b m W_s,ab (b = a included), and the pair list.
 
-    xs, ys (N,) [m] sorted by cell, cstart (ncx*ncy + 1,) from sort_into_cells (cells at
+    xs, ys, flags (N,) sorted by cell, cstart (ncx*ncy + 1,) from sort_into_cells (cells at
     least 2h wide). Writes rho (N,) [kg/m^3]; records each pair within 2h once:
-    pair_ij[2q], pair_ij[2q+1] = (i, j) with i < j, pair_f[q] = (rx, ry, exp(-R^2)),
-    r = x_i - x_j. The buffers must hold candidate_pair_bound pairs. Returns the pair count.
+    pair_ij[2q], pair_ij[2q+1] = (i, j) with i < j (int32), pair_f[q] = (rx, ry,
+    exp(-R^2)), r = x_i - x_j; and in near_wall the indices q of the pairs whose particles
+    are both near the same wall. The buffers must hold candidate_pair_bound pairs.
+    Returns (pair count, near-wall pair count).
     """
     n = xs.shape[0]
     support2 = (SUPPORT_RADIUS * h) ** 2
@@ -267,6 +269,7 @@ def real_pairs(xs, ys, cstart, ncx, ncy, h, mass, rho, pair_ij, pair_f):
     for k in range(n):
         rho[k] = 1.0 - CUT
     npair = 0
+    nnear = 0
     for cy in range(ncy):
         for cx in range(ncx):
             c = cy * ncx + cx
@@ -274,6 +277,7 @@ def real_pairs(xs, ys, cstart, ncx, ncy, h, mass, rho, pair_ij, pair_f):
             for i in range(cstart[c], cstart[c + 1]):
                 xi = xs[i]
                 yi = ys[i]
+                fi = flags[i]
                 rho_i = 0.0
                 for j in range(i + 1, same_end):
                     rx = xi - xs[j]
@@ -288,6 +292,9 @@ def real_pairs(xs, ys, cstart, ncx, ncy, h, mass, rho, pair_ij, pair_f):
                         pair_f[npair, 0] = rx
                         pair_f[npair, 1] = ry
                         pair_f[npair, 2] = w
+                        if fi & flags[j]:
+                            near_wall[nnear] = npair
+                            nnear += 1
                         npair += 1
                 for j in range(up_lo, up_hi):
                     rx = xi - xs[j]
@@ -302,24 +309,14 @@ def real_pairs(xs, ys, cstart, ncx, ncy, h, mass, rho, pair_ij, pair_f):
                         pair_f[npair, 0] = rx
                         pair_f[npair, 1] = ry
                         pair_f[npair, 2] = w
+                        if fi & flags[j]:
+                            near_wall[nnear] = npair
+                            nnear += 1
                         npair += 1
                 rho[i] += rho_i
     for k in range(n):
         rho[k] *= w_scale
-    return npair
-
-
-@njit(cache=True)
-def image_entry_bound(flags, pair_ij, npair):
-    """Upper bound on the entries image_pairs writes: 3 per flagged particle, 6 per flagged pair."""
-    total = 0
-    for k in range(flags.shape[0]):
-        if flags[k] != 0:
-            total += 3
-    for q in range(npair):
-        if flags[pair_ij[2 * q]] & flags[pair_ij[2 * q + 1]]:
-            total += 6
-    return total
+    return npair, nnear
 
 
 @njit(cache=True)
@@ -332,31 +329,31 @@ def _image_velocity_signs(mx, my, no_slip):
 
 
 @njit(cache=True)
-def image_pairs(xs, ys, flags, width, height, h, mass, no_slip, npair, pair_ij, rho,
+def image_pairs(xs, ys, flags, width, height, h, mass, no_slip, pair_ij, near_wall, nnear, rho,
                 ghost_ts, ghost_f):
     """Wall images' share of the density, rho_a += sum_b' m W_s(|x_a - x_b'|), and their entries.
 
     b' is b mirrored across a wall (mx, my = 0 none, 1 left/bottom, 2 right/top; both near
     a corner). An image of b is never nearer to a than b itself, so only b = a and the
     recorded real pairs with both particles near the same wall are tried. xs, ys, flags
-    (N,) from sort_into_cells; pair_ij, npair from real_pairs; rho (N,) updated
+    (N,) from sort_into_cells; pair_ij, near_wall, nnear from real_pairs; rho (N,) updated
     [kg/m^3]. Each image interaction is a directed entry: ghost_ts[2q] = target,
     ghost_ts[2q+1] = source, ghost_f[q] = (rx, ry, exp(-R^2), sx, sy), r = target - image,
-    image velocity (sx vx, sy vy) of the source's. The buffers must hold
-    image_entry_bound entries. Returns the entry count.
+    image velocity (sx vx, sy vy) of the source's. The buffers must hold 3 N + 6 nnear
+    entries. Returns the entry count.
     """
     n = xs.shape[0]
     support2 = (SUPPORT_RADIUS * h) ** 2
     inv_h2 = 1.0 / (h * h)
     w_scale = mass / (np.pi * h * h)
     nghost = 0
-    for q in range(-n, npair):
+    for q in range(-n, nnear):
         if q < 0:
             i = q + n
             j = i
         else:
-            i = pair_ij[2 * q]
-            j = pair_ij[2 * q + 1]
+            i = pair_ij[2 * near_wall[q]]
+            j = pair_ij[2 * near_wall[q] + 1]
         fb = flags[i] & flags[j]
         if fb == 0:
             continue
@@ -403,11 +400,12 @@ def image_pairs(xs, ys, flags, width, height, h, mass, no_slip, npair, pair_ij, 
 
 @njit(cache=True)
 def density_pass(xs, ys, flags, cstart, width, height, h, mass, no_slip, rho,
-                 pair_ij, pair_f, ghost_ts, ghost_f):
+                 pair_ij, pair_f, near_wall, ghost_ts, ghost_f):
     """Summation density with walls (real_pairs then image_pairs), growing the buffers as needed.
 
     Arguments as real_pairs and image_pairs (cells from sort_into_cells with support 2h).
-    Returns (npair, pair_ij, pair_f, nghost, ghost_ts, ghost_f), the buffers possibly new.
+    Returns (npair, pair_ij, pair_f, near_wall, nghost, ghost_ts, ghost_f), the buffers
+    possibly new.
     """
     support = SUPPORT_RADIUS * h
     ncx = max(1, int(width / support))
@@ -415,15 +413,16 @@ def density_pass(xs, ys, flags, cstart, width, height, h, mass, no_slip, rho,
     need = candidate_pair_bound(cstart, ncx, ncy)
     if need > pair_f.shape[0]:
         pair_f = np.empty((need + need // 4, 3))
-        pair_ij = np.empty(2 * pair_f.shape[0], dtype=np.int64)
-    npair = real_pairs(xs, ys, cstart, ncx, ncy, h, mass, rho, pair_ij, pair_f)
-    need = image_entry_bound(flags, pair_ij, npair)
+        pair_ij = np.empty(2 * pair_f.shape[0], dtype=np.int32)
+        near_wall = np.empty(pair_f.shape[0], dtype=np.int32)
+    npair, nnear = real_pairs(xs, ys, flags, cstart, ncx, ncy, h, mass, rho, pair_ij, pair_f, near_wall)
+    need = 3 * xs.shape[0] + 6 * nnear
     if need > ghost_f.shape[0]:
         ghost_f = np.empty((need + need // 4, 5))
-        ghost_ts = np.empty(2 * ghost_f.shape[0], dtype=np.int64)
-    nghost = image_pairs(xs, ys, flags, width, height, h, mass, no_slip, npair, pair_ij, rho,
+        ghost_ts = np.empty(2 * ghost_f.shape[0], dtype=np.int32)
+    nghost = image_pairs(xs, ys, flags, width, height, h, mass, no_slip, pair_ij, near_wall, nnear, rho,
                          ghost_ts, ghost_f)
-    return npair, pair_ij, pair_f, nghost, ghost_ts, ghost_f
+    return npair, pair_ij, pair_f, near_wall, nghost, ghost_ts, ghost_f
 
 
 @njit(cache=True)
@@ -491,8 +490,8 @@ def swarm_density(pos, width, height, h, mass, no_slip):
                     np.empty(n, dtype=np.int64), order, xs, ys, flags)
     rho_sorted = np.empty(n)
     density_pass(xs, ys, flags, cstart, width, height, h, mass, no_slip, rho_sorted,
-                 np.empty(16, dtype=np.int64), np.empty((8, 3)), np.empty(16, dtype=np.int64),
-                 np.empty((8, 5)))
+                 np.empty(0, dtype=np.int32), np.empty((0, 3)), np.empty(0, dtype=np.int32),
+                 np.empty(0, dtype=np.int32), np.empty((0, 5)))
     rho = np.empty(n)
     for k in range(n):
         rho[order[k]] = rho_sorted[k]
@@ -528,10 +527,12 @@ def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, al
     pterm = np.empty(n)
     axs = np.empty(n)
     ays = np.empty(n)
-    pair_ij = np.empty(24 * n + 16, dtype=np.int64)
-    pair_f = np.empty((12 * n + 8, 3))
-    ghost_ts = np.empty(4 * n + 16, dtype=np.int64)
-    ghost_f = np.empty((2 * n + 8, 5))
+    # sized for a dense swarm's candidate bound (about 30 per particle): no regrowth per call
+    pair_f = np.empty((32 * n + 64, 3))
+    pair_ij = np.empty(2 * pair_f.shape[0], dtype=np.int32)
+    near_wall = np.empty(pair_f.shape[0], dtype=np.int32)
+    ghost_f = np.empty((4 * n + 16, 5))
+    ghost_ts = np.empty(2 * ghost_f.shape[0], dtype=np.int32)
     half = 0.5 * dt
     total_pairs = 0
     for _ in range(n_substeps):
@@ -546,9 +547,9 @@ def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, al
         for k in range(n):
             vxs[k] = vel[order[k], 0]
             vys[k] = vel[order[k], 1]
-        npair, pair_ij, pair_f, nghost, ghost_ts, ghost_f = density_pass(
+        npair, pair_ij, pair_f, near_wall, nghost, ghost_ts, ghost_f = density_pass(
             xs, ys, flags, cstart, width, height, h, mass, no_slip, rho,
-            pair_ij, pair_f, ghost_ts, ghost_f)
+            pair_ij, pair_f, near_wall, ghost_ts, ghost_f)
         total_pairs += npair
         for k in range(n):
             pterm[k] = tait_pressure(rho[k], rho0, b_const, gamma, clip_negative) / (rho[k] * rho[k])

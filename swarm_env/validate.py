@@ -34,8 +34,10 @@ def load_experiment(path=None):
     """Koshizuka & Oka (1996) surge front (T, Z/L) arrays; from a CSV with columns T,Z_over_L if given."""
     if path is None:
         return np.array(EXPERIMENT_T), np.array(EXPERIMENT_Z)
-    data = np.genfromtxt(path, delimiter=",", comments="#", names=True)
-    return np.asarray(data["T"], dtype=float), np.asarray(data["Z_over_L"], dtype=float)
+    lines = [ln for ln in Path(path).read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+    header = [c.strip() for c in lines[0].split(",")]
+    rows = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
+    return rows[:, header.index("T")], rows[:, header.index("Z_over_L")]
 
 
 def dam_break(dx=0.03, t_max=T_MAX, samples_per_unit_t=20, experiment=None):

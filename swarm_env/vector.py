@@ -113,7 +113,7 @@ class SwarmHandVectorEnv(VectorEnv):
         obs, self._iou = self._observe()
         terms = task.reward_terms(self._iou, previous, self._actions, self.config)
         rewards = sum(terms.values())
-        self._steps += 1
+        self._steps[~restarting] += 1
         truncated = self._steps >= self.max_episode_steps
         terminated = np.zeros(self.num_envs, dtype=bool)
         rewards[restarting] = 0.0

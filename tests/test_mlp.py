@@ -147,6 +147,7 @@ def test_predict_shapes_and_bad_input(model):
         ({"test_apertures": (0.0, 0.5, 0.35, 0.35, 0.65)}, "test_apertures"),
         ({"train_apertures": ((0.0,),) * 4}, "train_apertures"),
         ({"mu_dec": 1.5}, "mu_dec"),
+        ({"test_apertures": 0.5}, "test_apertures"),
         ({"tolerance": float("nan")}, "tolerance"),
     ],
 )

@@ -187,3 +187,20 @@ def test_bad_arrays_raise_value_error():
         step_swarms(pos, vel, ok, {"dx": 0.03}, 1)
     with pytest.raises(ValueError, match="nx"):
         lattice_block(0, 3, 0.03)
+
+
+@pytest.mark.parametrize("no_slip", [True, False])
+def test_optimised_kernels_match_plain_reference(no_slip):
+    from swarm_env.bench import kernel_args, reference_step
+
+    cfg = PhysicsConfig(box_width=0.5, box_height=0.4, dx=0.04, no_slip=no_slip, beta=0.3)
+    rng = np.random.default_rng(7)
+    pos = lattice_block(9, 7, cfg.dx)[None]
+    pos = np.ascontiguousarray(np.clip(pos + rng.uniform(-0.2, 0.2, pos.shape) * cfg.dx, 0.0, 0.4))
+    vel = rng.normal(0.0, 0.5, pos.shape)
+    field = rng.uniform(-3.0, 3.0, (1, 3, 2, 2))
+    ref_pos, ref_vel = pos[0].copy(), vel[0].copy()
+    step_swarms(pos, vel, field, cfg, 30)
+    reference_step(ref_pos, ref_vel, field[0], *kernel_args(cfg, 30))
+    assert np.allclose(pos[0], ref_pos, rtol=0, atol=1e-10)
+    assert np.allclose(vel[0], ref_vel, rtol=0, atol=1e-8)

@@ -1,0 +1,243 @@
+"""Speed benchmark: `python -m swarm_env.bench --json [--only sph,...]` prints one JSON object.
+
+Sections are named functions in SECTIONS, each returning a dict of measured figures; add a
+section by writing `def bench_x() -> dict` and registering it with SECTIONS["x"] = bench_x.
+
+Section "sph":
+  (a) the dam break of swarm_env.validate (2211 particles, 4 x 4 m tank) on one thread;
+  (b) 64 swarms x 400 particles in a 1 x 1 m box under a random region force field, on all
+      cores (prange over swarms);
+  each timed for the optimised kernels and for `reference_step`, a plain numba version of
+  the same equations (linked-list cell list, every particle visits all 9 cells, pairs
+  found twice, images tried for every candidate, kernel re-evaluated in the force pass).
+  particle_steps_per_s = particles x substeps / s; pair_evals_per_s counts each real pair
+  within 2h once per substep (the reference visits each twice, same count reported).
+  seconds are wall-clock, cpu_seconds the process CPU time over all threads.
+  PySPH 1.0b2 dam_break_2d anchor on this kind of machine: 1.7e6 particle-steps/s serially
+  (3938 particles counting its 4 layers of wall particles; ours has none).
+"""
+
+import argparse
+import json
+import math
+import time
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+from swarm_env import sph
+from swarm_env.physics import PhysicsConfig, lattice_block, step_swarms
+
+PYSPH_DAM_BREAK_PARTICLE_STEPS_PER_S = 1.7e6
+
+
+@njit(cache=True)
+def reference_step(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
+                   c0, drag, dt, n_substeps, clip_negative, no_slip, gap):
+    """Straightforward numba implementation of sph.step_swarm's equations, for comparison.
+
+    Same arguments and result (up to summation order) as sph.step_swarm.
+    """
+    n = pos.shape[0]
+    support = sph.SUPPORT_RADIUS * h
+    ncx = max(1, int(width / support))
+    ncy = max(1, int(height / support))
+    head = np.empty(ncx * ncy, dtype=np.int64)
+    nxt = np.empty(n, dtype=np.int64)
+    rho = np.empty(n)
+    acc = np.empty((n, 2))
+    half = 0.5 * dt
+    eps = 0.01 * h * h
+    w0 = 1.0 / (np.pi * h * h)
+    for _ in range(n_substeps):
+        for i in range(n):
+            pos[i, 0], vel[i, 0] = sph.reflect_into_box(pos[i, 0] + half * vel[i, 0], vel[i, 0], width)
+            pos[i, 1], vel[i, 1] = sph.reflect_into_box(pos[i, 1] + half * vel[i, 1], vel[i, 1], height)
+        head[:] = -1
+        for i in range(n):
+            c = min(int(pos[i, 1] / height * ncy), ncy - 1) * ncx + min(int(pos[i, 0] / width * ncx), ncx - 1)
+            nxt[i] = head[c]
+            head[c] = i
+        for sweep in range(2):
+            for i in range(n):
+                cx = min(int(pos[i, 0] / width * ncx), ncx - 1)
+                cy = min(int(pos[i, 1] / height * ncy), ncy - 1)
+                rho_i = 0.0
+                ax = 0.0
+                ay = 0.0
+                for ny in range(max(cy - 1, 0), min(cy + 2, ncy)):
+                    for nx in range(max(cx - 1, 0), min(cx + 2, ncx)):
+                        j = head[ny * ncx + nx]
+                        while j >= 0:
+                            for mx in range(3):
+                                xj = pos[j, 0] if mx == 0 else (-pos[j, 0] if mx == 1 else 2.0 * width - pos[j, 0])
+                                for my in range(3):
+                                    yj = pos[j, 1] if my == 0 else (-pos[j, 1] if my == 1 else 2.0 * height - pos[j, 1])
+                                    rx = pos[i, 0] - xj
+                                    ry = pos[i, 1] - yj
+                                    r2 = rx * rx + ry * ry
+                                    if r2 >= support * support:
+                                        continue
+                                    if sweep == 0:
+                                        rho_i += mass * w0 * (np.exp(-r2 / (h * h)) - sph.CUT)
+                                        continue
+                                    if no_slip:
+                                        sx = -1.0 if (mx != 0) != (my != 0) else 1.0
+                                        sy = sx
+                                    else:
+                                        sx = -1.0 if mx != 0 else 1.0
+                                        sy = -1.0 if my != 0 else 1.0
+                                    vr = (vel[i, 0] - sx * vel[j, 0]) * rx + (vel[i, 1] - sy * vel[j, 1]) * ry
+                                    p_i = sph.tait_pressure(rho[i], rho0, b_const, gamma, clip_negative)
+                                    p_j = sph.tait_pressure(rho[j], rho0, b_const, gamma, clip_negative)
+                                    s = p_i / rho[i] ** 2 + p_j / rho[j] ** 2
+                                    if vr < 0.0:
+                                        mu = h * vr / (r2 + eps)
+                                        s += (-alpha * c0 * mu + beta * mu * mu) / (0.5 * (rho[i] + rho[j]))
+                                    # -m s grad_a W, grad_a W = -(2/h^2) W r
+                                    g = mass * s * 2.0 / (h * h) * w0 * np.exp(-r2 / (h * h))
+                                    ax += g * rx
+                                    ay += g * ry
+                            j = nxt[j]
+                if sweep == 0:
+                    rho[i] = rho_i
+                else:
+                    acc[i, 0] = ax
+                    acc[i, 1] = ay
+        for i in range(n):
+            fx, fy = sph.sample_body_accel(field, pos[i, 0], pos[i, 1], width, height)
+            fx += sph.wall_accel(pos[i, 0], width, gap, c0)
+            fy += sph.wall_accel(pos[i, 1], height, gap, c0)
+            vx = vel[i, 0] + dt * (acc[i, 0] + fx - drag * vel[i, 0])
+            vy = vel[i, 1] + dt * (acc[i, 1] + fy - drag * vel[i, 1])
+            pos[i, 0], vel[i, 0] = sph.reflect_into_box(pos[i, 0] + half * vx, vx, width)
+            pos[i, 1], vel[i, 1] = sph.reflect_into_box(pos[i, 1] + half * vy, vy, height)
+
+
+@njit(cache=True, parallel=True)
+def reference_step_parallel(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha,
+                            beta, c0, drag, dt, n_substeps, clip_negative, no_slip, gap):
+    """reference_step over a batch (B, N, 2), prange over swarms."""
+    for b in prange(pos.shape[0]):
+        reference_step(pos[b], vel[b], field[b], width, height, h, mass, rho0, b_const, gamma, alpha,
+                       beta, c0, drag, dt, n_substeps, clip_negative, no_slip, gap)
+
+
+def kernel_args(cfg, n_substeps):
+    """The scalar arguments step_swarms passes to the kernels, in order."""
+    return (cfg.box_width, cfg.box_height, cfg.h, cfg.mass, cfg.rho0, cfg.pressure_constant,
+            cfg.gamma, cfg.alpha, cfg.beta, cfg.c0, cfg.drag, cfg.dt, int(n_substeps),
+            bool(cfg.clip_negative_pressure), bool(cfg.no_slip), 0.5 * cfg.dx)
+
+
+def _time(fn, min_seconds):
+    """(wall, process CPU) seconds per call; CPU time shows what a shared machine took away."""
+    fn()  # compile / warm caches
+    calls = 0
+    start = time.perf_counter()
+    cpu = time.process_time()
+    while True:
+        fn()
+        calls += 1
+        elapsed = time.perf_counter() - start
+        if elapsed >= min_seconds:
+            return elapsed / calls, (time.process_time() - cpu) / calls
+
+
+def _case(pos, vel, field, cfg, n_substeps, min_seconds):
+    state = [pos.copy(), vel.copy()]
+
+    def run_fast():
+        state[0][:] = pos
+        state[1][:] = vel
+        return step_swarms(state[0], state[1], field, cfg, n_substeps)
+
+    pairs = run_fast()
+    fast, fast_cpu = _time(run_fast, min_seconds)
+    ref_state = [pos.copy(), vel.copy()]
+
+    def run_ref():
+        ref_state[0][:] = pos
+        ref_state[1][:] = vel
+        if pos.shape[0] == 1:
+            reference_step(ref_state[0][0], ref_state[1][0], field[0], *kernel_args(cfg, n_substeps))
+        else:
+            reference_step_parallel(ref_state[0], ref_state[1], field, *kernel_args(cfg, n_substeps))
+
+    ref, ref_cpu = _time(run_ref, min_seconds)
+    particle_steps = pos.shape[0] * pos.shape[1] * n_substeps
+    return {
+        "swarms": int(pos.shape[0]),
+        "particles_per_swarm": int(pos.shape[1]),
+        "substeps_per_call": int(n_substeps),
+        "seconds_per_call": fast,
+        "cpu_seconds_per_call": fast_cpu,
+        "particle_steps_per_s": particle_steps / fast,
+        "pair_evals_per_s": pairs / fast,
+        "pairs_per_particle_step": pairs / particle_steps,
+        "reference_seconds_per_call": ref,
+        "reference_cpu_seconds_per_call": ref_cpu,
+        "reference_particle_steps_per_s": particle_steps / ref,
+        "speedup_vs_reference": ref / fast,
+    }
+
+
+def bench_sph(min_seconds=2.0):
+    """Section "sph": cases (a) dam break, one thread, and (b) 64 x 400 on all cores."""
+    threads = numba.get_num_threads()
+    # (a) the validation's dam break, after its first collapse (T ~ 0.7) so the pairs are mixed
+    dx = 0.03
+    width = round(1.0 / dx) * dx
+    cfg_a = PhysicsConfig(box_width=4.0, box_height=4.0, dx=dx, c0=10.0 * math.sqrt(2.0 * 9.81 * 2.0 * width),
+                          drag=0.0, max_body_accel=9.81)
+    pos = lattice_block(round(1.0 / dx), round(2.0 / dx), dx)[None].copy()
+    vel = np.zeros_like(pos)
+    gravity = np.zeros((1, 1, 1, 2))
+    gravity[..., 1] = -9.81
+    step_swarms(pos, vel, gravity, cfg_a, 1000)
+    numba.set_num_threads(1)
+    try:
+        case_a = _case(pos, vel, gravity, cfg_a, 50, min_seconds)
+    finally:
+        numba.set_num_threads(threads)
+    case_a["threads"] = 1
+    case_a["vs_pysph_1.0b2_serial"] = case_a["particle_steps_per_s"] / PYSPH_DAM_BREAK_PARTICLE_STEPS_PER_S
+
+    # (b) the environment's shape: 64 swarms of 20 x 20 particles, random smooth forces
+    rng = np.random.default_rng(0)
+    cfg_b = PhysicsConfig(dx=0.04)
+    nb = 64
+    pos = np.stack([lattice_block(20, 20, cfg_b.dx, origin=rng.uniform(0.0, 0.2, 2)) for _ in range(nb)])
+    vel = np.zeros_like(pos)
+    field = rng.normal(0.0, 1.0, (nb, 4, 4, 2))
+    field *= cfg_b.max_body_accel / np.linalg.norm(field, axis=-1, keepdims=True).max()
+    step_swarms(pos, vel, field, cfg_b, 500)
+    case_b = _case(pos, vel, field, cfg_b, 10, min_seconds)
+    case_b["threads"] = threads
+    return {"dam_break_1_thread": case_a, "batch_64x400_all_cores": case_b}
+
+
+SECTIONS = {"sph": bench_sph}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description="swarm_env speed benchmark")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--only", help="comma-separated section names: " + ",".join(SECTIONS))
+    args = parser.parse_args(argv)
+    names = list(SECTIONS) if not args.only else [s.strip() for s in args.only.split(",") if s.strip()]
+    unknown = [s for s in names if s not in SECTIONS]
+    if unknown:
+        parser.error(f"unknown section(s) {unknown}; known: {sorted(SECTIONS)}")
+    result = {"cpu_threads": numba.get_num_threads()}
+    for name in names:
+        result[name] = SECTIONS[name]()
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,297 @@
+"""SwarmHand-v0 against Gymnasium's and SB3's checkers, determinism, pickling, fuzzing and
+the calibration of the task (ideal placement and the oracle)."""
+
+import pickle
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from gymnasium.vector import AutoresetMode, VectorEnv
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import swarm_env
+from agents.oracle import OracleController, goal_sites
+from swarm_env import task
+from swarm_env.env import SwarmHandEnv
+from swarm_env.preshapes import PRESHAPES
+from swarm_env.sb3 import SwarmHandSB3VecEnv
+from swarm_env.vector import SwarmHandVectorEnv
+
+SMALL = dict(n_particles=64, max_episode_steps=12)
+
+
+def rollout(env, actions, seed, options=None):
+    obs, info = env.reset(seed=seed, options=options)
+    trace = [(obs, 0.0, info)]
+    for action in actions:
+        obs, reward, terminated, truncated, info = env.step(action)
+        trace.append((obs, reward, info))
+    return trace
+
+
+def assert_same_trace(a, b):
+    assert len(a) == len(b)
+    for (obs_a, rew_a, info_a), (obs_b, rew_b, info_b) in zip(a, b):
+        np.testing.assert_array_equal(obs_a, obs_b)
+        assert rew_a == rew_b
+        assert info_a == info_b
+
+
+def test_gymnasium_checker_passes_without_warnings():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        # through gym.make, so the checker also rebuilds the env for every render mode
+        gym_check_env(gym.make("SwarmHand-v0", render_mode="rgb_array", **SMALL).unwrapped)
+        gym_check_env(gym.make("SwarmHand-v0").unwrapped)
+
+
+def test_sb3_checker_passes_without_warnings():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sb3_check_env(SwarmHandEnv(**SMALL))
+
+
+def test_gym_make_from_a_bare_process():
+    code = ("import gymnasium as gym; env = gym.make('swarm_env:SwarmHand-v0'); "
+            "obs, _ = env.reset(seed=0); print(obs.shape, env.spec.max_episode_steps)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    cfg = task.EnvConfig()
+    assert out.stdout.split("\n")[0] == f"({cfg.observation_dim},) {cfg.max_episode_steps}"
+
+
+def test_spaces_match_the_documented_layout():
+    env = SwarmHandEnv()
+    cfg = env.config
+    assert env.action_space.shape == (2 * 8 * 8,) and env.action_space.dtype == np.float32
+    assert env.observation_space.shape == (6 + 16 * 16 + 6,) == (cfg.observation_dim,)
+    obs, info = env.reset(seed=3, options={"preshape": "v", "aperture": 0.7})
+    np.testing.assert_array_equal(obs[:6], env.target.features)
+    occupancy = obs[6:6 + 256].reshape(16, 16)
+    # half the swarm's covered area in cells: 0.5 * fluid_area_fraction * 16^2
+    assert occupancy.sum() == pytest.approx(0.5 * cfg.fluid_area_fraction * 256, rel=1e-5)
+    assert occupancy[0].sum() == 0 and occupancy[:, 0].sum() == 0  # the block starts inside
+    assert obs in env.observation_space
+    assert info["preshape"] == "v" and info["aperture"] == 0.7
+    with_target = SwarmHandEnv(target_in_obs=True)
+    obs, _ = with_target.reset(seed=3, options={"preshape": "v", "aperture": 0.7})
+    assert obs.shape == (6 + 256 + 6 + 256,)
+    np.testing.assert_array_equal(obs[-256:], with_target.target.target_map)
+
+
+def test_reward_is_the_sum_of_its_named_terms():
+    env = SwarmHandEnv(**SMALL)
+    env.reset(seed=0)
+    for _ in range(3):
+        _, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        terms = [info[f"reward_{name}"] for name in task.REWARD_TERMS]
+        assert reward == pytest.approx(sum(terms), abs=1e-12)
+        assert info["reward_overlap"] == pytest.approx(info["iou"])
+        assert terminated is False and truncated is False
+
+
+def test_same_seed_and_actions_give_identical_results():
+    actions = np.random.default_rng(1).uniform(-1, 1, (20, 128)).astype(np.float32)
+    a = rollout(SwarmHandEnv(**SMALL), actions, seed=7)
+    b = rollout(SwarmHandEnv(**SMALL), actions, seed=7)
+    assert_same_trace(a, b)
+    c = rollout(SwarmHandEnv(**SMALL), actions, seed=8)
+    assert not np.array_equal(a[-1][0], c[-1][0])
+
+
+def test_vector_env_i_equals_single_env_seeded_s_plus_i_across_autoreset():
+    n, seed, steps = 3, 11, 30  # 30 steps cross two autoresets at 12 steps per episode
+    actions = np.random.default_rng(2).uniform(-1.2, 1.2, (steps, n, 128)).astype(np.float32)
+    venv = SwarmHandVectorEnv(n, **SMALL)
+    obs, infos = venv.reset(seed=seed)
+    singles = [gym.make("SwarmHand-v0", **SMALL) for _ in range(n)]
+    single_obs = [env.reset(seed=seed + i)[0] for i, env in enumerate(singles)]
+    autoreset = np.zeros(n, bool)
+    for t in range(steps):
+        for i, env in enumerate(singles):
+            np.testing.assert_array_equal(obs[i], single_obs[i])
+        obs, rewards, terminated, truncated, infos = venv.step(actions[t])
+        for i, env in enumerate(singles):
+            if autoreset[i]:
+                single_obs[i], _ = env.reset()
+                assert rewards[i] == 0.0 and not truncated[i]
+                continue
+            single_obs[i], reward, term, trunc, info = env.step(actions[t, i])
+            assert rewards[i] == reward and truncated[i] == trunc and terminated[i] == term
+            assert infos["iou"][i] == info["iou"]
+        autoreset = terminated | truncated
+    assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+
+
+def test_make_vec_gives_the_native_vector_env():
+    venv = gym.make_vec("SwarmHand-v0", num_envs=4, max_episode_steps=5, n_particles=36)
+    assert isinstance(venv, SwarmHandVectorEnv) and isinstance(venv, VectorEnv)
+    assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    venv.reset(seed=0)
+    for _ in range(5):
+        _, _, terminated, truncated, _ = venv.step(venv.action_space.sample())
+    assert truncated.all() and not terminated.any()
+
+
+def test_same_step_autoreset_reports_the_final_observation():
+    venv = SwarmHandVectorEnv(2, autoreset_mode=AutoresetMode.SAME_STEP, n_particles=36, max_episode_steps=3)
+    venv.reset(seed=0)
+    for _ in range(3):
+        obs, _, _, truncated, infos = venv.step(np.zeros((2, 128), np.float32))
+    assert truncated.all() and infos["_final_obs"].all()
+    fresh, _ = SwarmHandVectorEnv(2, n_particles=36, max_episode_steps=3).reset(seed=0)
+    assert not np.array_equal(infos["final_obs"][0], obs[0])
+    assert obs.shape == fresh.shape
+
+
+def test_sb3_adapter_reports_terminal_observation_and_truncation():
+    venv = SwarmHandSB3VecEnv(2, max_episode_steps=4, n_particles=36)
+    venv.seed(5)
+    first = venv.reset()
+    venv.seed(5)
+    np.testing.assert_array_equal(venv.reset(), first)
+    for t in range(4):
+        obs, rewards, dones, infos = venv.step(np.zeros((2, 128), np.float32))
+        assert rewards.dtype == np.float32
+    assert dones.all()
+    for info in infos:
+        assert info["TimeLimit.truncated"] is True
+        assert info["terminal_observation"].shape == obs[0].shape
+        assert 0.0 <= info["iou"] <= 1.0
+
+
+def test_pickled_env_continues_identically():
+    env = SwarmHandEnv(**SMALL)
+    env.reset(seed=4)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        env.step(rng.uniform(-1, 1, 128))
+    clone = pickle.loads(pickle.dumps(env))
+    actions = rng.uniform(-1, 1, (6, 128))
+    for action in actions:
+        a = env.step(action)
+        b = clone.step(action)
+        np.testing.assert_array_equal(a[0], b[0])
+        assert a[1:] == b[1:]
+    # the next episode draws the same target too: the generator state travelled
+    np.testing.assert_array_equal(env.reset()[0], clone.reset()[0])
+
+
+@pytest.mark.parametrize("pattern", ["random", "all_right", "all_down_left", "alternating"])
+def test_fuzz_extreme_actions_keep_the_swarm_finite_and_boxed(pattern):
+    venv = SwarmHandVectorEnv(4, max_episode_steps=400)
+    venv.reset(seed=100)
+    rng = np.random.default_rng(0)
+    steps = 800
+    for t in range(steps):
+        if pattern == "random":
+            action = rng.uniform(-3, 3, (4, 128))
+        elif pattern == "all_right":
+            action = np.tile([1.0, 0.0], (4, 64))
+        elif pattern == "all_down_left":
+            action = -np.ones((4, 128))
+        else:
+            action = np.tile([1.0, 1.0], (4, 64)) * (1 if t % 2 else -1) * np.where(np.arange(64) % 2, 1, -1).repeat(2)
+        obs, rewards, _, _, infos = venv.step(action)
+        assert np.isfinite(obs).all() and np.isfinite(rewards).all()
+        assert np.isfinite(venv._pos).all() and np.isfinite(venv._vel).all()
+        assert venv._pos.min() >= 0.0 and venv._pos.max() <= venv.config.box_size
+        assert obs in venv.observation_space
+
+
+def test_bad_actions_raise_clear_errors_and_large_ones_are_clipped():
+    env = SwarmHandEnv(**SMALL)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(5))
+    bad = np.zeros(128)
+    bad[3] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(bad)
+    bad[3] = np.inf
+    with pytest.raises(ValueError, match="NaN or infinite"):
+        env.step(bad)
+    twin = pickle.loads(pickle.dumps(env))
+    a = env.step(np.full(128, 50.0))
+    b = twin.step(np.ones(128))
+    np.testing.assert_array_equal(a[0], b[0])
+    with pytest.raises(RuntimeError, match="reset"):
+        SwarmHandEnv().step(np.zeros(128))
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    (dict(n_particles=0), "n_particles"), (dict(n_particles=2.5), "n_particles"),
+    (dict(max_force=-1.0), "max_force"), (dict(drag=float("nan")), "drag"),
+    (dict(region_grid=(0, 4)), "region_grid"), (dict(preshapes=("fist",)), "fist"),
+    (dict(aperture_range=(0.8, 0.2)), "aperture_range"), (dict(target_style="sketch"), "target_style"),
+    (dict(substeps=0), "substeps"), (dict(fluid_area_fraction=0.9), "fluid_area_fraction"),
+])
+def test_bad_config_values_name_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        SwarmHandEnv(**kwargs)
+
+
+def test_unknown_options_and_preshapes_are_named():
+    with pytest.raises(TypeError, match="n_particle"):
+        gym.make("SwarmHand-v0", n_particle=10)
+    env = SwarmHandEnv(**SMALL)
+    with pytest.raises(ValueError, match="unknown preshape 'fist'"):
+        env.reset(seed=0, options={"preshape": "fist"})
+    with pytest.raises(ValueError, match="aperture"):
+        env.reset(seed=0, options={"aperture": 1.5})
+    with pytest.raises(ValueError, match="colour"):
+        env.reset(seed=0, options={"colour": "red"})
+
+
+@pytest.mark.parametrize("kind", PRESHAPES)
+def test_ideal_placement_scores_at_least_0_9(kind):
+    """Calibration (1): particles on the target's cells, at rest spacing, score IoU >= 0.9."""
+    env = SwarmHandEnv()
+    for aperture in (0.0, 0.5, 1.0):
+        env.reset(seed=0, options={"preshape": kind, "aperture": aperture})
+        sites = goal_sites(env.target, env.config)
+        n = env.config.n_particles
+        # the target raster holds about N cells; particles left over double up on cells
+        env._pos[0] = sites[np.arange(n) % len(sites)]
+        env._vel[:] = 0.0
+        _, iou = env._observe()
+        assert abs(len(sites) - n) <= 0.1 * n
+        assert iou[0] >= 0.9, (kind, aperture, iou[0])
+
+
+@pytest.mark.parametrize("kind", PRESHAPES)
+def test_oracle_forms_every_preshape(kind):
+    """Calibration (2): the closed-loop oracle reaches IoU >= 0.85 at the default settings."""
+    env = gym.make("SwarmHand-v0")
+    oracle = OracleController()
+    env.reset(seed=1, options={"preshape": kind, "aperture": 0.5})
+    truncated = False
+    while not truncated:
+        _, _, _, truncated, info = env.step(oracle.act(env))
+    assert info["iou"] >= 0.85, (kind, info["iou"])
+
+
+def test_render_and_record_video(tmp_path):
+    env = gym.make("SwarmHand-v0", render_mode="rgb_array", n_particles=36, max_episode_steps=6)
+    env = gym.wrappers.RecordVideo(env, str(tmp_path / "videos"), episode_trigger=lambda e: True,
+                                   disable_logger=True)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.shape == (384, 384, 3)
+    assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 3  # target, particles, background
+    done = False
+    while not done:
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        done = terminated or truncated
+    env.close()
+    videos = list((tmp_path / "videos").glob("*.mp4"))
+    assert videos and videos[0].stat().st_size > 0
+
+
+def test_registered_defaults_follow_the_config():
+    spec = gym.spec(swarm_env.ENV_ID)
+    assert spec.max_episode_steps == task.EnvConfig().max_episode_steps
+    assert spec.vector_entry_point == "swarm_env.vector:SwarmHandVectorEnv"

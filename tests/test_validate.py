@@ -1,0 +1,55 @@
+"""Dam-break validation (coarse, to stay quick) and the validate CLI."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm_env import validate
+
+SHARED_CSV = Path(__file__).resolve().parents[2] / "shared" / "data" / "dam_break_koshizuka_oka.csv"
+
+
+@pytest.fixture(scope="module")
+def coarse():
+    return validate.dam_break(dx=0.06)
+
+
+def test_coarse_dam_break_follows_the_experiment(coarse):
+    assert coarse["finite"]
+    assert coarse["particles"] == 17 * 33
+    assert coarse["T"][0] == 0.0 and coarse["T"][-1] >= validate.T_MAX
+    assert len(coarse["T"]) == len(coarse["front"])
+    assert coarse["front"][0] == pytest.approx(1.0)
+    # the surge only advances, and stays in the tank
+    assert np.all(np.diff(coarse["front"]) > -0.02) and max(coarse["front"]) < 4.0 / coarse["column_width"]
+    assert len(coarse["rel_error"]) == 6
+    assert coarse["mean_rel_error"] <= 0.089  # PySPH 1.0b2's own dam_break_2d: 8.9 %
+    assert coarse["mean_rel_error"] == pytest.approx(np.mean(coarse["rel_error"]), abs=1e-6)
+
+
+def test_error_measure_is_relative_to_the_experiment():
+    t = np.array([0.0, 1.0, 2.0])
+    z = np.array([1.0, 1.5, 2.0])
+    # an experiment far from any dam break: the error must be large
+    result = validate.dam_break(dx=0.12, t_max=2.0, experiment=(t, 3.0 * z))
+    assert result["mean_rel_error"] > 0.4
+
+
+@pytest.mark.skipif(not SHARED_CSV.exists(), reason="project data folder not present")
+def test_embedded_experiment_matches_shared_csv():
+    t, z = validate.load_experiment(SHARED_CSV)
+    t0, z0 = validate.load_experiment()
+    assert np.array_equal(t, t0) and np.array_equal(z, z0)
+
+
+def test_cli_prints_one_json_object_and_saves_png(tmp_path, capsys):
+    png = tmp_path / "front.png"
+    validate.main(["dam_break", "--json", "--dx", "0.12", "--png", str(png)])
+    out = capsys.readouterr().out.strip()
+    result = json.loads(out)
+    for key in ("T", "front", "particles", "steps", "seconds", "mean_rel_error"):
+        assert key in result
+    assert isinstance(result["T"], list) and isinstance(result["front"], list)
+    assert png.stat().st_size > 1000 and png.read_bytes()[:4] == b"\x89PNG"
