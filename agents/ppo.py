@@ -183,19 +183,25 @@ def _is_real(value) -> bool:
 
 
 def make_vec_env(cfg: TrainConfig, *, num_envs: int | None = None, seed: int | None = None,
-                 training: bool = True) -> VecNormalize:
+                 training: bool = True, stats: VecNormalize | None = None) -> VecNormalize:
     """SwarmHandSB3VecEnv -> VecMonitor (episode IoU in ``info["episode"]["iou"]``) -> VecNormalize.
 
     num_envs, seed default to cfg's; training=False gives the eval flavour (statistics frozen,
-    rewards left raw), whose statistics EvalCallback copies from the training env.
+    rewards left raw), whose statistics EvalCallback copies from the training env. stats:
+    saved statistics (``load_vecnormalize``) to continue from instead of fresh ones.
     """
     n = cfg.num_envs if num_envs is None else num_envs
     venv = SwarmHandSB3VecEnv(num_envs=n, **cfg.env)
     venv.seed(cfg.seed if seed is None else seed)
     venv = VecMonitor(venv, info_keywords=("iou",))
-    return VecNormalize(venv, training=training, norm_obs=cfg.norm_obs,
-                        norm_reward=cfg.norm_reward and training, clip_obs=cfg.clip_obs,
-                        gamma=cfg.gamma)
+    if stats is None:
+        return VecNormalize(venv, training=training, norm_obs=cfg.norm_obs,
+                            norm_reward=cfg.norm_reward and training, clip_obs=cfg.clip_obs,
+                            gamma=cfg.gamma)
+    stats.set_venv(venv)
+    stats.training = training
+    stats.norm_reward = cfg.norm_reward and training
+    return stats
 
 
 def make_ppo(cfg: TrainConfig, venv: VecNormalize, tensorboard_log: str | None = None) -> PPO:

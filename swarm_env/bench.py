@@ -218,7 +218,86 @@ def bench_sph(min_seconds=2.0):
     return {"dam_break_1_thread": case_a, "batch_64x400_all_cores": case_b}
 
 
+def _env_steps_per_s(step, batch, min_seconds):
+    """Env-steps per second of step() on random actions (batch env-steps per call)."""
+    seconds, cpu = _time(step, min_seconds)
+    return {"env_steps_per_s": batch / seconds, "cpu_seconds_per_env_step": cpu / batch}
+
+
+def bench_env(min_seconds=3.0, counts=(16, 64)):
+    """Section "env": env-steps/s of SwarmHand-v0 at its default config, as a single env, as
+    the native vector env and, over the single env, as gymnasium's SyncVectorEnv and SB3's
+    SubprocVecEnv (fork start method, one process per env, as SB3 users run it)."""
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    import swarm_env
+    from swarm_env.vector import SwarmHandVectorEnv
+
+    rng = np.random.default_rng(0)
+    single = gym.make(swarm_env.ENV_ID)
+    single.reset(seed=0)
+    actions = rng.uniform(-1.0, 1.0, (64, single.action_space.shape[0])).astype(np.float32)
+
+    def step_single():
+        single.step(actions[0])
+
+    result = {"config": single.unwrapped.config.to_dict(), "single": _env_steps_per_s(step_single, 1, min_seconds)}
+    for n in counts:
+        batch = np.resize(actions, (n, actions.shape[1]))
+        native = SwarmHandVectorEnv(n)
+        native.reset(seed=0)
+        sync = gym.vector.SyncVectorEnv([lambda: gym.make(swarm_env.ENV_ID) for _ in range(n)])
+        sync.reset(seed=0)
+        subproc = SubprocVecEnv([lambda: gym.make(swarm_env.ENV_ID) for _ in range(n)], start_method="fork")
+        subproc.seed(0)
+        subproc.reset()
+        figures = {
+            "native": _env_steps_per_s(lambda: native.step(batch), n, min_seconds),
+            "gymnasium_sync": _env_steps_per_s(lambda: sync.step(batch), n, min_seconds),
+            "sb3_subproc": _env_steps_per_s(lambda: subproc.step(batch), n, min_seconds),
+        }
+        subproc.close()
+        figures["native_over_sb3_subproc"] = (figures["native"]["env_steps_per_s"]
+                                              / figures["sb3_subproc"]["env_steps_per_s"])
+        figures["native_over_gymnasium_sync"] = (figures["native"]["env_steps_per_s"]
+                                                 / figures["gymnasium_sync"]["env_steps_per_s"])
+        result[f"{n}_envs"] = figures
+    return result
+
+
+def bench_features(repeats=20):
+    """Section "features": swarm_env.features.extract_features per 256 x 256 image, median and
+    90th percentile of single calls in ms, on the 15 canonical masks (5 kinds x apertures 0,
+    0.5, 1: what the env extracts at reset) and 15 seeded photos; target: median <= 5 ms."""
+    from swarm_env.features import extract_features
+    from swarm_env.preshapes import PRESHAPES, render_preshape
+
+    groups = {
+        "canonical_mask": [render_preshape(k, a, canonical=True)
+                           for k in PRESHAPES for a in (0.0, 0.5, 1.0)],
+        "photo": [render_preshape(k, a, style="photo", rng=np.random.default_rng(i))
+                  for i, (k, a) in enumerate((k, a) for k in PRESHAPES for a in (0.0, 0.5, 1.0))],
+    }
+    result = {"image_size": 256, "target_median_ms": 5.0}
+    for name, images in groups.items():
+        for image in images:
+            extract_features(image)  # load the numba cache, warm OpenCV
+        times = []
+        for _ in range(repeats):
+            for image in images:
+                start = time.perf_counter()
+                extract_features(image)
+                times.append(time.perf_counter() - start)
+        result[name] = {"images": len(images) * repeats,
+                        "median_ms": 1e3 * float(np.median(times)),
+                        "p90_ms": 1e3 * float(np.percentile(times, 90))}
+    return result
+
+
 SECTIONS = {"sph": bench_sph}
+SECTIONS["env"] = bench_env
+SECTIONS["features"] = bench_features
 
 
 def main(argv=None):

@@ -44,6 +44,7 @@ from numba import njit, prange
 
 SUPPORT_RADIUS = 2.0  # K of eq. 3: the kernel support is r < K h
 CUT = np.exp(-SUPPORT_RADIUS ** 2)  # exp(-R^2) at the cut
+TABLE_INTERVALS = 512  # of the exp(-R^2) table: error < 1e-11 (gaussian_table)
 
 
 @njit(cache=True)
@@ -70,6 +71,38 @@ def density_kernel_w(r, h):
     """
     q2 = (r / h) ** 2
     return np.where(q2 < SUPPORT_RADIUS * SUPPORT_RADIUS, np.exp(-q2) - CUT, 0.0) / (np.pi * h * h)
+
+
+@njit(cache=True)
+def gaussian_table(n_intervals):
+    """Cubic Hermite table of exp(-s) on s = (r/h)^2 in [0, K^2): float64 (n_intervals + 1, 4).
+
+    Row k holds c0..c3 with exp(-(k + t) d) = c0 + t (c1 + t (c2 + t c3)), d = K^2 / n,
+    0 <= t < 1, matching value and slope at both ends: error below d^4 / 384 (1e-11 for
+    n = 512), cheaper than a libm exp in the pair loop. The extra row keeps an index at
+    s = K^2 - 0 in range.
+    """
+    d = SUPPORT_RADIUS * SUPPORT_RADIUS / n_intervals
+    table = np.empty((n_intervals + 1, 4))
+    for k in range(n_intervals + 1):
+        f0 = np.exp(-k * d)
+        f1 = np.exp(-(k + 1) * d)
+        d0 = -f0 * d
+        d1 = -f1 * d
+        table[k, 0] = f0
+        table[k, 1] = d0
+        table[k, 2] = 3.0 * (f1 - f0) - 2.0 * d0 - d1
+        table[k, 3] = 2.0 * (f0 - f1) + d0 + d1
+    return table
+
+
+@njit(cache=True)
+def gaussian_from_table(table, s):
+    """exp(-s) for 0 <= s < K^2 from gaussian_table's coefficients (see there)."""
+    u = s * ((table.shape[0] - 1) / (SUPPORT_RADIUS * SUPPORT_RADIUS))
+    k = int(u)
+    t = u - k
+    return table[k, 0] + t * (table[k, 1] + t * (table[k, 2] + t * table[k, 3]))
 
 
 @njit(cache=True)
@@ -252,13 +285,13 @@ def candidate_pair_bound(cstart, ncx, ncy):
 
 
 @njit(cache=True)
-def real_pairs(xs, ys, flags, cstart, ncx, ncy, h, mass, rho, pair_ij, pair_f, near_wall):
+def real_pairs(xs, ys, flags, cstart, ncx, ncy, h, mass, table, rho, pair_ij, pair_f, near_wall):
     """Summation density over real particles, rho_a = sum_b m W_s,ab (b = a included), and the pair list.
 
     xs, ys, flags (N,) sorted by cell, cstart (ncx*ncy + 1,) from sort_into_cells (cells at
     least 2h wide). Writes rho (N,) [kg/m^3]; records each pair within 2h once:
     pair_ij[2q], pair_ij[2q+1] = (i, j) with i < j (int32), pair_f[q] = (rx, ry,
-    exp(-R^2)), r = x_i - x_j; and in near_wall the indices q of the pairs whose particles
+    exp(-R^2) from table, see gaussian_table), r = x_i - x_j; and in near_wall the indices q of the pairs whose particles
     are both near the same wall. The buffers must hold candidate_pair_bound pairs.
     Returns (pair count, near-wall pair count).
     """
@@ -284,7 +317,7 @@ def real_pairs(xs, ys, flags, cstart, ncx, ncy, h, mass, rho, pair_ij, pair_f, n
                     ry = yi - ys[j]
                     r2 = rx * rx + ry * ry
                     if r2 < support2:
-                        w = np.exp(-r2 * inv_h2)
+                        w = gaussian_from_table(table, r2 * inv_h2)
                         rho_i += w - CUT
                         rho[j] += w - CUT
                         pair_ij[2 * npair] = i
@@ -301,7 +334,7 @@ def real_pairs(xs, ys, flags, cstart, ncx, ncy, h, mass, rho, pair_ij, pair_f, n
                     ry = yi - ys[j]
                     r2 = rx * rx + ry * ry
                     if r2 < support2:
-                        w = np.exp(-r2 * inv_h2)
+                        w = gaussian_from_table(table, r2 * inv_h2)
                         rho_i += w - CUT
                         rho[j] += w - CUT
                         pair_ij[2 * npair] = i
@@ -329,7 +362,7 @@ def _image_velocity_signs(mx, my, no_slip):
 
 
 @njit(cache=True)
-def image_pairs(xs, ys, flags, width, height, h, mass, no_slip, pair_ij, near_wall, nnear, rho,
+def image_pairs(xs, ys, flags, width, height, h, mass, no_slip, table, pair_ij, near_wall, nnear, rho,
                 ghost_ts, ghost_f):
     """Wall images' share of the density, rho_a += sum_b' m W_s(|x_a - x_b'|), and their entries.
 
@@ -372,7 +405,7 @@ def image_pairs(xs, ys, flags, width, height, h, mass, no_slip, pair_ij, near_wa
                 r2 = gxr * gxr + gyr * gyr
                 if r2 >= support2:
                     continue
-                w = np.exp(-r2 * inv_h2)
+                w = gaussian_from_table(table, r2 * inv_h2)
                 sx, sy = _image_velocity_signs(mx, my, no_slip)
                 rho[i] += w_scale * (w - CUT)
                 ghost_ts[2 * nghost] = i
@@ -399,7 +432,7 @@ def image_pairs(xs, ys, flags, width, height, h, mass, no_slip, pair_ij, near_wa
 
 
 @njit(cache=True)
-def density_pass(xs, ys, flags, cstart, width, height, h, mass, no_slip, rho,
+def density_pass(xs, ys, flags, cstart, width, height, h, mass, no_slip, table, rho,
                  pair_ij, pair_f, near_wall, ghost_ts, ghost_f):
     """Summation density with walls (real_pairs then image_pairs), growing the buffers as needed.
 
@@ -415,13 +448,13 @@ def density_pass(xs, ys, flags, cstart, width, height, h, mass, no_slip, rho,
         pair_f = np.empty((need + need // 4, 3))
         pair_ij = np.empty(2 * pair_f.shape[0], dtype=np.int32)
         near_wall = np.empty(pair_f.shape[0], dtype=np.int32)
-    npair, nnear = real_pairs(xs, ys, flags, cstart, ncx, ncy, h, mass, rho, pair_ij, pair_f, near_wall)
+    npair, nnear = real_pairs(xs, ys, flags, cstart, ncx, ncy, h, mass, table, rho, pair_ij, pair_f, near_wall)
     need = 3 * xs.shape[0] + 6 * nnear
     if need > ghost_f.shape[0]:
         ghost_f = np.empty((need + need // 4, 5))
         ghost_ts = np.empty(2 * ghost_f.shape[0], dtype=np.int32)
-    nghost = image_pairs(xs, ys, flags, width, height, h, mass, no_slip, pair_ij, near_wall, nnear, rho,
-                         ghost_ts, ghost_f)
+    nghost = image_pairs(xs, ys, flags, width, height, h, mass, no_slip, table, pair_ij, near_wall, nnear,
+                         rho, ghost_ts, ghost_f)
     return npair, pair_ij, pair_f, near_wall, nghost, ghost_ts, ghost_f
 
 
@@ -489,7 +522,7 @@ def swarm_density(pos, width, height, h, mass, no_slip):
     sort_into_cells(pos, width, height, support, cstart, np.empty(ncell, dtype=np.int64),
                     np.empty(n, dtype=np.int64), order, xs, ys, flags)
     rho_sorted = np.empty(n)
-    density_pass(xs, ys, flags, cstart, width, height, h, mass, no_slip, rho_sorted,
+    density_pass(xs, ys, flags, cstart, width, height, h, mass, no_slip, gaussian_table(TABLE_INTERVALS), rho_sorted,
                  np.empty(0, dtype=np.int32), np.empty((0, 3)), np.empty(0, dtype=np.int32),
                  np.empty(0, dtype=np.int32), np.empty((0, 5)))
     rho = np.empty(n)
@@ -533,6 +566,7 @@ def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, al
     near_wall = np.empty(pair_f.shape[0], dtype=np.int32)
     ghost_f = np.empty((4 * n + 16, 5))
     ghost_ts = np.empty(2 * ghost_f.shape[0], dtype=np.int32)
+    table = gaussian_table(TABLE_INTERVALS)
     half = 0.5 * dt
     total_pairs = 0
     for _ in range(n_substeps):
@@ -548,7 +582,7 @@ def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, al
             vxs[k] = vel[order[k], 0]
             vys[k] = vel[order[k], 1]
         npair, pair_ij, pair_f, near_wall, nghost, ghost_ts, ghost_f = density_pass(
-            xs, ys, flags, cstart, width, height, h, mass, no_slip, rho,
+            xs, ys, flags, cstart, width, height, h, mass, no_slip, table, rho,
             pair_ij, pair_f, near_wall, ghost_ts, ghost_f)
         total_pairs += npair
         for k in range(n):

@@ -1,0 +1,55 @@
+"""Evaluate SwarmHand controllers on a seeded held-out set, or run the paper's pipeline on a photo.
+
+    python eval.py --run runs/<name> [--controllers zero,random,mlp,ppo,oracle] [--episodes N]
+                   [--seed S] [--out DIR] [--no-video]
+    python eval.py --image hand.jpg [--run runs/<name>] [--out DIR]
+
+The first writes report.json, report.md, formations.png, iou_curves.png and a video per class
+for the best controller into DIR (default <run>/eval; an existing folder gets a "-2", "-3", ...
+sibling instead). The second writes the feature debug picture, the final formation, the video
+and image_report.json. The run folder itself is only read. See agents/evaluate.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+
+from agents.evaluate import CONTROLLERS, EvalConfig, evaluate
+
+
+def parse_args(argv: list[str] | None = None) -> EvalConfig:
+    defaults = {f.name: f.default for f in dataclasses.fields(EvalConfig)}
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--run", help="run folder written by train.py")
+    parser.add_argument("--controllers",
+                        help=f"comma-separated, from {','.join(CONTROLLERS)} (default: all the run has)")
+    parser.add_argument("--episodes", type=int, default=defaults["episodes"], help="held-out episodes per class")
+    parser.add_argument("--apertures", type=lambda s: tuple(float(a) for a in s.split(",")),
+                        default=defaults["apertures"], help="comma-separated apertures of the held-out set")
+    parser.add_argument("--seed", type=int, default=defaults["seed"], help="reset seed of held-out episode 0")
+    parser.add_argument("--out", help="output folder (default <run>/eval)")
+    parser.add_argument("--no-video", dest="video", action="store_false", help="skip the videos")
+    parser.add_argument("--image", help="a hand photo: run features -> paper MLP -> swarm on it")
+    args = parser.parse_args(argv)
+    try:
+        return EvalConfig(run=args.run, controllers=args.controllers, episodes=args.episodes,
+                          apertures=args.apertures, seed=args.seed, out=args.out, video=args.video,
+                          image=args.image)
+    except ValueError as err:
+        parser.error(str(err))
+
+
+def main(cfg: EvalConfig) -> dict:
+    """Run the evaluation cfg describes; returns the report (with "out", the folder written)."""
+    return evaluate(cfg)
+
+
+if __name__ == "__main__":
+    config = parse_args()
+    try:
+        main(config)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
