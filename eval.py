@@ -5,7 +5,7 @@
     python eval.py --image hand.jpg [--run runs/<name>] [--out DIR]
 
 The first writes report.json, report.md, formations.png, iou_curves.png and a video per class
-for the best controller into DIR (default <run>/eval; an existing folder gets a "-2", "-3", ...
+for the best controller into DIR (default <run>/report; an existing folder gets a "-2", "-3", ...
 sibling instead). The second writes the feature debug picture, the final formation, the video
 and image_report.json. The run folder itself is only read. See agents/evaluate.py.
 """
@@ -29,7 +29,7 @@ def parse_args(argv: list[str] | None = None) -> EvalConfig:
     parser.add_argument("--apertures", type=lambda s: tuple(float(a) for a in s.split(",")),
                         default=defaults["apertures"], help="comma-separated apertures of the held-out set")
     parser.add_argument("--seed", type=int, default=defaults["seed"], help="reset seed of held-out episode 0")
-    parser.add_argument("--out", help="output folder (default <run>/eval)")
+    parser.add_argument("--out", help="output folder (default <run>/report)")
     parser.add_argument("--no-video", dest="video", action="store_false", help="skip the videos")
     parser.add_argument("--image", help="a hand photo: run features -> paper MLP -> swarm on it")
     args = parser.parse_args(argv)

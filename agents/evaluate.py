@@ -33,10 +33,11 @@ from swarm_env.render import render_frame
 CONTROLLERS = ("zero", "random", "mlp", "ppo", "oracle")
 """Controller names eval knows, in report order."""
 
-ARTEFACTS = {"mlp": ("mlp.pt",), "ppo": ("ppo/model.zip", "ppo/vecnormalize.pkl")}
-"""Files (relative to the run folder) a learned controller is loaded from."""
-
+MLP_FILE = "mlp.pt"
+"""The paper MLP in a run folder (agents.mlp.PaperMLP.save); PPO is found by agents.ppo."""
 RUN_CONFIG = "config.json"
+REPORT_DIR = "report"
+"""Default output folder inside the run (train.py's EvalCallback already writes <run>/eval)."""
 VIDEO_FPS = 30  # SwarmHandEnv.metadata["render_fps"]
 
 
@@ -65,7 +66,7 @@ class EvalConfig:
     """Reset seed of held-out episode 0 (episode j uses seed + j), and the seed of the random
     controller and of the --image episode."""
     out: str | None = None
-    """Output folder. None: <run>/eval (held-out mode), <run>/eval-image or ./eval-image
+    """Output folder. None: <run>/report (held-out mode), <run>/report-image or ./report-image
     (image mode). An existing folder is never reused: "-2", "-3", ... is appended."""
     video: bool = True
     """Write the videos (MP4, GIF if ffmpeg fails)."""
@@ -136,15 +137,12 @@ class EvalConfig:
 
 @dataclass(frozen=True)
 class RunFolder:
-    """A validated run folder: its path, its config.json and the env configuration in it."""
+    """A validated run folder: its path, its config.json ({"train": TrainConfig fields, "env":
+    EnvConfig fields}, as train.py writes it) and the env configuration in it."""
 
     path: Path
     config: dict
     env_config: task.EnvConfig
-
-    def artefacts_missing(self, controller: str) -> list[str]:
-        """The controller's artefact files the run lacks (relative paths)."""
-        return [rel for rel in ARTEFACTS.get(controller, ()) if not (self.path / rel).is_file()]
 
 
 def load_run(run) -> RunFolder:
@@ -161,8 +159,9 @@ def load_run(run) -> RunFolder:
         config = json.loads(config_path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise ValueError(f"{config_path} is corrupt: not readable JSON ({err})") from None
-    if not isinstance(config, dict) or not isinstance(config.get("env"), dict):
-        raise ValueError(f"{config_path} is corrupt: expected a JSON object with the env options under \"env\"")
+    if not isinstance(config, dict) or not all(isinstance(config.get(k), dict) for k in ("train", "env")):
+        raise ValueError(f"{config_path} is corrupt: expected train.py's JSON object with the "
+                         "TrainConfig under \"train\" and the env options under \"env\"")
     try:
         env_config = task.EnvConfig.from_kwargs(**config["env"])
     except (TypeError, ValueError) as err:
@@ -192,14 +191,18 @@ class RandomController:
 
 
 def load_paper_mlp(run: RunFolder):
-    """The run's paper MLP (agents.mlp.PaperMLP from mlp.pt)."""
+    """The run's paper MLP (agents.mlp.PaperMLP from mlp.pt); FileNotFoundError if it has none,
+    ValueError if the file is corrupt."""
     from agents.mlp import PaperMLP
 
-    return PaperMLP.load(run.path / ARTEFACTS["mlp"][0])
+    return PaperMLP.load(run.path / MLP_FILE)
 
 
 def build_controller(name: str, run: RunFolder, seed: int):
-    """The controller called ``name``, loaded from the run where it is learned."""
+    """The controller called ``name``, loaded from the run where it is learned.
+
+    A learned controller whose artefacts the run lacks raises FileNotFoundError, a corrupt
+    one ValueError (both naming the file)."""
     if name == "zero":
         return ZeroController()
     if name == "random":
@@ -228,15 +231,19 @@ def select_controllers(cfg: EvalConfig, run: RunFolder) -> tuple[list, dict[str,
     names = cfg.controllers if explicit else CONTROLLERS
     controllers, skipped = [], {}
     for name in names:
-        missing = run.artefacts_missing(name)
-        if missing:
-            why = f"run {str(run.path)!r} has no {', '.join(missing)}"
+        try:
+            controller = build_controller(name, run, cfg.seed)
+        except FileNotFoundError as err:
             if explicit:
-                raise ValueError(f"controller {name!r} cannot be evaluated: {why}")
-            print(f"note: skipping controller {name!r}: {why}", flush=True)
-            skipped[name] = why
+                raise ValueError(f"controller {name!r} cannot be evaluated: {err}") from None
+            print(f"note: skipping controller {name!r}: {err}", flush=True)
+            skipped[name] = str(err)
             continue
-        controllers.append(build_controller(name, run, cfg.seed))
+        trained_on = getattr(controller, "env_config", None)
+        if trained_on is not None and trained_on != run.env_config:
+            raise ValueError(f"controller {name!r} was trained on another env config than the "
+                             f"\"env\" of {run.path / RUN_CONFIG}")
+        controllers.append(controller)
     if not controllers:
         raise ValueError("no controller left to evaluate")
     return controllers, skipped
@@ -481,7 +488,7 @@ def report_markdown(report: dict) -> str:
         rows = [[k, f"{a:.2f}", f"{t:g}", f"{y:.4f}", f"{p:.4f}", f"{e:.4f}"]
                 for k, a, t, y, p, e in zip(table["kinds"], table["apertures"], table["target"],
                                             table["output"], table["paper_y"], table["abs_error"])]
-        out += [_md_table(["kind", "aperture", "class", "this MLP", "paper Y", "|error|"], rows), "",
+        out += [_md_table(["kind", "aperture", "class", "this MLP", "paper Y", "abs. error"], rows), "",
                 f"Largest error {table['max_abs_error']:.4f}; all within 0.25: {table['all_within_0.25']}.", ""]
     out += ["## Figures", "", "![final formations](formations.png)", "", "![IoU over time](iou_curves.png)", ""]
     if report["videos"]:
@@ -515,11 +522,11 @@ def evaluate_run(cfg: EvalConfig) -> dict:
     controllers, skipped = select_controllers(cfg, run)
     env_cfg = run.env_config
     table = None
-    if not run.artefacts_missing("mlp"):
+    if (run.path / MLP_FILE).is_file():
         from agents.mlp import paper_table
 
         table = paper_table(load_paper_mlp(run))
-    out = fresh_dir(cfg.out if cfg.out is not None else run.path / "eval")
+    out = fresh_dir(cfg.out if cfg.out is not None else run.path / REPORT_DIR)
     print(f"evaluating {[c.name for c in controllers]} on {cfg.episodes} episodes x "
           f"{len(env_cfg.preshapes)} classes -> {out}", flush=True)
     specs = held_out_set(env_cfg.preshapes, cfg.episodes, cfg.apertures, cfg.seed)
@@ -544,7 +551,7 @@ def evaluate_run(cfg: EvalConfig) -> dict:
         "run": str(run.path),
         "eval_config": cfg.to_dict(),
         "env_config": env_cfg.to_dict(),
-        "train_config": {k: v for k, v in run.config.items() if k != "env"},
+        "train_config": run.config.get("train"),
         "step_seconds": env_cfg.step_seconds,
         "held_out": {"kinds": list(env_cfg.preshapes), "n_episodes": len(specs),
                      "episodes": [dataclasses.asdict(s) for s in specs]},
@@ -578,9 +585,11 @@ def evaluate_image(cfg: EvalConfig) -> dict:
     features = info["features"]
     if cfg.run is not None:
         run = load_run(cfg.run)
-        if run.artefacts_missing("mlp"):
-            raise ValueError(f"run {cfg.run!r} has no {ARTEFACTS['mlp'][0]} for the photo pipeline")
-        model, env_cfg, source = load_paper_mlp(run), run.env_config, str(run.path / ARTEFACTS["mlp"][0])
+        try:
+            model = load_paper_mlp(run)
+        except FileNotFoundError as err:
+            raise ValueError(f"the photo pipeline needs the run's paper MLP: {err}") from None
+        env_cfg, source = run.env_config, str(run.path / MLP_FILE)
     else:
         print("training the paper MLP (seed 0)...", flush=True)
         model, env_cfg, source = train_paper_mlp(seed=0), task.EnvConfig(), "train_paper_mlp(seed=0)"
@@ -590,7 +599,7 @@ def evaluate_image(cfg: EvalConfig) -> dict:
     if cfg.out is not None:
         out_base = Path(cfg.out)
     else:
-        out_base = Path(cfg.run) / "eval-image" if cfg.run is not None else Path("eval-image")
+        out_base = Path(cfg.run) / f"{REPORT_DIR}-image" if cfg.run is not None else Path(f"{REPORT_DIR}-image")
     out = fresh_dir(out_base)
     print(f"{cfg.image}: features {np.round(features, 3).tolist()} -> MLP {value:.3f} -> {kind} "
           f"(aperture {aperture:.2f}) -> {out}", flush=True)

@@ -51,9 +51,12 @@ class SwarmHandEnv(gym.Env):
     given by ``options={"preshape": kind, "aperture": a}``.
 
     ## Episode End
-    Truncation after ``max_episode_steps`` env steps (default 128; each step is ``substeps``
-    SPH steps, ``EnvConfig.step_seconds`` of physical time). The episode never terminates:
-    the walls keep every particle in the box and a formed shape must still be held.
+    Truncation after ``max_episode_steps`` env steps (an EnvConfig option, default 200; each
+    step is ``substeps`` SPH steps, ``EnvConfig.step_seconds`` of physical time). The env
+    truncates by itself, as the vector env does; the registered TimeLimit has the same default,
+    and ``gym.make``'s own ``max_episode_steps`` argument can only shorten episodes further.
+    The episode never terminates: the walls keep every particle in the box and a formed
+    shape must still be held.
 
     ## Arguments
     ``gym.make("SwarmHand-v0", render_mode=None, **options)`` with any field of
@@ -80,6 +83,7 @@ class SwarmHandEnv(gym.Env):
         self._vel = np.zeros((1, cfg.n_particles, 2))
         self._action = np.zeros((1, cfg.action_dim))
         self._iou = np.zeros(1)
+        self._elapsed_steps = 0
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -87,6 +91,7 @@ class SwarmHandEnv(gym.Env):
         self._pos[0] = task.start_positions(self.config, self.np_random)
         self._vel[:] = 0.0
         self._action[:] = 0.0
+        self._elapsed_steps = 0
         obs, self._iou = self._observe()
         return obs[0], self._info({name: np.zeros(1) for name in task.REWARD_TERMS})
 
@@ -99,7 +104,9 @@ class SwarmHandEnv(gym.Env):
         obs, self._iou = self._observe()
         terms = task.reward_terms(self._iou, previous, self._action, self.config)
         reward = float(sum(terms.values())[0])
-        return obs[0], reward, False, False, self._info(terms)
+        self._elapsed_steps += 1
+        truncated = self._elapsed_steps >= self.config.max_episode_steps
+        return obs[0], reward, False, truncated, self._info(terms)
 
     def render(self):
         if self.render_mode is None:

@@ -202,8 +202,12 @@ def step_swarms(pos, vel, force_field, cfg, n_substeps):
             bool(cfg.clip_negative_pressure), bool(cfg.no_slip), 0.5 * cfg.dx)
     if pos.shape[0] == 1:
         # a parallel region costs milliseconds on a busy 2-core machine: stay serial
-        return int(sph.step_swarm(pos[0], vel[0], field[0], *args))
-    return int(sph.step_swarms_parallel(pos, vel, field, *args))
+        pairs = sph.step_swarm(pos[0], vel[0], field[0], *args)
+    else:
+        pairs = sph.step_swarms_parallel(pos, vel, field, *args)
+    if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
+        raise FloatingPointError("SPH state became non-finite; cfg.dt is too long for this configuration")
+    return int(pairs)
 
 
 def summation_density(pos, cfg):

@@ -10,7 +10,7 @@ Fluidics Method"):
   rho0 is the lattice sum (lattice_density), so a lattice at rest has p = 0;
 * Tait equation of state (eq. 5): p = B ((rho / rho0)^gamma - 1), B = rho0 c0^2 / gamma;
 * momentum (eq. 4): dv_a/dt = -sum_b m (p_a / rho_a^2 + p_b / rho_b^2 + Pi_ab) grad_a W_ab
-  + F(x_a) - drag v_a, with Monaghan's artificial viscosity
+  + F(x_a) - drag v_a (+ the wall spring below), with Monaghan's artificial viscosity
   Pi_ab = (-alpha c0 mu_ab + beta mu_ab^2) / rho_ab, mu_ab = h v_ab.r_ab / (r_ab^2 + eps)
   for v_ab.r_ab < 0 (else 0), rho_ab = (rho_a + rho_b) / 2, eps = 0.01 h^2.
 
@@ -29,14 +29,18 @@ is weakest.
 Neighbour search: a cell list with cells at least 2h wide, built by a stable counting sort
 each substep; the particles are gathered in cell order, each pair is visited once (own
 cell plus four forward cells), and the pairs found by the density pass (with their
-separation and exp(-R^2)) are reused by the force pass.
+separation and exp(-R^2)) are reused by the force pass; per-particle terms (p/rho^2) are
+computed once per particle. exp(-R^2) in the pair loops comes from a cubic Hermite table
+(gaussian_table, absolute error < 1e-11), cheaper than libm's exp. Nothing is reordered
+across particles or swarms, and there is no fastmath: a swarm gives the same bits alone
+or in any batch.
 
 Integrator (per substep of length dt): drift-kick-drift leapfrog (symplectic, second order):
 x += dt/2 v; v += dt a(x, v); x += dt/2 v. It needs one force evaluation per step and
 carries no state between calls, so 10 substeps in one call and 5 + 5 in two calls give
 the same bits.
 
-Units: SI, 2D (mass per unit depth, kg/m; density kg/m^3 per unit depth). Arrays float64.
+Units: SI, 2D per unit depth: mass kg/m, density kg/m^3, pressure Pa. Arrays float64.
 """
 
 import numpy as np
@@ -139,13 +143,13 @@ def sample_body_accel(field, x, y, width, height):
     fu = 0.0
     if gx > 1:
         u = min(max(u, 0.0), gx - 1.0)
-        i0 = min(int(u), gx - 2)
+        i0 = min(max(int(u), 0), gx - 2)
         fu = u - i0
     j0 = 0
     fv = 0.0
     if gy > 1:
         v = min(max(v, 0.0), gy - 1.0)
-        j0 = min(int(v), gy - 2)
+        j0 = min(max(int(v), 0), gy - 2)
         fv = v - j0
     i1 = min(i0 + 1, gx - 1)
     j1 = min(j0 + 1, gy - 1)
@@ -195,7 +199,7 @@ def wall_accel(x, length, gap, c0):
 
 @njit(cache=True)
 def tait_pressure(rho, rho0, b_const, gamma, clip_negative):
-    """Tait equation of state (eq. 5): p = B ((rho/rho0)^gamma - 1) [Pa m], clipped at 0 if asked.
+    """Tait equation of state (eq. 5): p = B ((rho/rho0)^gamma - 1) [Pa], clipped at 0 if asked.
 
     rho, rho0: densities [kg/m^3]; b_const: B = rho0 c0^2 / gamma; gamma: exponent.
     Summation density underestimates rho where the support reaches into empty space (a
@@ -230,7 +234,9 @@ def sort_into_cells(pos, width, height, support, cstart, cursor, cell_of, order,
     inv_ch = ncy / height
     cstart[:] = 0
     for i in range(n):
-        c = min(int(pos[i, 1] * inv_ch), ncy - 1) * ncx + min(int(pos[i, 0] * inv_cw), ncx - 1)
+        # clamped both ways so that even a non-finite position cannot index out of bounds
+        c = (min(max(int(pos[i, 1] * inv_ch), 0), ncy - 1) * ncx
+             + min(max(int(pos[i, 0] * inv_cw), 0), ncx - 1))
         cell_of[i] = c
         cstart[c + 1] += 1
     for c in range(ncx * ncy):
@@ -479,11 +485,10 @@ def force_pass(vxs, vys, rho, pterm, h, mass, alpha, beta, c0, npair, pair_ij, p
         j = pair_ij[2 * q + 1]
         rx = pair_f[q, 0]
         ry = pair_f[q, 1]
-        vr = (vxs[i] - vxs[j]) * rx + (vys[i] - vys[j]) * ry
-        s = pterm[i] + pterm[j]
-        if vr < 0.0:
-            mu = h * vr / (rx * rx + ry * ry + eps)
-            s += (-alpha * c0 * mu + beta * mu * mu) * 2.0 / (rho[i] + rho[j])
+        # min() instead of a branch: Pi vanishes for receding pairs (mu = 0), and the sign
+        # of v.r is unpredictable, so a branch would mispredict half the time
+        mu = h * min((vxs[i] - vxs[j]) * rx + (vys[i] - vys[j]) * ry, 0.0) / (rx * rx + ry * ry + eps)
+        s = pterm[i] + pterm[j] + (-alpha * c0 * mu + beta * mu * mu) * 2.0 / (rho[i] + rho[j])
         s *= f_scale * pair_f[q, 2]
         axs[i] += s * rx
         ays[i] += s * ry
@@ -495,10 +500,8 @@ def force_pass(vxs, vys, rho, pterm, h, mass, alpha, beta, c0, npair, pair_ij, p
         rx = ghost_f[q, 0]
         ry = ghost_f[q, 1]
         vr = (vxs[a] - ghost_f[q, 3] * vxs[b]) * rx + (vys[a] - ghost_f[q, 4] * vys[b]) * ry
-        s = pterm[a] + pterm[b]
-        if vr < 0.0:
-            mu = h * vr / (rx * rx + ry * ry + eps)
-            s += (-alpha * c0 * mu + beta * mu * mu) * 2.0 / (rho[a] + rho[b])
+        mu = h * min(vr, 0.0) / (rx * rx + ry * ry + eps)
+        s = pterm[a] + pterm[b] + (-alpha * c0 * mu + beta * mu * mu) * 2.0 / (rho[a] + rho[b])
         s *= f_scale * ghost_f[q, 2]
         axs[a] += s * rx
         ays[a] += s * ry
@@ -539,7 +542,7 @@ def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, al
     pos, vel: float64 (N, 2) positions [m] in [0, width] x [0, height] and velocities
     [m/s], updated in place. field: float64 (Gy, Gx, 2) body acceleration per region
     [m/s^2] (see sample_body_accel), sampled at the mid-step position of every substep.
-    width, height [m]; h [m]; mass [kg/m]; rho0 [kg/m^3]; b_const = B [Pa m]; gamma;
+    width, height [m]; h [m]; mass [kg/m]; rho0 [kg/m^3]; b_const = B [Pa]; gamma;
     alpha, beta (viscosity); c0 [m/s]; drag [1/s]; dt [s]; clip_negative: clip negative
     pressure to 0; no_slip: no-slip (else free-slip) wall images.
     Returns the number of real pairs evaluated (summed over substeps).

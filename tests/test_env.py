@@ -291,6 +291,15 @@ def test_render_and_record_video(tmp_path):
     assert videos and videos[0].stat().st_size > 0
 
 
+def test_episode_length_follows_the_config_however_the_env_is_built():
+    for env in (SwarmHandEnv(n_particles=36, max_episode_steps=5),
+                gym.make("SwarmHand-v0", config=task.EnvConfig(n_particles=36, max_episode_steps=5)),
+                gym.make("SwarmHand-v0", n_particles=36, max_episode_steps=5)):
+        env.reset(seed=0)
+        flags = [env.step(np.zeros(128, np.float32))[3] for _ in range(5)]
+        assert flags == [False] * 4 + [True]
+
+
 def test_registered_defaults_follow_the_config():
     spec = gym.spec(swarm_env.ENV_ID)
     assert spec.max_episode_steps == task.EnvConfig().max_episode_steps

@@ -1,0 +1,192 @@
+"""train.main end to end on a tiny budget, the run folder format, resume, and bad input."""
+
+import json
+import shutil
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import train
+from agents.ppo import (TrainConfig, latest_checkpoint, load_ppo_controller, make_vec_env,
+                        observation, read_run_config)
+from swarm_env.env import SwarmHandEnv
+
+TINY_ENV = {"n_particles": 36, "max_episode_steps": 16}
+
+
+def tiny(tmp_path, **overrides) -> TrainConfig:
+    base = dict(out=str(tmp_path), name="tiny", algo="ppo", total_timesteps=128, num_envs=2,
+                n_steps=32, batch_size=32, n_epochs=1, net_arch=(32, 32), checkpoint_every=64,
+                eval_every=64, eval_episodes=2, progress_bar=False, env=TINY_ENV)
+    return TrainConfig(**{**base, **overrides})
+
+
+def rollout_actions(controller, cfg: TrainConfig, steps: int = 5) -> np.ndarray:
+    env = SwarmHandEnv(config=cfg.env_config)
+    env.reset(seed=3)
+    actions = []
+    for _ in range(steps):
+        action = controller.act(env)
+        actions.append(action)
+        env.step(action)
+    return np.array(actions)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """One tiny MLP + PPO run shared by the tests that read it (copy it before changing it)."""
+    cfg = tiny(tmp_path_factory.mktemp("trained"), algo="all")
+    return cfg, train.main(cfg)
+
+
+def copy_run(trained, tmp_path) -> tuple[TrainConfig, object]:
+    cfg, _ = trained
+    shutil.copytree(cfg.run_dir, tmp_path / cfg.run_name)
+    return replace(cfg, out=str(tmp_path)), tmp_path / cfg.run_name
+
+
+def test_end_to_end_artefacts(trained):
+    cfg, metrics = trained
+    run = cfg.run_dir
+    saved = json.loads((run / "config.json").read_text())
+    assert read_run_config(run) == cfg
+    assert saved["env"]["n_particles"] == 36 and saved["env"]["region_grid"] == [8, 8]
+    table = json.loads((run / "mlp_table.json").read_text())
+    assert len(table["output"]) == 5
+    assert (run / "mlp.pt").is_file()
+    assert (run / "ppo" / "model.zip").is_file() and (run / "ppo" / "vecnormalize.pkl").is_file()
+    assert latest_checkpoint(run / "checkpoints")[0] == 128
+    assert list((run / "tb").rglob("events.out.tfevents.*"))
+    assert (run / "eval" / "evaluations.npz").is_file()
+    on_disk = json.loads((run / "metrics.json").read_text())
+    assert on_disk == json.loads(json.dumps(metrics))
+    ppo = on_disk["ppo"]
+    assert ppo["timesteps"] == 128 and not ppo["interrupted"]
+    assert [h["timesteps"] for h in ppo["eval_history"]] == [64, 128]
+    assert ppo["final_eval"]["episodes"] == 2
+    assert 0.0 <= ppo["final_eval"]["mean_final_iou"] <= 1.0
+    # The final eval re-seeds the eval env: it repeats the last periodic evaluation exactly.
+    assert ppo["final_eval"]["mean_final_iou"] == ppo["eval_history"][-1]["mean_final_iou"]
+
+
+def test_reload_gives_identical_actions_and_env_observation(trained, tmp_path):
+    cfg, run = copy_run(trained, tmp_path)
+    first = rollout_actions(load_ppo_controller(run), cfg)
+    again = rollout_actions(load_ppo_controller(run), cfg)
+    np.testing.assert_array_equal(first, again)
+    assert first.shape == (5, cfg.env_config.action_dim) and first.dtype == np.float32
+    # The final checkpoint holds the same policy and statistics as ppo/.
+    (run / "ppo" / "model.zip").unlink()
+    np.testing.assert_array_equal(rollout_actions(load_ppo_controller(run), cfg), first)
+    # The controller's observation is the one the env returns.
+    env = SwarmHandEnv(config=cfg.env_config)
+    obs, _ = env.reset(seed=5)
+    np.testing.assert_array_equal(observation(env), obs)
+    obs, *_ = env.step(np.full(cfg.env_config.action_dim, 0.3, dtype=np.float32))
+    np.testing.assert_array_equal(observation(env), obs)
+
+
+def test_same_seed_same_policy(trained, tmp_path):
+    cfg, _ = trained
+    # PPO alone, elsewhere, under the same seed: training the MLP first must not change it.
+    again = replace(cfg, algo="ppo", out=str(tmp_path))
+    train.main(again)
+    np.testing.assert_array_equal(rollout_actions(load_ppo_controller(again.run_dir), cfg),
+                                  rollout_actions(load_ppo_controller(cfg.run_dir), cfg))
+
+
+def test_interrupt_saves_checkpoint_and_resume_continues(tmp_path, monkeypatch):
+    cfg = tiny(tmp_path)
+
+    def ctrl_c(self):
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as patch:
+        patch.setattr(train.IoULogCallback, "_on_rollout_end", ctrl_c)
+        metrics = train.main(cfg)
+    run = tmp_path / "tiny"
+    assert metrics["ppo"]["interrupted"] and metrics["ppo"]["timesteps"] == 64
+    assert latest_checkpoint(run / "checkpoints")[0] == 64
+    assert not (run / "ppo" / "model.zip").exists()
+    load_ppo_controller(run)  # an interrupted run is evaluated from its latest checkpoint
+    resumed = train.main(replace(cfg, resume=True, total_timesteps=192))
+    ppo = resumed["ppo"]
+    assert ppo["timesteps"] == 192 and not ppo["interrupted"]
+    assert [(s["from_timesteps"], s["to_timesteps"]) for s in ppo["sessions"]] == [(0, 64), (64, 192)]
+    assert latest_checkpoint(run / "checkpoints")[0] == 192
+    assert (run / "ppo" / "model.zip").is_file()
+    assert [p.name for p in (run / "tb").iterdir()] == ["ppo_1"]  # one continued TensorBoard run
+
+
+def test_existing_run_folder_is_not_clobbered(trained, tmp_path):
+    cfg, run = copy_run(trained, tmp_path)
+    before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    with pytest.raises(FileExistsError, match="already exists"):
+        train.main(cfg)
+    assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
+
+
+@pytest.mark.parametrize("field, value", [
+    ("algo", "dqn"), ("num_envs", 0), ("total_timesteps", 0), ("gamma", 1.5), ("learning_rate", -1.0),
+    ("clip_range", float("nan")), ("net_arch", ()), ("batch_size", 4096), ("ent_coef", -0.1),
+    ("name", "a/b"), ("activation", "gelu"), ("norm_obs", 1), ("seed", -1),
+])
+def test_bad_config_names_the_field(tmp_path, field, value):
+    with pytest.raises(ValueError, match=field):
+        tiny(tmp_path, **{field: value})
+
+
+def test_bad_env_options_raise_value_error(tmp_path):
+    with pytest.raises(ValueError, match="env.*bogus"):
+        tiny(tmp_path, env={"bogus": 1})
+    with pytest.raises(ValueError, match="env.*n_particles"):
+        tiny(tmp_path, env={"n_particles": 2})
+
+
+def test_missing_or_corrupt_run_folder(trained, tmp_path):
+    missing = tmp_path / "nothing"
+    with pytest.raises(FileNotFoundError, match="nothing"):
+        load_ppo_controller(missing)
+    with pytest.raises(FileNotFoundError, match="nothing"):
+        train.main(tiny(tmp_path, name="nothing", resume=True))
+    cfg, run = copy_run(trained, tmp_path)
+    (run / "ppo" / "vecnormalize.pkl").write_bytes(b"garbage")
+    with pytest.raises(ValueError, match="vecnormalize.pkl"):
+        load_ppo_controller(run)
+    (run / "ppo" / "model.zip").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="model.zip"):
+        load_ppo_controller(run)
+    (run / "config.json").write_text('{"train": {"num_envs": 0}}')
+    with pytest.raises(ValueError, match="config.json"):
+        load_ppo_controller(run)
+    (run / "config.json").unlink()
+    with pytest.raises(FileNotFoundError, match="config.json"):
+        load_ppo_controller(run)
+
+
+def test_resume_without_checkpoint_is_a_clear_error(trained, tmp_path):
+    cfg, run = copy_run(trained, tmp_path)
+    shutil.rmtree(run / "checkpoints")
+    with pytest.raises(FileNotFoundError, match="checkpoint"):
+        train.main(replace(cfg, resume=True, total_timesteps=256))
+    (run / "ppo" / "model.zip").unlink()
+    with pytest.raises(FileNotFoundError, match="checkpoint"):
+        load_ppo_controller(run)
+
+
+def test_eval_env_statistics_frozen(tmp_path):
+    venv = make_vec_env(tiny(tmp_path), num_envs=2, training=False)
+    assert not venv.training and not venv.norm_reward
+    venv.close()
+
+
+def test_parse_args():
+    cfg = train.parse_args(["--algo", "ppo", "--timesteps", "1000", "--num-envs", "4", "--seed", "3",
+                            "--out", "x", "--name", "n", "--resume"])
+    assert (cfg.algo, cfg.total_timesteps, cfg.num_envs, cfg.seed, cfg.out, cfg.name, cfg.resume) == \
+        ("ppo", 1000, 4, 3, "x", "n", True)
+    assert train.parse_args([]) == TrainConfig()
+    assert TrainConfig(seed=2, algo="ppo").run_name == "ppo_seed2"
+    with pytest.raises(SystemExit):
+        train.parse_args(["--num-envs", "0"])
