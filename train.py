@@ -35,7 +35,8 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback,
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import sync_envs_normalization
 
-from agents.ppo import (EVAL_SEED_OFFSET, TrainConfig, checkpoint_paths, latest_checkpoint,
+from agents.ppo import (EVAL_SEED_OFFSET, TrainConfig, checkpoint_paths, dagger_warm_start,
+                        latest_checkpoint,
                         load_ppo_model, load_vecnormalize, make_ppo, make_vec_env, read_run_config)
 
 
@@ -135,6 +136,9 @@ def train_ppo(cfg: TrainConfig, run_dir: Path, previous: dict | None) -> dict:
     """Train (or, with cfg.resume, continue) PPO; returns its metrics entry."""
     checkpoint_dir = run_dir / "checkpoints"
     start_steps = 0
+    dagger = None
+    eval_env = make_vec_env(cfg, num_envs=cfg.eval_episodes, seed=cfg.seed + EVAL_SEED_OFFSET,
+                            training=False)
     if cfg.resume:
         latest = latest_checkpoint(checkpoint_dir)
         if latest is None:
@@ -149,8 +153,12 @@ def train_ppo(cfg: TrainConfig, run_dir: Path, previous: dict | None) -> dict:
     else:
         venv = make_vec_env(cfg)
         model = make_ppo(cfg, venv, tensorboard_log=str(run_dir / "tb"))
-    eval_env = make_vec_env(cfg, num_envs=cfg.eval_episodes, seed=cfg.seed + EVAL_SEED_OFFSET,
-                            training=False)
+        if cfg.dagger_rounds:
+            start = time.perf_counter()
+            dagger = dagger_warm_start(model, venv, cfg)
+            dagger["wall_s"] = time.perf_counter() - start
+            dagger["eval"] = final_evaluation(model, venv, eval_env, cfg)
+            print(f"DAgger warm start: eval mean final IoU {dagger['eval']['mean_final_iou']:.3f}")
     callbacks = [IoULogCallback()]
     if cfg.checkpoint_every:
         callbacks.append(CheckpointCallback(save_freq=max(cfg.checkpoint_every // cfg.num_envs, 1),
@@ -181,6 +189,8 @@ def train_ppo(cfg: TrainConfig, run_dir: Path, previous: dict | None) -> dict:
     result["timesteps"] = int(model.num_timesteps)
     result["eval_history"] = list(result.get("eval_history", [])) + evaluator.history
     result["interrupted"] = interrupted
+    if dagger is not None:
+        result["dagger"] = dagger
     if interrupted:
         print(f"\ninterrupted at {model.num_timesteps} steps: checkpoint saved to {path}; "
               f"continue with --resume")
@@ -268,3 +278,5 @@ if __name__ == "__main__":
         main(parse_args())
     except (FileExistsError, FileNotFoundError, ValueError) as err:
         sys.exit(f"train.py: error: {err}")
+    except KeyboardInterrupt:  # outside PPO's loop (config, MLP): nothing worth saving yet
+        sys.exit("train.py: interrupted")

@@ -21,6 +21,7 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
+from swarm_env.env import SwarmHandEnv
 from swarm_env.sb3 import SwarmHandSB3VecEnv
 from swarm_env.task import EnvConfig, Summary
 
@@ -29,6 +30,8 @@ ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
 # The eval env's seeds are offset from the training seed so its targets are held out
 # from the training episodes' first draws.
 EVAL_SEED_OFFSET = 10_000
+# DAgger's episodes are seeded far from both the training envs' and the eval env's seeds.
+DAGGER_SEED_OFFSET = 1_000_000
 _CHECKPOINT_PREFIX = "ppo"
 
 
@@ -82,12 +85,23 @@ class TrainConfig:
     log_std_init: float = -1.0
     """Initial log std of the Gaussian policy (std 0.37 of the [-1, 1] force range per entry:
     a 128-dim action with std 1 would be mostly clipped noise)."""
-    norm_obs: bool = True
-    """VecNormalize observations (running mean/std)."""
+    norm_obs: bool = False
+    """VecNormalize observations (running mean/std). Off: the observation is already in
+    [-1, 1], and standardising the rarely occupied grid cells blows them up to the clip."""
     norm_reward: bool = True
     """VecNormalize rewards by the running std of the discounted return (training only)."""
     clip_obs: float = 10.0
     """Clip of the normalised observations."""
+    dagger_rounds: int = 8
+    """Rounds of the DAgger warm start before PPO (0: PPO from scratch). Round 0 follows
+    the oracle (agents.oracle), later rounds the current policy; every visited observation is
+    labelled with the oracle's action and the policy mean is fitted to all labels so far."""
+    dagger_episodes: int = 20
+    """Episodes per DAgger round (seeded from seed + DAGGER_SEED_OFFSET)."""
+    dagger_epochs: int = 20
+    """Passes over the labelled data after each round (mean squared action error, Adam)."""
+    dagger_lr: float = 1e-3
+    """Adam step size of the DAgger fit."""
     checkpoint_every: int = 200_000
     """Save model + VecNormalize to checkpoints/ every this many env steps (0: only at the
     end and on Ctrl-C)."""
@@ -114,14 +128,16 @@ class TrainConfig:
             raise ValueError(f"activation must be one of {tuple(ACTIVATIONS)}, got {self.activation!r}")
         for name, low in (("seed", 0), ("total_timesteps", 1), ("num_envs", 1), ("n_steps", 2),
                           ("batch_size", 2), ("n_epochs", 1), ("checkpoint_every", 0),
-                          ("eval_every", 0), ("eval_episodes", 1), ("torch_threads", 1)):
+                          ("eval_every", 0), ("eval_episodes", 1), ("torch_threads", 1),
+                          ("dagger_rounds", 0), ("dagger_episodes", 1), ("dagger_epochs", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
         if self.batch_size > self.num_envs * self.n_steps:
             raise ValueError(f"batch_size must be <= num_envs * n_steps = {self.num_envs * self.n_steps}, "
                              f"got {self.batch_size}")
-        for name, low, high in (("learning_rate", 0.0, math.inf), ("gamma", 0.0, 1.0),
+        for name, low, high in (("learning_rate", 0.0, math.inf), ("dagger_lr", 0.0, math.inf),
+                                ("gamma", 0.0, 1.0),
                                 ("gae_lambda", 0.0, 1.0), ("clip_range", 0.0, math.inf),
                                 ("max_grad_norm", 0.0, math.inf), ("clip_obs", 0.0, math.inf)):
             value = getattr(self, name)
@@ -215,6 +231,67 @@ def make_ppo(cfg: TrainConfig, venv: VecNormalize, tensorboard_log: str | None =
                                   activation_fn=ACTIVATIONS[cfg.activation],
                                   log_std_init=cfg.log_std_init),
                tensorboard_log=tensorboard_log, seed=cfg.seed, device="cpu", verbose=0)
+
+
+def dagger_warm_start(model: PPO, venv: VecNormalize, cfg: TrainConfig) -> dict:
+    """Fit the policy mean of ``model`` to the oracle by DAgger (cfg.dagger_*), in place.
+
+    Episodes run on a single SwarmHandEnv of cfg's env config; observations are normalised as
+    PPO will see them (venv's statistics, updated with the visited observations when
+    cfg.norm_obs). Returns per-round figures: samples so far, final fit loss, and the mean
+    final IoU of the episodes the round ran (the oracle's in round 0, the policy's after).
+    """
+    from agents.oracle import OracleController  # scipy + numba, only needed here
+
+    env = SwarmHandEnv(config=cfg.env_config)
+    oracle = OracleController()
+    policy = model.policy
+    optimiser = torch.optim.Adam(policy.parameters(), lr=cfg.dagger_lr)
+    generator = torch.Generator().manual_seed(cfg.seed)
+    observations, labels, rounds = [], [], []
+    steps = cfg.env_config.max_episode_steps
+    for round_ in range(cfg.dagger_rounds):
+        finals = []
+        for episode in range(cfg.dagger_episodes):
+            obs, _ = env.reset(seed=cfg.seed + DAGGER_SEED_OFFSET + round_ * cfg.dagger_episodes + episode)
+            for _ in range(steps):
+                expert = oracle.act(env)
+                observations.append(obs)
+                labels.append(expert)
+                if round_ == 0:
+                    action = expert
+                else:
+                    action, _ = model.predict(venv.normalize_obs(obs[None]), deterministic=True)
+                    action = action[0]
+                obs, _, _, _, info = env.step(action)
+            finals.append(info["iou"])
+        x = np.array(observations, dtype=np.float32)
+        if cfg.norm_obs:
+            venv.obs_rms.update(x[-steps * cfg.dagger_episodes:])
+        loss = _fit_policy_mean(policy, optimiser, venv.normalize_obs(x), np.array(labels),
+                                cfg.dagger_epochs, cfg.batch_size, generator)
+        rounds.append({"round": round_, "samples": len(x), "fit_loss": loss,
+                       "episode_final_iou": float(np.mean(finals))})
+        print(f"DAgger round {round_}: {len(x)} labelled steps, fit loss {loss:.4f}, "
+              f"{'oracle' if round_ == 0 else 'policy'} final IoU {np.mean(finals):.3f}")
+    return {"rounds": rounds}
+
+
+def _fit_policy_mean(policy, optimiser, x, y, epochs, batch_size, generator) -> float:
+    """Minibatch Adam on the mean squared error of the Gaussian policy's mean; the last loss."""
+    x, y = torch.as_tensor(x, dtype=torch.float32), torch.as_tensor(y, dtype=torch.float32)
+    policy.set_training_mode(True)
+    for _ in range(epochs):
+        order = torch.randperm(len(x), generator=generator)
+        for start in range(0, len(x), batch_size):
+            batch = order[start:start + batch_size]
+            latent = policy.mlp_extractor.forward_actor(policy.extract_features(x[batch], policy.pi_features_extractor))
+            loss = ((policy.action_net(latent) - y[batch]) ** 2).mean()
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+    policy.set_training_mode(False)
+    return float(loss)
 
 
 def checkpoint_paths(checkpoint_dir: Path, steps: int) -> tuple[Path, Path]:

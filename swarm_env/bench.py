@@ -215,7 +215,8 @@ def bench_sph(min_seconds=2.0):
     step_swarms(pos, vel, field, cfg_b, 500)
     case_b = _case(pos, vel, field, cfg_b, 10, min_seconds)
     case_b["threads"] = threads
-    return {"dam_break_1_thread": case_a, "batch_64x400_all_cores": case_b}
+    return {"dam_break_1_thread": case_a, "batch_64x400_all_cores": case_b,
+            "threading_layer": numba.threading_layer()}
 
 
 def _env_steps_per_s(step, batch, min_seconds):

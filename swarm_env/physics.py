@@ -10,12 +10,21 @@ The equations are in swarm_env.sph (module docstring).
 """
 
 from dataclasses import dataclass, fields
-from functools import cached_property
+from functools import cached_property, lru_cache
 import math
+import os
 
+import numba
 import numpy as np
 
 from swarm_env import sph
+
+# GNU OpenMP, numba's default threading layer where libgomp is present, keeps its workers
+# spinning between parallel regions; on a loaded 2-core machine one prange region then
+# took 4-8 ms even when empty, against 20-30 us with numba's own workqueue layer. Chosen
+# before the first parallel launch, unless the user picked a layer (NUMBA_THREADING_LAYER).
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER = "workqueue"
 
 # Time-step factors (Monaghan 1992/2005 and the usual WCSPH practice, e.g. PySPH):
 CFL_NUMBER = 0.25      # acoustic condition dt <= 0.25 h / c0
@@ -127,6 +136,14 @@ class PhysicsConfig:
         return min(limits)
 
 
+@lru_cache(maxsize=1)
+def _gaussian_table():
+    # the same for every configuration: built once per process, not once per swarm and call
+    table = sph.gaussian_table(sph.TABLE_INTERVALS)
+    table.flags.writeable = False
+    return table
+
+
 def lattice_block(nx, ny, dx, origin=(0.0, 0.0)):
     """Square lattice of nx x ny particles at spacing dx filling [x0, x0+nx dx] x [y0, y0+ny dx].
 
@@ -199,9 +216,9 @@ def step_swarms(pos, vel, force_field, cfg, n_substeps):
     field = np.ascontiguousarray(force_field)
     args = (cfg.box_width, cfg.box_height, cfg.h, cfg.mass, cfg.rho0, cfg.pressure_constant,
             cfg.gamma, cfg.alpha, cfg.beta, cfg.c0, cfg.drag, cfg.dt, int(n_substeps),
-            bool(cfg.clip_negative_pressure), bool(cfg.no_slip), 0.5 * cfg.dx)
+            bool(cfg.clip_negative_pressure), bool(cfg.no_slip), 0.5 * cfg.dx, _gaussian_table())
     if pos.shape[0] == 1:
-        # a parallel region costs milliseconds on a busy 2-core machine: stay serial
+        # one swarm gains nothing from a parallel region, which costs tens of microseconds
         pairs = sph.step_swarm(pos[0], vel[0], field[0], *args)
     else:
         pairs = sph.step_swarms_parallel(pos, vel, field, *args)

@@ -26,9 +26,9 @@ velocity), so no particle ever leaves the box whatever the force; and a stiff sp
 (wall_accel) holds the first row at its rest distance dx/2, where the images' repulsion
 is weakest.
 
-Neighbour search: a cell list with cells at least 2h wide, built by a stable counting sort
-each substep; the particles are gathered in cell order, each pair is visited once (own
-cell plus four forward cells), and the pairs found by the density pass (with their
+Neighbour search: a cell list with cells at least h wide, built by a stable counting sort
+each substep; the particles are gathered in cell order, each pair is visited once (a
+forward stencil of whole cells), and the pairs found by the density pass (with their
 separation and exp(-R^2)) are reused by the force pass; per-particle terms (p/rho^2) are
 computed once per particle. exp(-R^2) in the pair loops comes from a cubic Hermite table
 (gaussian_table, absolute error < 1e-11), cheaper than libm's exp. Nothing is reordered
@@ -49,6 +49,9 @@ from numba import njit, prange
 SUPPORT_RADIUS = 2.0  # K of eq. 3: the kernel support is r < K h
 CUT = np.exp(-SUPPORT_RADIUS ** 2)  # exp(-R^2) at the cut
 TABLE_INTERVALS = 512  # of the exp(-R^2) table: error < 1e-11 (gaussian_table)
+# cells are at least support / CELLS_PER_SUPPORT wide: with 2, the forward stencil covers
+# 12.5 cells of h^2 instead of 4.5 cells of 4 h^2, 30 % fewer candidate pairs
+CELLS_PER_SUPPORT = 2
 
 
 @njit(cache=True)
@@ -218,18 +221,25 @@ def tait_pressure(rho, rho0, b_const, gamma, clip_negative):
 
 
 @njit(cache=True)
-def sort_into_cells(pos, width, height, support, cstart, cursor, cell_of, order, xs, ys, flags):
-    """Stable counting sort of particles into a cell grid of cells at least `support` wide.
+def grid_shape(width, height, h):
+    """Cell grid (ncx, ncy) over the box, cells at least 2h / CELLS_PER_SUPPORT wide."""
+    cell = SUPPORT_RADIUS * h / CELLS_PER_SUPPORT
+    return max(1, int(width / cell)), max(1, int(height / cell))
+
+
+@njit(cache=True)
+def sort_into_cells(pos, width, height, h, cstart, cursor, cell_of, order, xs, ys, flags):
+    """Stable counting sort of particles into the cell grid of grid_shape(width, height, h).
 
     pos: float64 (N, 2) [m] inside the box. Fills cstart (ncell + 1,) int64 (particles of
     cell c are sorted slots cstart[c]:cstart[c+1], cells row-major from the bottom left),
     order (N,) int64 (sorted slot -> particle), xs, ys (N,) sorted positions [m] and flags
-    (N,) int64: bits 1/2/4/8 set when within `support` of the left/right/bottom/top wall.
+    (N,) int64: bits 1/2/4/8 set when within 2h of the left/right/bottom/top wall.
     cursor, cell_of: scratch (ncell,), (N,) int64. Cost O(N + ncell).
     """
     n = pos.shape[0]
-    ncx = max(1, int(width / support))
-    ncy = max(1, int(height / support))
+    support = SUPPORT_RADIUS * h
+    ncx, ncy = grid_shape(width, height, h)
     inv_cw = ncx / width
     inv_ch = ncy / height
     cstart[:] = 0
@@ -266,27 +276,32 @@ def sort_into_cells(pos, width, height, support, cstart, cursor, cell_of, order,
 
 
 @njit(cache=True)
-def _cell_ranges(cstart, c, cx, cy, ncx, ncy):
-    # pair (i, j) is visited once: j later in the own cell or in the cell to the right
-    # (one contiguous slot range), or in the three cells above (contiguous too)
-    same_end = cstart[c + 2] if cx + 1 < ncx else cstart[c + 1]
-    up_lo = 0
-    up_hi = 0
-    if cy + 1 < ncy:
-        up_lo = cstart[c + ncx - 1] if cx > 0 else cstart[c + ncx]
-        up_hi = cstart[c + ncx + 2] if cx + 1 < ncx else cstart[c + ncx + 1]
-    return same_end, up_lo, up_hi
+def _row_range(cstart, cx, cy, dy, ncx, ncy):
+    # slots of the forward stencil's row dy: cells cx .. cx+S (dy = 0) or cx-S .. cx+S
+    # (dy = 1..S) of row cy + dy, contiguous because cells are numbered row by row
+    # (S = CELLS_PER_SUPPORT). The pair (i, j) is thus visited once.
+    y = cy + dy
+    if y >= ncy:
+        return 0, 0
+    lo = cx if dy == 0 else max(cx - CELLS_PER_SUPPORT, 0)
+    hi = min(cx + CELLS_PER_SUPPORT, ncx - 1)
+    return cstart[y * ncx + lo], cstart[y * ncx + hi + 1]
 
 
 @njit(cache=True)
 def candidate_pair_bound(cstart, ncx, ncy):
-    """Upper bound on the pairs real_pairs can find: sum over cells of n_c x (forward candidates)."""
+    """Upper bound on the pairs real_pairs can find: sum over cells of n_c x (stencil slots)."""
     total = 0
     for cy in range(ncy):
         for cx in range(ncx):
             c = cy * ncx + cx
-            same_end, up_lo, up_hi = _cell_ranges(cstart, c, cx, cy, ncx, ncy)
-            total += (cstart[c + 1] - cstart[c]) * ((same_end - cstart[c]) + (up_hi - up_lo))
+            if cstart[c + 1] == cstart[c]:
+                continue  # a swarm fills a small part of the box: most cells are empty
+            cand = 0
+            for dy in range(CELLS_PER_SUPPORT + 1):
+                lo, hi = _row_range(cstart, cx, cy, dy, ncx, ncy)
+                cand += hi - lo
+            total += (cstart[c + 1] - cstart[c]) * cand
     return total
 
 
@@ -294,11 +309,11 @@ def candidate_pair_bound(cstart, ncx, ncy):
 def real_pairs(xs, ys, flags, cstart, ncx, ncy, h, mass, table, rho, pair_ij, pair_f, near_wall):
     """Summation density over real particles, rho_a = sum_b m W_s,ab (b = a included), and the pair list.
 
-    xs, ys, flags (N,) sorted by cell, cstart (ncx*ncy + 1,) from sort_into_cells (cells at
-    least 2h wide). Writes rho (N,) [kg/m^3]; records each pair within 2h once:
+    xs, ys, flags (N,) sorted by cell, cstart (ncx*ncy + 1,) from sort_into_cells (grid
+    grid_shape). Writes rho (N,) [kg/m^3]; records each pair within 2h once:
     pair_ij[2q], pair_ij[2q+1] = (i, j) with i < j (int32), pair_f[q] = (rx, ry,
-    exp(-R^2) from table, see gaussian_table), r = x_i - x_j; and in near_wall the indices q of the pairs whose particles
-    are both near the same wall. The buffers must hold candidate_pair_bound pairs.
+    exp(-R^2) from table, see gaussian_table), r = x_i - x_j; and in near_wall the
+    indices q of the pairs whose particles are both near the same wall. The buffers must hold candidate_pair_bound pairs.
     Returns (pair count, near-wall pair count).
     """
     n = xs.shape[0]
@@ -307,51 +322,41 @@ def real_pairs(xs, ys, flags, cstart, ncx, ncy, h, mass, table, rho, pair_ij, pa
     w_scale = mass / (np.pi * h * h)
     for k in range(n):
         rho[k] = 1.0 - CUT
+    row_lo = np.empty(CELLS_PER_SUPPORT + 1, dtype=np.int64)
+    row_hi = np.empty(CELLS_PER_SUPPORT + 1, dtype=np.int64)
     npair = 0
     nnear = 0
     for cy in range(ncy):
         for cx in range(ncx):
             c = cy * ncx + cx
-            same_end, up_lo, up_hi = _cell_ranges(cstart, c, cx, cy, ncx, ncy)
+            if cstart[c + 1] == cstart[c]:
+                continue
+            for dy in range(CELLS_PER_SUPPORT + 1):
+                row_lo[dy], row_hi[dy] = _row_range(cstart, cx, cy, dy, ncx, ncy)
             for i in range(cstart[c], cstart[c + 1]):
                 xi = xs[i]
                 yi = ys[i]
                 fi = flags[i]
                 rho_i = 0.0
-                for j in range(i + 1, same_end):
-                    rx = xi - xs[j]
-                    ry = yi - ys[j]
-                    r2 = rx * rx + ry * ry
-                    if r2 < support2:
-                        w = gaussian_from_table(table, r2 * inv_h2)
-                        rho_i += w - CUT
-                        rho[j] += w - CUT
-                        pair_ij[2 * npair] = i
-                        pair_ij[2 * npair + 1] = j
-                        pair_f[npair, 0] = rx
-                        pair_f[npair, 1] = ry
-                        pair_f[npair, 2] = w
-                        if fi & flags[j]:
-                            near_wall[nnear] = npair
-                            nnear += 1
-                        npair += 1
-                for j in range(up_lo, up_hi):
-                    rx = xi - xs[j]
-                    ry = yi - ys[j]
-                    r2 = rx * rx + ry * ry
-                    if r2 < support2:
-                        w = gaussian_from_table(table, r2 * inv_h2)
-                        rho_i += w - CUT
-                        rho[j] += w - CUT
-                        pair_ij[2 * npair] = i
-                        pair_ij[2 * npair + 1] = j
-                        pair_f[npair, 0] = rx
-                        pair_f[npair, 1] = ry
-                        pair_f[npair, 2] = w
-                        if fi & flags[j]:
-                            near_wall[nnear] = npair
-                            nnear += 1
-                        npair += 1
+                for dy in range(CELLS_PER_SUPPORT + 1):
+                    lo = i + 1 if dy == 0 else row_lo[dy]
+                    for j in range(lo, row_hi[dy]):
+                        rx = xi - xs[j]
+                        ry = yi - ys[j]
+                        r2 = rx * rx + ry * ry
+                        if r2 < support2:
+                            w = gaussian_from_table(table, r2 * inv_h2)
+                            rho_i += w - CUT
+                            rho[j] += w - CUT
+                            pair_ij[2 * npair] = i
+                            pair_ij[2 * npair + 1] = j
+                            pair_f[npair, 0] = rx
+                            pair_f[npair, 1] = ry
+                            pair_f[npair, 2] = w
+                            if fi & flags[j]:
+                                near_wall[nnear] = npair
+                                nnear += 1
+                            npair += 1
                 rho[i] += rho_i
     for k in range(n):
         rho[k] *= w_scale
@@ -442,13 +447,11 @@ def density_pass(xs, ys, flags, cstart, width, height, h, mass, no_slip, table, 
                  pair_ij, pair_f, near_wall, ghost_ts, ghost_f):
     """Summation density with walls (real_pairs then image_pairs), growing the buffers as needed.
 
-    Arguments as real_pairs and image_pairs (cells from sort_into_cells with support 2h).
+    Arguments as real_pairs and image_pairs (cells from sort_into_cells).
     Returns (npair, pair_ij, pair_f, near_wall, nghost, ghost_ts, ghost_f), the buffers
     possibly new.
     """
-    support = SUPPORT_RADIUS * h
-    ncx = max(1, int(width / support))
-    ncy = max(1, int(height / support))
+    ncx, ncy = grid_shape(width, height, h)
     need = candidate_pair_bound(cstart, ncx, ncy)
     if need > pair_f.shape[0]:
         pair_f = np.empty((need + need // 4, 3))
@@ -515,14 +518,14 @@ def swarm_density(pos, width, height, h, mass, no_slip):
     in the particles' own order.
     """
     n = pos.shape[0]
-    support = SUPPORT_RADIUS * h
-    ncell = max(1, int(width / support)) * max(1, int(height / support))
+    ncx, ncy = grid_shape(width, height, h)
+    ncell = ncx * ncy
     cstart = np.empty(ncell + 1, dtype=np.int64)
     order = np.empty(n, dtype=np.int64)
     xs = np.empty(n)
     ys = np.empty(n)
     flags = np.empty(n, dtype=np.int64)
-    sort_into_cells(pos, width, height, support, cstart, np.empty(ncell, dtype=np.int64),
+    sort_into_cells(pos, width, height, h, cstart, np.empty(ncell, dtype=np.int64),
                     np.empty(n, dtype=np.int64), order, xs, ys, flags)
     rho_sorted = np.empty(n)
     density_pass(xs, ys, flags, cstart, width, height, h, mass, no_slip, gaussian_table(TABLE_INTERVALS), rho_sorted,
@@ -536,7 +539,7 @@ def swarm_density(pos, width, height, h, mass, no_slip):
 
 @njit(cache=True)
 def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
-               c0, drag, dt, n_substeps, clip_negative, no_slip, gap):
+               c0, drag, dt, n_substeps, clip_negative, no_slip, gap, table):
     """Advance one swarm by n_substeps drift-kick-drift steps of dt (eqs. 3-5, see module doc).
 
     pos, vel: float64 (N, 2) positions [m] in [0, width] x [0, height] and velocities
@@ -544,12 +547,13 @@ def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, al
     [m/s^2] (see sample_body_accel), sampled at the mid-step position of every substep.
     width, height [m]; h [m]; mass [kg/m]; rho0 [kg/m^3]; b_const = B [Pa]; gamma;
     alpha, beta (viscosity); c0 [m/s]; drag [1/s]; dt [s]; clip_negative: clip negative
-    pressure to 0; no_slip: no-slip (else free-slip) wall images.
+    pressure to 0; no_slip: no-slip (else free-slip) wall images; gap: rest distance of
+    the first row from a wall, dx/2 [m] (wall_accel); table: gaussian_table(TABLE_INTERVALS).
     Returns the number of real pairs evaluated (summed over substeps).
     """
     n = pos.shape[0]
-    support = SUPPORT_RADIUS * h
-    ncell = max(1, int(width / support)) * max(1, int(height / support))
+    ncx, ncy = grid_shape(width, height, h)
+    ncell = ncx * ncy
     cstart = np.empty(ncell + 1, dtype=np.int64)
     cursor = np.empty(ncell, dtype=np.int64)
     cell_of = np.empty(n, dtype=np.int64)
@@ -569,7 +573,6 @@ def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, al
     near_wall = np.empty(pair_f.shape[0], dtype=np.int32)
     ghost_f = np.empty((4 * n + 16, 5))
     ghost_ts = np.empty(2 * ghost_f.shape[0], dtype=np.int32)
-    table = gaussian_table(TABLE_INTERVALS)
     half = 0.5 * dt
     total_pairs = 0
     for _ in range(n_substeps):
@@ -580,7 +583,7 @@ def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, al
             pos[i, 1] = y
             vel[i, 0] = vx
             vel[i, 1] = vy
-        sort_into_cells(pos, width, height, support, cstart, cursor, cell_of, order, xs, ys, flags)
+        sort_into_cells(pos, width, height, h, cstart, cursor, cell_of, order, xs, ys, flags)
         for k in range(n):
             vxs[k] = vel[order[k], 0]
             vys[k] = vel[order[k], 1]
@@ -610,7 +613,7 @@ def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, al
 
 @njit(cache=True, parallel=True)
 def step_swarms_parallel(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha,
-                         beta, c0, drag, dt, n_substeps, clip_negative, no_slip, gap):
+                         beta, c0, drag, dt, n_substeps, clip_negative, no_slip, gap, table):
     """Advance B independent swarms, one thread per swarm (prange), each as step_swarm.
 
     pos, vel: float64 (B, N, 2) [m], [m/s], in place; field: float64 (B, Gy, Gx, 2)
@@ -621,5 +624,5 @@ def step_swarms_parallel(pos, vel, field, width, height, h, mass, rho0, b_const,
     pairs = np.zeros(nb, dtype=np.int64)
     for b in prange(nb):
         pairs[b] = step_swarm(pos[b], vel[b], field[b], width, height, h, mass, rho0, b_const,
-                              gamma, alpha, beta, c0, drag, dt, n_substeps, clip_negative, no_slip, gap)
+                              gamma, alpha, beta, c0, drag, dt, n_substeps, clip_negative, no_slip, gap, table)
     return pairs.sum()

@@ -18,7 +18,7 @@ TINY_ENV = {"n_particles": 36, "max_episode_steps": 16}
 def tiny(tmp_path, **overrides) -> TrainConfig:
     base = dict(out=str(tmp_path), name="tiny", algo="ppo", total_timesteps=128, num_envs=2,
                 n_steps=32, batch_size=32, n_epochs=1, net_arch=(32, 32), checkpoint_every=64,
-                eval_every=64, eval_episodes=2, progress_bar=False, env=TINY_ENV)
+                eval_every=64, eval_episodes=2, dagger_rounds=0, progress_bar=False, env=TINY_ENV)
     return TrainConfig(**{**base, **overrides})
 
 
@@ -36,7 +36,7 @@ def rollout_actions(controller, cfg: TrainConfig, steps: int = 5) -> np.ndarray:
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     """One tiny MLP + PPO run shared by the tests that read it (copy it before changing it)."""
-    cfg = tiny(tmp_path_factory.mktemp("trained"), algo="all")
+    cfg = tiny(tmp_path_factory.mktemp("trained"), algo="all", dagger_rounds=2, dagger_episodes=1)
     return cfg, train.main(cfg)
 
 
@@ -65,6 +65,9 @@ def test_end_to_end_artefacts(trained):
     assert ppo["timesteps"] == 128 and not ppo["interrupted"]
     assert [h["timesteps"] for h in ppo["eval_history"]] == [64, 128]
     assert ppo["final_eval"]["episodes"] == 2
+    rounds = ppo["dagger"]["rounds"]
+    assert [r["samples"] for r in rounds] == [16, 32]  # one 16-step episode per round, aggregated
+    assert 0.0 <= ppo["dagger"]["eval"]["mean_final_iou"] <= 1.0
     assert 0.0 <= ppo["final_eval"]["mean_final_iou"] <= 1.0
     # The final eval re-seeds the eval env: it repeats the last periodic evaluation exactly.
     assert ppo["final_eval"]["mean_final_iou"] == ppo["eval_history"][-1]["mean_final_iou"]
@@ -130,7 +133,8 @@ def test_existing_run_folder_is_not_clobbered(trained, tmp_path):
 @pytest.mark.parametrize("field, value", [
     ("algo", "dqn"), ("num_envs", 0), ("total_timesteps", 0), ("gamma", 1.5), ("learning_rate", -1.0),
     ("clip_range", float("nan")), ("net_arch", ()), ("batch_size", 4096), ("ent_coef", -0.1),
-    ("name", "a/b"), ("activation", "gelu"), ("norm_obs", 1), ("seed", -1),
+    ("name", "a/b"), ("activation", "gelu"), ("norm_obs", 1), ("seed", -1), ("dagger_rounds", -1),
+    ("dagger_lr", 0.0),
 ])
 def test_bad_config_names_the_field(tmp_path, field, value):
     with pytest.raises(ValueError, match=field):
