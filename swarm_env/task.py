@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, fields
 
 import cv2
 import numpy as np
 
+from swarm_env import DEFAULT_MAX_EPISODE_STEPS
 from swarm_env.features import FEATURE_NAMES, extract_features
 from swarm_env.physics import PhysicsConfig, lattice_block, step_swarms
 from swarm_env.preshapes import PRESHAPES, render_preshape
@@ -53,7 +55,7 @@ class EnvConfig:
     """Artificial sound speed over the largest expected speed (max_speed)."""
     substeps: int = 8
     """SPH time steps per env step (each of PhysicsConfig.dt)."""
-    max_episode_steps: int = 200
+    max_episode_steps: int = DEFAULT_MAX_EPISODE_STEPS
     """Env steps per episode before truncation (the registered TimeLimit and the vector env)."""
     obs_grid: int = 16
     """Side of the occupancy grid (and of the target map) in the observation."""
@@ -195,16 +197,10 @@ class EnvConfig:
         return dataclasses.asdict(self)
 
 
-_PHYSICS_CACHE: dict = {}
-
-
+@functools.lru_cache(maxsize=64)
 def _physics(box, dx, c0, drag, max_accel) -> PhysicsConfig:
     # PhysicsConfig.rho0 sums a lattice: build each world once, not at every property access.
-    key = (box, dx, c0, drag, max_accel)
-    if key not in _PHYSICS_CACHE:
-        _PHYSICS_CACHE[key] = PhysicsConfig(box_width=box, box_height=box, dx=dx, c0=c0, drag=drag,
-                                            max_body_accel=max_accel)
-    return _PHYSICS_CACHE[key]
+    return PhysicsConfig(box_width=box, box_height=box, dx=dx, c0=c0, drag=drag, max_body_accel=max_accel)
 
 
 @dataclass(frozen=True)
