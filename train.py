@@ -1,5 +1,8 @@
 """Train the paper's MLP and PPO on SwarmHand-v0 into a run folder.
 
+PPO starts from a DAgger warm start on the oracle (TrainConfig.dagger_*; dagger_rounds=0 for
+PPO from scratch, which the default budget does not get far with: see agents/ppo.py).
+
     python train.py                      # the default job: MLP, then PPO with the default budget
     python train.py --algo ppo --timesteps 200000 --num-envs 16 --seed 1 --name try1
     python train.py --name try1 --resume --timesteps 400000   # continue try1 up to 400k steps
@@ -15,7 +18,8 @@ Run folder ``<out>/<name>/`` (default ``runs/all_seed0``):
 
 An existing run folder is never overwritten: a fresh run into one raises FileExistsError.
 Ctrl-C during PPO saves a checkpoint (model + VecNormalize) and returns; ``--resume`` continues
-from the latest checkpoint with the step count going on. Same seed, same machine, CPU: the
+from the latest checkpoint with the step count going on (Ctrl-C before PPO's first step, in
+the MLP or DAgger stage, leaves no checkpoint: start a new run). Same seed, same machine, CPU: the
 same uninterrupted run gives the same policy (torch on CPU, one thread, seeded by SB3); a
 resumed run is not bit-identical to an uninterrupted one (fresh env draws, new rollout).
 """

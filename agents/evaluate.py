@@ -459,6 +459,30 @@ def _md_table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
+CONTROLLER_DESCRIPTIONS = {
+    "zero": "no force at all (the swarm stays a block)",
+    "random": "uniform random actions in [-1, 1], seeded",
+    "mlp": ("the paper's controller: features -> 6-5-1 MLP -> body-force class -> that class's static "
+            "force pattern (open-loop in the particles)"),
+    "oracle": ("closed-loop oracle: sees the target and the particles, assigns particles to target "
+               "cells and fits the region forces by least squares (privileged upper reference)"),
+}
+
+
+def _ppo_description(train: dict | None) -> str:
+    if not train:
+        return "PPO policy"
+    dagger = train.get("dagger_rounds", 0)
+    text = f"PPO, {train.get('total_timesteps')} env steps"
+    if dagger:
+        text += (f", warm-started by DAgger imitation of the oracle ({dagger} rounds of "
+                 f"{train.get('dagger_episodes')} episodes): the policy learns mostly from the "
+                 "privileged oracle, not from reward alone")
+    else:
+        text += ", from scratch"
+    return text
+
+
 def report_markdown(report: dict) -> str:
     kinds = report["held_out"]["kinds"]
     ev, env = report["eval_config"], report["env_config"]
@@ -480,7 +504,11 @@ def report_markdown(report: dict) -> str:
     out += [_md_table(["controller", "all"] + kinds, rows), ""]
     if report["skipped"]:
         out += ["Skipped: " + "; ".join(f"{n} ({why})" for n, why in report["skipped"].items()), ""]
-    out += ["## The paper MLP's test table (paper: Tilki et al., Y)", ""]
+    out += ["Controllers:", ""]
+    for name in report["controllers"]:
+        text = _ppo_description(report.get("train_config")) if name == "ppo" else CONTROLLER_DESCRIPTIONS[name]
+        out.append(f"- **{name}**: {text}.")
+    out += ["", "## The paper MLP's test table (paper: Tilki et al., Y)", ""]
     table = report["mlp_paper_table"]
     if table is None:
         out += ["No mlp.pt in the run: no paper table.", ""]

@@ -5,6 +5,15 @@ policy as a controller. A run folder (see ``train.py``) holds ``config.json``,
 ``ppo/model.zip`` and ``ppo/vecnormalize.pkl`` (and ``checkpoints/``); the controller
 normalises observations with the saved VecNormalize statistics, frozen, and acts with the
 policy's mean action.
+
+Why the DAgger warm start (measured on this 2-core machine, seed 0, held-out eval env of 20-25
+episodes): PPO from scratch (16 envs, lr 3e-4, gamma 0.98, log std -1, no observation
+normalisation) went from 0.14 (zero action) to 0.21 mean final IoU in 100k steps, with gamma
+0.95, 32 envs or log std -1.6 no better; VecNormalize on the observations gave the same IoU
+at 25k steps with an approx KL of 0.3-1 per update (0.08 without). The oracle-labelled
+DAgger warm start reaches 0.757 after 8 rounds and 0.811 after the default 24 (about 10
+minutes); PPO fine-tuning at lr 1e-5..3e-4 then held or lowered that IoU in every run
+(default: 0.811 -> 0.782 over 200k steps).
 """
 
 from __future__ import annotations
@@ -21,9 +30,10 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
+from agents.oracle import OracleController
 from swarm_env.env import SwarmHandEnv
 from swarm_env.sb3 import SwarmHandSB3VecEnv
-from swarm_env.task import EnvConfig, Summary
+from swarm_env.task import EnvConfig
 
 ALGOS = ("mlp", "ppo", "all")
 ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
@@ -54,8 +64,10 @@ class TrainConfig:
     resume: bool = False
     """Continue the run folder's PPO from its latest checkpoint (its saved config is used;
     only total_timesteps is taken from this config)."""
-    total_timesteps: int = 1_000_000
-    """PPO's budget in env steps (with resume: the total, counting the steps already done)."""
+    total_timesteps: int = 200_000
+    """PPO's budget in env steps (with resume: the total, counting the steps already done).
+    Short by default: PPO fine-tuning has not improved on the DAgger warm start here (500k
+    steps at learning_rate 3e-5 took the held-out IoU from 0.776 to 0.711)."""
     num_envs: int = 16
     """Parallel training envs (one batched SPH kernel call steps them all)."""
     n_steps: int = 128
@@ -64,14 +76,18 @@ class TrainConfig:
     """Minibatch size of each gradient step."""
     n_epochs: int = 5
     """Passes over each rollout."""
-    learning_rate: float = 3e-4
-    """Adam step size (constant)."""
+    learning_rate: float = 1e-5
+    """Adam step size (constant); small, so PPO refines the warm-started policy rather than
+    overwriting it (3e-4 and 1e-4 lost IoU within 50k steps after the warm start, 3e-5 within
+    500k). From scratch 3e-4 is the usual choice."""
     gamma: float = 0.98
     """Discount: an effective horizon of about 50 of the 200 steps of an episode."""
     gae_lambda: float = 0.95
     """GAE's bias/variance trade-off."""
     clip_range: float = 0.2
     """PPO's ratio clip."""
+    target_kl: float | None = 0.02
+    """Stop an update's epochs early once the approximate KL exceeds 1.5 x this (None: never)."""
     ent_coef: float = 0.0
     """Entropy bonus (the state-independent log std already keeps exploring)."""
     vf_coef: float = 0.5
@@ -82,9 +98,10 @@ class TrainConfig:
     """Hidden layers of the policy and (separately) of the value network."""
     activation: str = "tanh"
     """Hidden activation: "tanh" or "relu"."""
-    log_std_init: float = -1.0
-    """Initial log std of the Gaussian policy (std 0.37 of the [-1, 1] force range per entry:
-    a 128-dim action with std 1 would be mostly clipped noise)."""
+    log_std_init: float = -2.0
+    """Initial log std of the Gaussian policy (std 0.14 of the [-1, 1] force range per entry:
+    enough to explore around the warm-started mean without wrecking its formations; from
+    scratch -1, std 0.37, is the better start)."""
     norm_obs: bool = False
     """VecNormalize observations (running mean/std). Off: the observation is already in
     [-1, 1], and standardising the rarely occupied grid cells blows them up to the clip."""
@@ -92,22 +109,23 @@ class TrainConfig:
     """VecNormalize rewards by the running std of the discounted return (training only)."""
     clip_obs: float = 10.0
     """Clip of the normalised observations."""
-    dagger_rounds: int = 8
-    """Rounds of the DAgger warm start before PPO (0: PPO from scratch). Round 0 follows
-    the oracle (agents.oracle), later rounds the current policy; every visited observation is
-    labelled with the oracle's action and the policy mean is fitted to all labels so far."""
+    dagger_rounds: int = 24
+    """Rounds of the DAgger warm start before PPO (0: PPO from scratch; see the module notes).
+    Round 0 follows the oracle (agents.oracle), later rounds the current policy; every visited
+    observation is labelled with the oracle's action and the policy mean is fitted to all
+    labels so far."""
     dagger_episodes: int = 20
     """Episodes per DAgger round (seeded from seed + DAGGER_SEED_OFFSET)."""
     dagger_epochs: int = 20
     """Passes over the labelled data after each round (mean squared action error, Adam)."""
     dagger_lr: float = 1e-3
     """Adam step size of the DAgger fit."""
-    checkpoint_every: int = 200_000
+    checkpoint_every: int = 100_000
     """Save model + VecNormalize to checkpoints/ every this many env steps (0: only at the
     end and on Ctrl-C)."""
     eval_every: int = 100_000
     """Evaluate the deterministic policy every this many env steps (0: only at the end)."""
-    eval_episodes: int = 20
+    eval_episodes: int = 25
     """Episodes of each evaluation (run in parallel on as many eval envs)."""
     torch_threads: int = 1
     """torch.set_num_threads during training: the env kernel uses the other core."""
@@ -143,6 +161,8 @@ class TrainConfig:
             value = getattr(self, name)
             if not _is_real(value) or not low < value <= high:
                 raise ValueError(f"{name} must be a number in ({low}, {high}], got {value!r}")
+        if self.target_kl is not None and (not _is_real(self.target_kl) or self.target_kl <= 0):
+            raise ValueError(f"target_kl must be None or a number > 0, got {self.target_kl!r}")
         for name in ("ent_coef", "vf_coef"):
             value = getattr(self, name)
             if not _is_real(value) or value < 0:
@@ -225,8 +245,8 @@ def make_ppo(cfg: TrainConfig, venv: VecNormalize, tensorboard_log: str | None =
     arch = list(cfg.net_arch)
     return PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
                n_epochs=cfg.n_epochs, learning_rate=cfg.learning_rate, gamma=cfg.gamma,
-               gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, ent_coef=cfg.ent_coef,
-               vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm,
+               gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, target_kl=cfg.target_kl,
+               ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm,
                policy_kwargs=dict(net_arch=dict(pi=arch, vf=arch),
                                   activation_fn=ACTIVATIONS[cfg.activation],
                                   log_std_init=cfg.log_std_init),
@@ -241,8 +261,6 @@ def dagger_warm_start(model: PPO, venv: VecNormalize, cfg: TrainConfig) -> dict:
     cfg.norm_obs). Returns per-round figures: samples so far, final fit loss, and the mean
     final IoU of the episodes the round ran (the oracle's in round 0, the policy's after).
     """
-    from agents.oracle import OracleController  # scipy + numba, only needed here
-
     env = SwarmHandEnv(config=cfg.env_config)
     oracle = OracleController()
     policy = model.policy
@@ -285,13 +303,14 @@ def _fit_policy_mean(policy, optimiser, x, y, epochs, batch_size, generator) -> 
         order = torch.randperm(len(x), generator=generator)
         for start in range(0, len(x), batch_size):
             batch = order[start:start + batch_size]
-            latent = policy.mlp_extractor.forward_actor(policy.extract_features(x[batch], policy.pi_features_extractor))
+            features = policy.extract_features(x[batch], policy.pi_features_extractor)
+            latent = policy.mlp_extractor.forward_actor(features)
             loss = ((policy.action_net(latent) - y[batch]) ** 2).mean()
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
     policy.set_training_mode(False)
-    return float(loss)
+    return loss.item()
 
 
 def checkpoint_paths(checkpoint_dir: Path, steps: int) -> tuple[Path, Path]:
@@ -356,20 +375,6 @@ def load_ppo_model(path, env=None) -> PPO:
         raise ValueError(f"corrupt PPO model {path}: {err}") from err
 
 
-def observation(env) -> np.ndarray:
-    """The current observation of a single (possibly wrapped) SwarmHandEnv, float32
-    (observation_dim,), computed from its public state by the env's own Summary kernel."""
-    base = env.unwrapped
-    if base.target is None:
-        raise RuntimeError("reset the env before asking a controller to act")
-    cfg = base.config
-    pos, vel = base.particles
-    target = base.target
-    obs, _ = Summary(cfg, 1)(pos[None], vel[None], target.mask[None], target.features[None],
-                             target.target_map[None])
-    return obs[0]
-
-
 class PPOController:
     """A trained PPO policy as an eval controller: ``act(env) -> action`` (deterministic).
 
@@ -387,7 +392,7 @@ class PPOController:
                              f"{env_config.observation_dim} entries")
 
     def act(self, env) -> np.ndarray:
-        obs = observation(env)
+        obs = env.unwrapped.observation()
         if obs.shape != self.model.observation_space.shape:
             raise ValueError(f"this PPO policy was trained on {self.model.observation_space.shape[0]}-entry "
                              f"observations, the env gives {obs.shape[0]}; use the run's env config")

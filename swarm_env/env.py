@@ -119,6 +119,12 @@ class SwarmHandEnv(gym.Env):
     def close(self):
         pass
 
+    def observation(self) -> np.ndarray:
+        """The current observation (what the last reset or step returned), float32, fresh."""
+        if self.target is None:
+            raise RuntimeError("call reset() before observation()")
+        return self._observe()[0][0]
+
     @property
     def particles(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of the particle positions and velocities, float64 (N, 2) [m], [m/s]."""

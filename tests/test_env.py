@@ -82,6 +82,14 @@ def test_spaces_match_the_documented_layout():
     np.testing.assert_array_equal(obs[-256:], with_target.target.target_map)
 
 
+def test_observation_accessor_repeats_the_last_observation():
+    env = SwarmHandEnv(**SMALL)
+    obs, _ = env.reset(seed=5)
+    np.testing.assert_array_equal(env.observation(), obs)
+    obs, *_ = env.step(np.full(128, 0.3, dtype=np.float32))
+    np.testing.assert_array_equal(env.observation(), obs)
+
+
 def test_reward_is_the_sum_of_its_named_terms():
     env = SwarmHandEnv(**SMALL)
     env.reset(seed=0)
