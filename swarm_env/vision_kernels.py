@@ -20,6 +20,27 @@ def neighbour_offsets():
 
 
 @njit(cache=True)
+def foreground_pixels(img):
+    """(row, col) of every nonzero pixel of a 2D array, in row-major order: two (n,) int64."""
+    h, w = img.shape
+    n = 0
+    for r in range(h):
+        for c in range(w):
+            if img[r, c]:
+                n += 1
+    rows = np.empty(n, np.int64)
+    cols = np.empty(n, np.int64)
+    k = 0
+    for r in range(h):
+        for c in range(w):
+            if img[r, c]:
+                rows[k] = r
+                cols[k] = c
+                k += 1
+    return rows, cols
+
+
+@njit(cache=True)
 def zhang_suen_thin(mask):
     """Zhang-Suen thinning (Zhang & Suen 1984, CACM 27(3)) with Lu & Wang's correction (1986,
     CACM 29(3)) of a binary image.
@@ -36,22 +57,9 @@ def zhang_suen_thin(mask):
     the cost scales with the hand's area, not with the image's.
     """
     dr, dc = neighbour_offsets()
-    h, w = mask.shape
     img = (mask != 0).astype(np.uint8)
-    n = 0
-    for r in range(h):
-        for c in range(w):
-            if img[r, c]:
-                n += 1
-    rows = np.empty(n, np.int64)
-    cols = np.empty(n, np.int64)
-    k = 0
-    for r in range(h):
-        for c in range(w):
-            if img[r, c]:
-                rows[k] = r
-                cols[k] = c
-                k += 1
+    rows, cols = foreground_pixels(img)
+    n = rows.shape[0]
     kill = np.empty(n, np.bool_)
     p = np.empty(8, np.uint8)
     changed = True
@@ -136,23 +144,11 @@ def skeleton_longest_path(skel):
     tree) is the hand's main stroke, and every branch off it (a spur) is pruned by construction.
     Returns an (n, 2) int64 array of (row, col) from u to v; n = 0 for an empty skeleton.
     """
-    h, w = skel.shape
-    n = 0
-    for r in range(h):
-        for c in range(w):
-            if skel[r, c]:
-                n += 1
-    rows = np.empty(n, np.int64)
-    cols = np.empty(n, np.int64)
-    index = np.full((h, w), -1, np.int64)
-    k = 0
-    for r in range(h):
-        for c in range(w):
-            if skel[r, c]:
-                rows[k] = r
-                cols[k] = c
-                index[r, c] = k
-                k += 1
+    rows, cols = foreground_pixels(skel)
+    n = rows.shape[0]
+    index = np.full(skel.shape, -1, np.int64)
+    for k in range(n):
+        index[rows[k], cols[k]] = k
     if n == 0:
         return np.empty((0, 2), np.int64)
     dist = np.empty(n, np.int64)
