@@ -260,13 +260,13 @@ def draw_target(cfg: EnvConfig, rng: np.random.Generator, options: dict | None =
         image = render_preshape(kind, aperture, size=cfg.image_size, style="photo", rng=photo_rng,
                                 canonical=canonical)
     features = extract_features(image)
-    transform = _placement(mask_img, cfg, rng)
-    mask = rasterise_target(mask_img, transform, cfg.box_size, cfg.iou_cells) >= 0.5
+    transform, mask = _placement(mask_img, cfg, rng)
     target_map = rasterise_target(mask_img, transform, cfg.box_size, cfg.obs_grid)
     return Target(kind, aperture, image, mask_img, features, mask, target_map.astype(np.float32).ravel(), transform)
 
 
 def _placement(mask_img, cfg, rng):
+    """The target's transform (see Target) and its binary IoU raster."""
     ys, xs = np.nonzero(mask_img > _MASK_LEVEL)
     if xs.size == 0:
         raise ValueError("the rendered preshape is empty")
@@ -289,13 +289,15 @@ def _placement(mask_img, cfg, rng):
     wanted = cfg.n_particles * (cfg.dx * cells / cfg.box_size) ** 2
     best = None
     for _ in range(4):
-        count = int((rasterise_target(mask_img, (scale, uc, vc, x0, y0), cfg.box_size, cells) >= 0.5).sum())
+        transform = (scale, uc, vc, x0, y0)
+        mask = rasterise_target(mask_img, transform, cfg.box_size, cells) >= 0.5
+        count = int(mask.sum())
         if best is None or abs(count - wanted) < abs(best[0] - wanted):
-            best = (count, scale)
+            best = (count, transform, mask)
         if count == 0 or scale >= largest and count < wanted:
             break
         scale = min(scale * math.sqrt(wanted / count), largest)
-    return (best[1], uc, vc, x0, y0)
+    return best[1], best[2]
 
 
 def rasterise_target(mask_img, transform, box_size, cells, supersample=_SUPERSAMPLE):
@@ -359,15 +361,14 @@ class Summary:
         self.swarm = np.zeros((batch, cfg.obs_grid ** 2 + SUMMARY_SIZE), dtype=np.float32)
         self.iou = np.zeros(batch)
         self._kernel = summarise_batch if batch == 1 else summarise_batch_parallel
+        phys = cfg.physics
+        self._scalars = (phys.dx, phys.h, phys.box_width, phys.box_height, cfg.max_speed)
 
     def __call__(self, pos, vel, target_masks, features, target_maps) -> tuple[np.ndarray, np.ndarray]:
         """Observations float32 (B, observation_dim) and IoU float64 (B,), fresh arrays."""
-        cfg = self.cfg
-        phys = cfg.physics
-        self._kernel(pos, vel, phys.dx, phys.h, phys.box_width, phys.box_height, cfg.max_speed,
-                     target_masks, self.density, self.swarm, self.iou)
+        self._kernel(pos, vel, *self._scalars, target_masks, self.density, self.swarm, self.iou)
         parts = [features, self.swarm]
-        if cfg.observes_target:
+        if self.cfg.observes_target:
             parts.append(target_maps)
         return np.concatenate(parts, axis=1), self.iou.copy()
 
