@@ -27,7 +27,7 @@ from matplotlib.figure import Figure
 
 from swarm_env import task
 from swarm_env.env import SwarmHandEnv
-from swarm_env.features import FEATURE_NAMES, analyse, debug_picture
+from swarm_env.vision.features import FEATURE_NAMES, analyse, debug_picture
 from swarm_env.render import render_frame
 
 CONTROLLERS = ("zero", "random", "mlp", "ppo", "oracle")

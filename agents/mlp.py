@@ -7,8 +7,8 @@ output is the body-force class (line 1, u 5, v 10, two_curves 15, line_curve 20)
 and their printed test outputs are ``PAPER_Y``.
 
 Here the same network is trained on features extracted by
-``swarm_env.features.extract_features`` from images drawn by
-``swarm_env.preshapes.render_preshape`` (not on hand-typed vectors), with
+``swarm_env.vision.features.extract_features`` from images drawn by
+``swarm_env.vision.preshapes.render_preshape`` (not on hand-typed vectors), with
 Levenberg-Marquardt as in MATLAB's ``trainlm`` (the toolbox default the paper
 most likely used), in float64, deterministically under a seed.
 
@@ -344,8 +344,8 @@ def _denormalise_target(y: np.ndarray) -> np.ndarray:
 
 def _features_of(kinds_apertures, *, size: int, style: str, canonical: bool, rng=None) -> np.ndarray:
     """Render each (kind, aperture) and extract its features: float64 (n, 6)."""
-    from swarm_env.features import extract_features
-    from swarm_env.preshapes import render_preshape
+    from swarm_env.vision.features import extract_features
+    from swarm_env.vision.preshapes import render_preshape
 
     rows = [
         extract_features(
@@ -476,8 +476,8 @@ def rounding_report(
         raise ValueError(f"n_images must be a positive integer, got {n_images!r}")
     if not 0.0 <= photo_fraction <= 1.0:
         raise ValueError(f"photo_fraction must be in [0, 1], got {photo_fraction!r}")
-    from swarm_env.features import extract_features
-    from swarm_env.preshapes import render_preshape
+    from swarm_env.vision.features import extract_features
+    from swarm_env.vision.preshapes import render_preshape
 
     rng = np.random.default_rng(seed)
     kinds, styles, predicted = [], [], []

@@ -8,7 +8,7 @@ preshape at all) and the upper reference in evaluation reports. Each step it
    distances: every particle gets a distinct goal where the target is under-filled;
 2. asks each particle for the PD acceleration ``gain * (goal - x) - damping * v``;
 3. finds the region forces whose bilinear interpolation (the env's own,
-   ``swarm_env.sph.sample_body_accel``) best delivers those accelerations, by ridge-
+   ``swarm_env.physics.sph.sample_body_accel``) best delivers those accelerations, by ridge-
    regularised least squares over all particles, and returns them as the action.
 """
 
@@ -20,7 +20,7 @@ import numpy as np
 from numba import njit
 from scipy.optimize import linear_sum_assignment
 
-from swarm_env.sph import sample_body_accel
+from swarm_env.physics.sph import sample_body_accel
 from swarm_env.task import EnvConfig, Target
 
 

@@ -4,7 +4,7 @@ Sections are named functions in SECTIONS, each returning a dict of measured figu
 section by writing `def bench_x() -> dict` and registering it with SECTIONS["x"] = bench_x.
 
 Section "sph":
-  (a) the dam break of swarm_env.validate (2211 particles, 4 x 4 m tank) on one thread;
+  (a) the dam break of swarm_env.physics.validate (2211 particles, 4 x 4 m tank) on one thread;
   (b) 64 swarms x 400 particles in a 1 x 1 m box under a random region force field, on all
       cores (prange over swarms);
   each timed for the optimised kernels and for `reference_step`, a plain numba version of
@@ -26,8 +26,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from swarm_env import sph
-from swarm_env.physics import PhysicsConfig, lattice_block, step_swarms
+from swarm_env.physics import PhysicsConfig, lattice_block, sph, step_swarms
 
 PYSPH_DAM_BREAK_PARTICLE_STEPS_PER_S = 1.7e6
 
@@ -268,11 +267,11 @@ def bench_env(min_seconds=3.0, counts=(16, 64)):
 
 
 def bench_features(repeats=20):
-    """Section "features": swarm_env.features.extract_features per 256 x 256 image, median and
+    """Section "features": swarm_env.vision.features.extract_features per 256 x 256 image, median and
     90th percentile of single calls in ms, on the 15 canonical masks (5 kinds x apertures 0,
     0.5, 1: what the env extracts at reset) and 15 seeded photos; target: median <= 5 ms."""
-    from swarm_env.features import extract_features
-    from swarm_env.preshapes import PRESHAPES, render_preshape
+    from swarm_env.vision.features import extract_features
+    from swarm_env.vision.preshapes import PRESHAPES, render_preshape
 
     groups = {
         "canonical_mask": [render_preshape(k, a, canonical=True)

@@ -17,7 +17,7 @@ class SwarmHandEnv(gym.Env):
     [0, 1]) is rendered as an image, the paper's vision pipeline turns it into six features,
     and its silhouette is placed in the box with its area equal to the swarm's. The agent only
     sets body forces on a grid of regions; the swarm flows under SPH pressure, viscosity, wall
-    and drag forces (``swarm_env.sph``).
+    and drag forces (``swarm_env.physics.sph``).
 
     ## Action Space
     ``Box(-1, 1, (2 * rows * cols,), float32)`` for ``region_grid = (rows, cols)`` (default

@@ -1,6 +1,6 @@
 """Numba kernels that turn a swarm's particles into the env's observation and score.
 
-Pure functions over arrays, like the physics in ``swarm_env.sph``; the task layer
+Pure functions over arrays, like the physics in ``swarm_env.physics.sph``; the task layer
 (``swarm_env.task``) calls them for one swarm (single env) or a batch (vector env).
 Raster convention everywhere: array (rows, cols), row 0 at the bottom of the box (y up),
 cell (j, i) covers [i W/cols, (i+1) W/cols] x [j H/rows, (j+1) H/rows].
@@ -9,7 +9,7 @@ cell (j, i) covers [i W/cols, (i+1) W/cols] x [j H/rows, (j+1) H/rows].
 import numpy as np
 from numba import njit, prange
 
-from swarm_env.sph import SUPPORT_RADIUS
+from swarm_env.physics.sph import SUPPORT_RADIUS
 
 # Feature vector, occupancy grid, then centroid (2), spread (2) and mean velocity (2).
 SUMMARY_SIZE = 6

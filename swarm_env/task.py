@@ -17,10 +17,9 @@ import cv2
 import numpy as np
 
 from swarm_env import DEFAULT_MAX_EPISODE_STEPS
-from swarm_env.features import FEATURE_NAMES, extract_features
 from swarm_env.physics import PhysicsConfig, lattice_block, step_swarms
-from swarm_env.preshapes import PRESHAPES, render_preshape
 from swarm_env.raster import SUMMARY_SIZE, summarise_batch, summarise_batch_parallel
+from swarm_env.vision import FEATURE_NAMES, PRESHAPES, extract_features, render_preshape
 
 # The target raster is drawn at this many samples per cell side, then averaged: a cell
 # belongs to the target when at least half of it is covered.
@@ -48,7 +47,7 @@ class EnvConfig:
     """Regions of the action (rows, cols); each region carries one 2D body force."""
     max_force: float = 5.0
     """Body acceleration at action +-1 in each component [m/s^2]; the force on a particle is
-    the bilinear interpolation between region centres (swarm_env.sph.sample_body_accel)."""
+    the bilinear interpolation between region centres (swarm_env.physics.sph.sample_body_accel)."""
     drag: float = 5.0
     """Linear drag of the medium [1/s]; terminal speed is max_force / drag per axis."""
     sound_speed_factor: float = 10.0

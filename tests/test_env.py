@@ -17,7 +17,7 @@ import swarm_env
 from agents.oracle import OracleController, goal_sites
 from swarm_env import task
 from swarm_env.env import SwarmHandEnv
-from swarm_env.preshapes import PRESHAPES
+from swarm_env.vision.preshapes import PRESHAPES
 from swarm_env.sb3 import SwarmHandSB3VecEnv
 from swarm_env.vector import SwarmHandVectorEnv
 

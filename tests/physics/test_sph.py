@@ -1,11 +1,11 @@
-"""Known-answer tests of the SPH swarm kernels (swarm_env.sph through swarm_env.physics)."""
+"""Known-answer tests of the SPH swarm kernels (swarm_env.physics.sph through swarm_env.physics)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from swarm_env import sph
+from swarm_env.physics import sph
 from swarm_env.physics import PhysicsConfig, lattice_block, step_swarms, summation_density
 
 

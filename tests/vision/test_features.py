@@ -4,8 +4,8 @@ import cv2
 import numpy as np
 import pytest
 
-from swarm_env.features import FEATURE_NAMES, analyse, extract_features, main
-from swarm_env.preshapes import PRESHAPES, render_preshape
+from swarm_env.vision.features import FEATURE_NAMES, analyse, extract_features, main
+from swarm_env.vision.preshapes import PRESHAPES, render_preshape
 
 # The paper's pattern (Fig. 4 / matrix P) of the five indicator entries per class.
 PATTERN = {

@@ -6,7 +6,7 @@
     field = np.zeros((1, 1, 1, 2)); field[..., 1] = -cfg.max_body_accel
     step_swarms(pos, vel, field, cfg, n_substeps=10)                  # advances 10 cfg.dt
 
-The equations are in swarm_env.sph (module docstring).
+The equations are in swarm_env.physics.sph (module docstring).
 """
 
 from dataclasses import dataclass, fields
@@ -17,7 +17,7 @@ import os
 import numba
 import numpy as np
 
-from swarm_env import sph
+from swarm_env.physics import sph
 
 # GNU OpenMP, numba's default threading layer where libgomp is present, keeps its workers
 # spinning between parallel regions; on a loaded 2-core machine one prange region then

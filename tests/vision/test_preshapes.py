@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from swarm_env.preshapes import PRESHAPES, SKIN_CB, SKIN_CR, render_preshape
+from swarm_env.vision.preshapes import PRESHAPES, SKIN_CB, SKIN_CR, render_preshape
 
 
 def test_kinds_in_order():

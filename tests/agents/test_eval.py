@@ -16,7 +16,7 @@ from agents.mlp import train_paper_mlp
 from agents.oracle import OracleController
 from agents.ppo import TrainConfig, make_ppo, make_vec_env
 from swarm_env.env import SwarmHandEnv
-from swarm_env.preshapes import PRESHAPES, render_preshape
+from swarm_env.vision.preshapes import PRESHAPES, render_preshape
 from swarm_env.task import EnvConfig
 
 TINY = {"n_particles": 36, "max_episode_steps": 16}

@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm_env import validate
+from swarm_env.physics import validate
 
-SHARED_CSV = Path(__file__).resolve().parents[2] / "shared" / "data" / "dam_break_koshizuka_oka.csv"
+SHARED_CSV = Path(__file__).resolve().parents[3] / "shared" / "data" / "dam_break_koshizuka_oka.csv"
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,6 @@
 """Validation of the SPH core against experiment.
 
-    python -m swarm_env.validate dam_break --json [--png PATH] [--dx 0.03]
+    python -m swarm_env.physics.validate dam_break --json [--png PATH] [--dx 0.03]
 
 dam_break: a water column L wide and 2L high (L = 1 m) collapses under gravity in a 4 x 4 m
 tank (the setup of PySPH's dam_break_2d). The surge front Z (the right edge of the
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm_env.physics import PhysicsConfig, lattice_block, step_swarms
+from swarm_env.physics.solver import PhysicsConfig, lattice_block, step_swarms
 
 GRAVITY = 9.81
 T_MAX = 2.5

@@ -35,8 +35,8 @@ import sys
 import cv2
 import numpy as np
 
-from swarm_env.preshapes import SKIN_CB, SKIN_CR
-from swarm_env.vision_kernels import best_branch_split, skeleton_longest_path, zhang_suen_thin
+from swarm_env.vision.kernels import best_branch_split, skeleton_longest_path, zhang_suen_thin
+from swarm_env.vision.preshapes import SKIN_CB, SKIN_CR
 
 FEATURE_NAMES = ("line_edge", "u_fit", "v_fit", "two_curves_fit", "one_curve_fit", "aperture")
 
@@ -284,7 +284,7 @@ def debug_picture(info: dict) -> np.ndarray:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m swarm_env.features",
+        prog="python -m swarm_env.vision.features",
         description="Print the six preshape features of a hand image.")
     parser.add_argument("image", help="path to an image file (mask or photo)")
     parser.add_argument("--out", help="save mask | edges | skeleton | fitted branches here")
