@@ -7,7 +7,8 @@
 The first writes report.json, report.md, formations.png, iou_curves.png and a video per class
 for the best controller into DIR (default <run>/report; an existing folder gets a "-2", "-3", ...
 sibling instead). The second writes the feature debug picture, the final formation, the video
-and image_report.json. The run folder itself is only read. See agents/evaluate.py.
+and image_report.json. The run folder itself is only read. See agents/evaluation.py
+(running and summarising) and agents/reporting.py (the files).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import argparse
 import dataclasses
 import sys
 
-from agents.evaluate import CONTROLLERS, EvalConfig, evaluate
+from agents.evaluation import CONTROLLERS, EvalConfig, evaluate
 
 
 def parse_args(argv: list[str] | None = None) -> EvalConfig:

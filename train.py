@@ -1,7 +1,8 @@
 """Train the paper's MLP and PPO on SwarmHand-v0 into a run folder.
 
 PPO starts from a DAgger warm start on the oracle (TrainConfig.dagger_*; dagger_rounds=0 for
-PPO from scratch, which the default budget does not get far with: see agents/ppo.py).
+PPO from scratch, which the default budget does not get far with: see agents/config.py). The
+pipeline is agents.training.main; this file parses the flags into a TrainConfig and calls it.
 
     python train.py                      # the default job: MLP, then PPO with the default budget
     python train.py --algo ppo --timesteps 200000 --num-envs 16 --seed 1 --name try1
@@ -27,238 +28,17 @@ resumed run is not bit-identical to an uninterrupted one (fresh env draws, new r
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-import time
-from dataclasses import fields, replace
-from pathlib import Path
 
-import numpy as np
-import torch
-from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
-from stable_baselines3.common.evaluation import evaluate_policy
-from stable_baselines3.common.vec_env import sync_envs_normalization
-
-from agents.ppo import (EVAL_SEED_OFFSET, TrainConfig, checkpoint_paths, dagger_warm_start,
-                        latest_checkpoint,
-                        load_ppo_model, load_vecnormalize, make_ppo, make_vec_env, read_run_config)
-
-
-class _FinalIoU:
-    """evaluate_policy callback: collects (preshape, final IoU) of every finished episode."""
-
-    def __init__(self):
-        self.episodes: list[tuple[str, float]] = []
-
-    def __call__(self, locals_, globals_):
-        if locals_["done"]:
-            info = locals_["info"]
-            self.episodes.append((info["preshape"], float(info["iou"])))
-
-    def summary(self) -> dict:
-        ious = np.array([iou for _, iou in self.episodes])
-        kinds = sorted({kind for kind, _ in self.episodes})
-        return {"episodes": len(self.episodes), "mean_final_iou": float(ious.mean()),
-                "per_class": {k: float(np.mean([i for kind, i in self.episodes if kind == k])) for k in kinds}}
-
-
-class IoUEvalCallback(EvalCallback):
-    """SB3's EvalCallback that re-seeds its env before each evaluation (the same held-out
-    targets every time) and logs the mean final IoU as ``eval/mean_final_iou``."""
-
-    def __init__(self, eval_env, eval_seed: int, **kwargs):
-        super().__init__(eval_env, **kwargs)
-        self.eval_seed = eval_seed
-        self.history: list[dict] = []
-        self._recorder = _FinalIoU()
-
-    def _log_success_callback(self, locals_, globals_):
-        super()._log_success_callback(locals_, globals_)
-        before = len(self._recorder.episodes)
-        self._recorder(locals_, globals_)
-        if len(self._recorder.episodes) > before:
-            self.logger.record_mean("eval/mean_final_iou", self._recorder.episodes[-1][1])
-
-    def _on_step(self) -> bool:
-        due = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
-        if due:
-            self.eval_env.seed(self.eval_seed)
-            self._recorder = _FinalIoU()
-        keep_going = super()._on_step()
-        if due:
-            self.history.append({"timesteps": int(self.num_timesteps), **self._recorder.summary()})
-        return keep_going
-
-
-class IoULogCallback(BaseCallback):
-    """Logs the training episodes' mean final IoU (VecMonitor's info keyword) per rollout."""
-
-    def _on_step(self) -> bool:
-        return True
-
-    def _on_rollout_end(self) -> None:
-        ious = [ep["iou"] for ep in self.model.ep_info_buffer if "iou" in ep]
-        if ious:
-            self.logger.record("rollout/ep_final_iou_mean", float(np.mean(ious)))
-
-
-def final_evaluation(model, venv, eval_env, cfg: TrainConfig) -> dict:
-    """Mean final IoU of the deterministic policy over cfg.eval_episodes held-out episodes."""
-    sync_envs_normalization(venv, eval_env)
-    eval_env.seed(cfg.seed + EVAL_SEED_OFFSET)
-    recorder = _FinalIoU()
-    evaluate_policy(model, eval_env, n_eval_episodes=cfg.eval_episodes, deterministic=True,
-                    callback=recorder)
-    return recorder.summary()
-
-
-def save_checkpoint(model, venv, checkpoint_dir: Path) -> Path:
-    model_path, stats_path = checkpoint_paths(checkpoint_dir, model.num_timesteps)
-    checkpoint_dir.mkdir(parents=True, exist_ok=True)
-    model.save(model_path)
-    venv.save(stats_path)
-    return model_path
-
-
-def train_mlp(cfg: TrainConfig, run_dir: Path) -> dict:
-    """Train the paper's MLP (seeded by cfg.seed) into mlp.pt and its test table into mlp_table.json."""
-    from agents.mlp import paper_table, train_paper_mlp
-
-    start = time.perf_counter()
-    model = train_paper_mlp(seed=cfg.seed)
-    model.save(run_dir / "mlp.pt")
-    table = paper_table(model)
-    (run_dir / "mlp_table.json").write_text(json.dumps(table, indent=2))
-    wall = time.perf_counter() - start
-    print(f"MLP: trained in {wall:.1f} s; paper test outputs {np.round(table['output'], 4).tolist()} "
-          f"(paper {list(table['paper_y'])})")
-    return {"wall_s": wall, "output": table["output"], "max_abs_error": table["max_abs_error"],
-            "all_within_0.25": table["all_within_0.25"]}
-
-
-def train_ppo(cfg: TrainConfig, run_dir: Path, previous: dict | None) -> dict:
-    """Train (or, with cfg.resume, continue) PPO; returns its metrics entry."""
-    checkpoint_dir = run_dir / "checkpoints"
-    start_steps = 0
-    dagger = None
-    eval_env = make_vec_env(cfg, num_envs=cfg.eval_episodes, seed=cfg.seed + EVAL_SEED_OFFSET,
-                            training=False)
-    if cfg.resume:
-        latest = latest_checkpoint(checkpoint_dir)
-        if latest is None:
-            raise FileNotFoundError(f"--resume: no checkpoint (ppo_<steps>_steps.zip with its "
-                                    f"vecnormalize .pkl) in {checkpoint_dir}")
-        start_steps, model_path, stats_path = latest
-        # Fresh episodes after a resume, not a replay of the first run's draws.
-        venv = make_vec_env(cfg, seed=cfg.seed + start_steps, stats=load_vecnormalize(stats_path))
-        model = load_ppo_model(model_path, env=venv)
-        model.tensorboard_log = str(run_dir / "tb")
-        print(f"resuming from {model_path} at {model.num_timesteps} steps")
-    else:
-        venv = make_vec_env(cfg)
-        model = make_ppo(cfg, venv, tensorboard_log=str(run_dir / "tb"))
-        if cfg.dagger_rounds:
-            start = time.perf_counter()
-            dagger = dagger_warm_start(model, venv, cfg)
-            dagger["wall_s"] = time.perf_counter() - start
-            dagger["eval"] = final_evaluation(model, venv, eval_env, cfg)
-            print(f"DAgger warm start: eval mean final IoU {dagger['eval']['mean_final_iou']:.3f}")
-    callbacks = [IoULogCallback()]
-    if cfg.checkpoint_every:
-        callbacks.append(CheckpointCallback(save_freq=max(cfg.checkpoint_every // cfg.num_envs, 1),
-                                            save_path=str(checkpoint_dir), name_prefix="ppo",
-                                            save_vecnormalize=True))
-    evaluator = IoUEvalCallback(eval_env, cfg.seed + EVAL_SEED_OFFSET,
-                                n_eval_episodes=cfg.eval_episodes,
-                                eval_freq=max(cfg.eval_every // cfg.num_envs, 1) if cfg.eval_every else 0,
-                                log_path=str(run_dir / "eval"), deterministic=True, verbose=0)
-    callbacks.append(evaluator)
-    remaining = cfg.total_timesteps - model.num_timesteps
-    interrupted = False
-    start = time.perf_counter()
-    if remaining > 0:
-        try:
-            model.learn(remaining, callback=callbacks, tb_log_name="ppo",
-                        reset_num_timesteps=not cfg.resume, progress_bar=cfg.progress_bar)
-        except KeyboardInterrupt:
-            interrupted = True
-    wall = time.perf_counter() - start
-    path = save_checkpoint(model, venv, checkpoint_dir)
-    done = model.num_timesteps - start_steps
-    session = {"from_timesteps": start_steps, "to_timesteps": int(model.num_timesteps),
-               "wall_s": wall, "steps_per_s": done / wall if wall > 0 else None,
-               "interrupted": interrupted}
-    result = dict(previous or {})
-    result["sessions"] = list(result.get("sessions", [])) + [session]
-    result["timesteps"] = int(model.num_timesteps)
-    result["eval_history"] = list(result.get("eval_history", [])) + evaluator.history
-    result["interrupted"] = interrupted
-    if dagger is not None:
-        result["dagger"] = dagger
-    if interrupted:
-        print(f"\ninterrupted at {model.num_timesteps} steps: checkpoint saved to {path}; "
-              f"continue with --resume")
-        venv.close()
-        eval_env.close()
-        return result
-    (run_dir / "ppo").mkdir(exist_ok=True)
-    model.save(run_dir / "ppo" / "model.zip")
-    venv.save(str(run_dir / "ppo" / "vecnormalize.pkl"))
-    result["final_eval"] = final_evaluation(model, venv, eval_env, cfg)
-    venv.close()
-    eval_env.close()
-    print(f"PPO: {model.num_timesteps} steps, {done / wall:.0f} steps/s this session; final eval mean "
-          f"IoU {result['final_eval']['mean_final_iou']:.3f} over {cfg.eval_episodes} episodes")
-    return result
-
-
-def _prepare_run(cfg: TrainConfig) -> tuple[TrainConfig, dict]:
-    """The config to run with (on resume: the saved one with cfg's budget) and earlier metrics."""
-    run_dir = cfg.run_dir
-    if not cfg.resume:
-        if run_dir.exists():
-            raise FileExistsError(f"run folder {run_dir} already exists; pass --resume to continue it "
-                                  f"or --name to start another run")
-        run_dir.mkdir(parents=True)
-        return cfg, {}
-    if not run_dir.is_dir():
-        raise FileNotFoundError(f"--resume: no run folder at {run_dir}")
-    saved = read_run_config(run_dir)
-    keep = {"total_timesteps", "resume", "out", "name", "progress_bar"}
-    ignored = [f.name for f in fields(TrainConfig)
-               if f.name not in keep and getattr(saved, f.name) != getattr(cfg, f.name)]
-    if ignored:
-        print(f"resume uses the run's saved config; ignoring given {ignored}")
-    metrics_path = run_dir / "metrics.json"
-    previous = json.loads(metrics_path.read_text()) if metrics_path.is_file() else {}
-    return replace(saved, total_timesteps=cfg.total_timesteps, resume=True, out=cfg.out,
-                   name=cfg.run_name, progress_bar=cfg.progress_bar), previous
-
-
-def main(cfg: TrainConfig) -> dict:
-    """Run the training job described by cfg; returns (and writes) the run's metrics."""
-    cfg, metrics = _prepare_run(cfg)
-    run_dir = cfg.run_dir
-    torch.set_num_threads(cfg.torch_threads)
-    config = {"train": cfg.to_dict(), "env": cfg.env_config.to_dict()}
-    print(json.dumps(config, indent=2, default=str))
-    (run_dir / "config.json").write_text(json.dumps(config, indent=2))
-    start = time.perf_counter()
-    metrics["run_dir"] = str(run_dir)
-    if cfg.algo in ("mlp", "all") and "mlp" not in metrics:
-        metrics["mlp"] = train_mlp(cfg, run_dir)
-    if cfg.algo in ("ppo", "all"):
-        metrics["ppo"] = train_ppo(cfg, run_dir, metrics.get("ppo"))
-    metrics["wall_s"] = metrics.get("wall_s", 0.0) + time.perf_counter() - start
-    (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    return metrics
+from agents.config import ALGOS, TrainConfig
+from agents.training import main
 
 
 def parse_args(argv: list[str] | None = None) -> TrainConfig:
     defaults = TrainConfig()
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--algo", choices=("mlp", "ppo", "all"), default=defaults.algo)
+    parser.add_argument("--algo", choices=ALGOS, default=defaults.algo)
     parser.add_argument("--timesteps", type=int, default=defaults.total_timesteps,
                         help="PPO budget in env steps (with --resume: the new total)")
     parser.add_argument("--num-envs", type=int, default=defaults.num_envs)

@@ -130,6 +130,21 @@ def lattice_density(dx, h, mass):
 
 
 @njit(cache=True)
+def interpolation_cell(x, length, cells):
+    """Linear interpolation between the centres of ``cells`` equal regions of [0, length].
+
+    x: coordinate [m]. Returns (k0, k1, f): the value at x is (1 - f) value[k0] + f value[k1],
+    with k1 = k0 + 1 (or k0 when there is one region) and f in [0, 1]; within half a region
+    of either end the end region's value holds (f clamped).
+    """
+    if cells == 1:
+        return 0, 0, 0.0
+    u = min(max(x * cells / length - 0.5, 0.0), cells - 1.0)
+    k0 = min(max(int(u), 0), cells - 2)
+    return k0, k0 + 1, u - k0
+
+
+@njit(cache=True)
 def sample_body_accel(field, x, y, width, height):
     """Body acceleration at (x, y) from a grid of regions, by bilinear interpolation.
 
@@ -140,22 +155,8 @@ def sample_body_accel(field, x, y, width, height):
     """
     gy = field.shape[0]
     gx = field.shape[1]
-    u = x * gx / width - 0.5
-    v = y * gy / height - 0.5
-    i0 = 0
-    fu = 0.0
-    if gx > 1:
-        u = min(max(u, 0.0), gx - 1.0)
-        i0 = min(max(int(u), 0), gx - 2)
-        fu = u - i0
-    j0 = 0
-    fv = 0.0
-    if gy > 1:
-        v = min(max(v, 0.0), gy - 1.0)
-        j0 = min(max(int(v), 0), gy - 2)
-        fv = v - j0
-    i1 = min(i0 + 1, gx - 1)
-    j1 = min(j0 + 1, gy - 1)
+    i0, i1, fu = interpolation_cell(x, width, gx)
+    j0, j1, fv = interpolation_cell(y, height, gy)
     w00 = (1.0 - fu) * (1.0 - fv)
     w10 = fu * (1.0 - fv)
     w01 = (1.0 - fu) * fv

@@ -1,4 +1,4 @@
-"""eval.py / agents.evaluate: end to end on a tiny env, the photo pipeline, bad inputs, determinism."""
+"""eval.py / agents.evaluation and agents.reporting: end to end on a tiny env, the photo pipeline, bad inputs, determinism."""
 
 import hashlib
 import json
@@ -10,14 +10,15 @@ import numpy as np
 import pytest
 
 import eval as eval_script
-from agents.evaluate import (CONTROLLERS, EvalConfig, ZeroController, evaluate_controller,
-                             held_out_set)
+from agents.baselines import ZeroController
+from agents.config import TrainConfig
+from agents.evaluation import CONTROLLERS, EvalConfig, evaluate_controller, held_out_set
 from agents.mlp import train_paper_mlp
 from agents.oracle import OracleController
-from agents.ppo import TrainConfig, make_ppo, make_vec_env
+from agents.ppo import make_ppo, make_vec_env
 from swarm_env.env import SwarmHandEnv
-from swarm_env.vision.preshapes import PRESHAPES, render_preshape
 from swarm_env.task import EnvConfig
+from swarm_env.vision.preshapes import PRESHAPES, render_preshape
 
 TINY = {"n_particles": 36, "max_episode_steps": 16}
 BASIC = ("zero", "random", "oracle")
@@ -282,13 +283,13 @@ def test_command_line(tmp_path):
 
 
 def test_video_falls_back_to_gif_when_ffmpeg_fails(tmp_path, monkeypatch):
-    from agents import evaluate
+    from agents import reporting
 
     def broken_writer(*args, **kwargs):
         raise RuntimeError("no ffmpeg here")
 
     monkeypatch.setattr(imageio, "get_writer", broken_writer)
     frames = [np.full((32, 32, 3), v, np.uint8) for v in (0, 100, 200)]
-    path = evaluate.write_video(frames, tmp_path / "clip")
+    path = reporting.write_video(frames, tmp_path / "clip")
     assert path == tmp_path / "clip.gif" and not (tmp_path / "clip.mp4").exists()
     assert [int(f[..., :3].mean()) for f in imageio.mimread(path)] == [0, 100, 200]

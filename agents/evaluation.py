@@ -6,29 +6,29 @@ and ``options={"preshape": kind, "aperture": a}``, so targets and starting block
 identical across controllers, and disjoint from training's seeds (train.py seeds from 0).
 The score of an episode is its final IoU (``info["iou"]`` after the last step).
 
-``evaluate_run(cfg)`` writes report.json, report.md, the PNG figures and a video per class
-for the best controller; ``evaluate_image(cfg)`` runs the paper's pipeline on a hand photo
-(features -> paper MLP class -> the swarm forms that class's preshape). ``eval.py`` is the
-command line over both.
+``evaluate_run(cfg)`` runs the controllers and summarises them; ``evaluate_image(cfg)`` runs
+the paper's pipeline on a hand photo (features -> paper MLP class -> the swarm forms that
+class's preshape). Both hand their results to ``agents.reporting``, which writes the files
+(report.json, report.md, figures, videos). ``eval.py`` is the command line over both.
 """
+
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
-from matplotlib.figure import Figure
 
+from agents import reporting
+from agents.baselines import RandomController, ZeroController
 from swarm_env import task
 from swarm_env.env import SwarmHandEnv
-from swarm_env.vision.features import FEATURE_NAMES, analyse, debug_picture
-from swarm_env.render import render_frame
+from swarm_env.vision.features import FEATURE_NAMES, analyse
 
 CONTROLLERS = ("zero", "random", "mlp", "ppo", "oracle")
 """Controller names eval knows, in report order."""
@@ -38,7 +38,6 @@ MLP_FILE = "mlp.pt"
 RUN_CONFIG = "config.json"
 REPORT_DIR = "report"
 """Default output folder inside the run (train.py's EvalCallback already writes <run>/eval)."""
-VIDEO_FPS = 30  # SwarmHandEnv.metadata["render_fps"]
 
 
 @dataclass(frozen=True)
@@ -167,27 +166,6 @@ def load_run(run) -> RunFolder:
     except (TypeError, ValueError) as err:
         raise ValueError(f"{config_path} has invalid env options: {err}") from None
     return RunFolder(path, config, env_config)
-
-
-class ZeroController:
-    """No force anywhere: the swarm stays a settling block (the floor of the benchmark)."""
-
-    name = "zero"
-
-    def act(self, env) -> np.ndarray:
-        return np.zeros(env.unwrapped.config.action_dim, np.float32)
-
-
-class RandomController:
-    """Uniform random region forces in [-1, 1], drawn from its own seeded Generator."""
-
-    name = "random"
-
-    def __init__(self, rng: np.random.Generator):
-        self.rng = rng
-
-    def act(self, env) -> np.ndarray:
-        return self.rng.uniform(-1.0, 1.0, env.unwrapped.config.action_dim).astype(np.float32)
 
 
 def load_paper_mlp(run: RunFolder):
@@ -353,196 +331,13 @@ def summarise(episodes: list[Episode], kinds: tuple[str, ...], success_iou: floa
     }
 
 
-# ---------------------------------------------------------------------------------------
-# Output folder, figures, videos
-
-def fresh_dir(path) -> Path:
-    """Create path, or path-2, path-3, ... if it exists: an earlier report is never touched."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    candidate, k = path, 1
-    while True:
-        try:
-            candidate.mkdir()
-            return candidate
-        except FileExistsError:
-            k += 1
-            candidate = path.with_name(f"{path.name}-{k}")
-
-
-def _label(frame: np.ndarray, text: str) -> np.ndarray:
-    out = frame.copy()
-    cv2.putText(out, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-    return out
-
-
-def episode_frames(episode: Episode, cfg: task.EnvConfig, title: str) -> list[np.ndarray]:
-    """The recorded episode as env frames (the env's own render_frame), labelled per step."""
-    pos, vel, actions = episode.states
-    return [_label(render_frame(cfg, episode.target, pos[t], vel[t], actions[t]),
-                   f"{title}  step {t}  IoU {episode.ious[t]:.2f}") for t in range(len(pos))]
-
-
-def write_video(frames: list[np.ndarray], stem: Path) -> Path:
-    """stem.mp4 (H.264 through imageio-ffmpeg), or stem.gif where ffmpeg fails."""
-    import imageio.v2 as imageio
-
-    mp4 = stem.with_suffix(".mp4")
-    try:
-        with imageio.get_writer(mp4, format="FFMPEG", fps=VIDEO_FPS, codec="libx264",
-                                macro_block_size=16, quality=7) as writer:
-            for frame in frames:
-                writer.append_data(frame)
-        return mp4
-    except Exception as err:  # ffmpeg missing or failing: the GIF needs only Pillow
-        print(f"note: MP4 failed ({err}); writing a GIF instead", flush=True)
-        mp4.unlink(missing_ok=True)
-        gif = stem.with_suffix(".gif")
-        imageio.mimsave(gif, frames, duration=1000.0 / VIDEO_FPS, loop=0)
-        return gif
-
-
-def formation_grid(recorded: dict[str, dict[str, Episode]], kinds, path: Path) -> Path:
-    """Rows: classes; columns: controllers; each the env frame at the end of that class's
-    first held-out episode (target silhouette under the particles)."""
-    names = list(recorded)
-    fig = Figure(figsize=(2.3 * len(names), 2.45 * len(kinds)), dpi=110)
-    axes = fig.subplots(len(kinds), len(names), squeeze=False)
-    for r, kind in enumerate(kinds):
-        for c, name in enumerate(names):
-            ax = axes[r, c]
-            ep = recorded[name][kind]
-            ax.imshow(ep.final_frame)
-            ax.set_xticks([])
-            ax.set_yticks([])
-            ax.set_title(f"{name}: IoU {ep.final_iou:.2f}", fontsize=9)
-            if c == 0:
-                ax.set_ylabel(f"{kind}\na={ep.spec.aperture:.2f}", fontsize=9)
-    fig.suptitle("Final formations (first held-out episode per class)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
-
-
-def iou_curves(results: dict[str, list[Episode]], kinds, step_seconds: float, path: Path) -> Path:
-    """Mean IoU over time per controller with a band of +-1 std across episodes: all
-    classes together, then one panel per class."""
-    panels = [("all classes", None)] + [(k, k) for k in kinds]
-    cols = 3
-    rows = math.ceil(len(panels) / cols)
-    fig = Figure(figsize=(4.2 * cols, 3.0 * rows), dpi=110)
-    axes = fig.subplots(rows, cols, squeeze=False).ravel()
-    for ax, (title, kind) in zip(axes, panels):
-        for name, episodes in results.items():
-            curves = np.stack([e.ious for e in episodes if kind is None or e.spec.kind == kind])
-            t = np.arange(curves.shape[1]) * step_seconds
-            mean, std = curves.mean(axis=0), curves.std(axis=0)
-            line, = ax.plot(t, mean, label=name, lw=1.5)
-            ax.fill_between(t, np.clip(mean - std, 0, 1), np.clip(mean + std, 0, 1),
-                            color=line.get_color(), alpha=0.18, lw=0)
-        ax.set_title(f"{title} ({curves.shape[0]} episodes each)", fontsize=9)
-        ax.set_xlabel("time [s]", fontsize=8)
-        ax.set_ylabel("IoU", fontsize=8)
-        ax.set_ylim(0, 1)
-        ax.grid(alpha=0.3)
-    for ax in axes[len(panels):]:
-        ax.set_visible(False)
-    axes[0].legend(fontsize=8, loc="upper left")
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
-
-
-def _md_table(header: list[str], rows: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(row) + " |" for row in rows]
-    return "\n".join(lines)
-
-
-CONTROLLER_DESCRIPTIONS = {
-    "zero": "no force at all (the swarm stays a block)",
-    "random": "uniform random actions in [-1, 1], seeded",
-    "mlp": ("the paper's controller: features -> 6-5-1 MLP -> body-force class -> that class's static "
-            "force pattern (open-loop in the particles)"),
-    "oracle": ("closed-loop oracle: sees the target and the particles, assigns particles to target "
-               "cells and fits the region forces by least squares (privileged upper reference)"),
-}
-
-
-def _ppo_description(train: dict | None) -> str:
-    if not train:
-        return "PPO policy"
-    dagger = train.get("dagger_rounds", 0)
-    text = f"PPO, {train.get('total_timesteps')} env steps"
-    if dagger:
-        text += (f", warm-started by DAgger imitation of the oracle ({dagger} rounds of "
-                 f"{train.get('dagger_episodes')} episodes): the policy learns mostly from the "
-                 "privileged oracle, not from reward alone")
-    else:
-        text += ", from scratch"
-    return text
-
-
-def report_markdown(report: dict) -> str:
-    kinds = report["held_out"]["kinds"]
-    ev, env = report["eval_config"], report["env_config"]
-    out = [f"# SwarmHand evaluation: {report['run']}", "",
-           f"Held-out set: {report['held_out']['n_episodes']} episodes per controller "
-           f"({ev['episodes']} per class, apertures {list(ev['apertures'])}, reset seeds "
-           f"{ev['seed']}..{ev['seed'] + report['held_out']['n_episodes'] - 1}); every controller "
-           "meets the same targets and starting blocks.",
-           f"Env: {env['n_particles']} particles, region grid {tuple(env['region_grid'])}, "
-           f"{env['max_episode_steps']} steps of {report['step_seconds']:.3f} s, "
-           f"randomize_pose={env['randomize_pose']}.", "",
-           f"## Final IoU (mean ± std over episodes; success rate = share with IoU ≥ {ev['success_iou']})", ""]
-    rows = []
-    for name, s in report["controllers"].items():
-        cells = [f"{s['mean_iou']:.3f} ± {s['std_iou']:.3f} ({100 * s['success_rate']:.0f}%)"]
-        cells += [f"{s['per_class'][k]:.3f} ± {s['per_class_std'][k]:.3f} "
-                  f"({100 * s['per_class_success_rate'][k]:.0f}%)" for k in kinds]
-        rows.append([f"**{name}**" if name == report["best_controller"] else name] + cells)
-    out += [_md_table(["controller", "all"] + kinds, rows), ""]
-    if report["skipped"]:
-        out += ["Skipped: " + "; ".join(f"{n} ({why})" for n, why in report["skipped"].items()), ""]
-    out += ["Controllers:", ""]
-    for name in report["controllers"]:
-        text = _ppo_description(report.get("train_config")) if name == "ppo" else CONTROLLER_DESCRIPTIONS[name]
-        out.append(f"- **{name}**: {text}.")
-    out += ["", "## The paper MLP's test table (paper: Tilki et al., Y)", ""]
-    table = report["mlp_paper_table"]
-    if table is None:
-        out += ["No mlp.pt in the run: no paper table.", ""]
-    else:
-        rows = [[k, f"{a:.2f}", f"{t:g}", f"{y:.4f}", f"{p:.4f}", f"{e:.4f}"]
-                for k, a, t, y, p, e in zip(table["kinds"], table["apertures"], table["target"],
-                                            table["output"], table["paper_y"], table["abs_error"])]
-        out += [_md_table(["kind", "aperture", "class", "this MLP", "paper Y", "abs. error"], rows), "",
-                f"Largest error {table['max_abs_error']:.4f}; all within 0.25: {table['all_within_0.25']}.", ""]
-    out += ["## Figures", "", "![final formations](formations.png)", "", "![IoU over time](iou_curves.png)", ""]
-    if report["videos"]:
-        out += [f"## Videos ({report['best_controller']}, the best controller by mean final IoU)", ""]
-        out += [f"- {kind}: [{p}]({p})" for kind, p in report["videos"].items()]
-        out.append("")
-    return "\n".join(out)
-
-
-def _json_default(value):
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
-
-
-def _write_json(path: Path, data: dict) -> None:
-    path.write_text(json.dumps(data, indent=2, default=_json_default) + "\n")
-
 
 # ---------------------------------------------------------------------------------------
 # The two modes
 
 def evaluate_run(cfg: EvalConfig) -> dict:
-    """Evaluate the controllers on the run's held-out set and write the report folder.
+    """Evaluate the controllers on the run's held-out set and write the report folder
+    (agents.reporting.write_run_report).
 
     Everything is loaded and validated before the output folder is created. Returns the
     report (as written to report.json) with "out" added."""
@@ -554,7 +349,7 @@ def evaluate_run(cfg: EvalConfig) -> dict:
         from agents.mlp import paper_table
 
         table = paper_table(load_paper_mlp(run))
-    out = fresh_dir(cfg.out if cfg.out is not None else run.path / REPORT_DIR)
+    out = reporting.fresh_dir(cfg.out if cfg.out is not None else run.path / REPORT_DIR)
     print(f"evaluating {[c.name for c in controllers]} on {cfg.episodes} episodes x "
           f"{len(env_cfg.preshapes)} classes -> {out}", flush=True)
     specs = held_out_set(env_cfg.preshapes, cfg.episodes, cfg.apertures, cfg.seed)
@@ -565,16 +360,6 @@ def evaluate_run(cfg: EvalConfig) -> dict:
         results[controller.name] = evaluate_controller(env, controller, specs)
         seconds[controller.name] = time.perf_counter() - started
     summaries = {name: summarise(eps, env_cfg.preshapes, cfg.success_iou) for name, eps in results.items()}
-    best = max(summaries, key=lambda n: summaries[n]["mean_iou"])
-    recorded = {name: {e.spec.kind: e for e in eps if e.states is not None} for name, eps in results.items()}
-    figures = {"formations": formation_grid(recorded, env_cfg.preshapes, out / "formations.png").name,
-               "iou_curves": iou_curves(results, env_cfg.preshapes, env_cfg.step_seconds,
-                                        out / "iou_curves.png").name}
-    videos = {}
-    if cfg.video:
-        for kind, episode in recorded[best].items():
-            frames = episode_frames(episode, env_cfg, f"{best} / {kind} a={episode.spec.aperture:.2f}")
-            videos[kind] = write_video(frames, out / f"video_{best}_{kind}").name
     report = {
         "run": str(run.path),
         "eval_config": cfg.to_dict(),
@@ -585,18 +370,11 @@ def evaluate_run(cfg: EvalConfig) -> dict:
                      "episodes": [dataclasses.asdict(s) for s in specs]},
         "controllers": summaries,
         "skipped": skipped,
-        "best_controller": best,
+        "best_controller": max(summaries, key=lambda n: summaries[n]["mean_iou"]),
         "mlp_paper_table": table,
-        "figures": figures,
-        "videos": videos,
         "timing_s": {name: round(s, 3) for name, s in seconds.items()},
     }
-    _write_json(out / "report.json", report)
-    (out / "report.md").write_text(report_markdown(report))
-    print("\n" + _md_table(["controller", "mean final IoU", "success"],
-                           [[n, f"{s['mean_iou']:.3f} ± {s['std_iou']:.3f}", f"{100 * s['success_rate']:.0f}%"]
-                            for n, s in summaries.items()]), flush=True)
-    print(f"wrote {out / 'report.md'}", flush=True)
+    report = reporting.write_run_report(out, report, results, env_cfg, video=cfg.video)
     return {**report, "out": str(out)}
 
 
@@ -604,9 +382,9 @@ def evaluate_image(cfg: EvalConfig) -> dict:
     """The paper's pipeline on a hand photo: features -> paper MLP class -> the swarm forms
     that class's preshape (aperture from the features) under the paper MLP controller.
 
-    Writes features_debug.png (mask | edges | skeleton | fitted branches), formation.png, the
-    video and image_report.json. The MLP is the run's mlp.pt when run is given, else
-    train_paper_mlp(seed=0)."""
+    Writes (agents.reporting.write_image_report) features_debug.png (mask | edges | skeleton |
+    fitted branches), formation.png, the video and image_report.json. The MLP is the run's
+    mlp.pt when run is given, else train_paper_mlp(seed=0)."""
     from agents.mlp import BODY_FORCE_CLASS, PaperMLPController, train_paper_mlp
 
     info = analyse(cfg.image)
@@ -628,20 +406,13 @@ def evaluate_image(cfg: EvalConfig) -> dict:
         out_base = Path(cfg.out)
     else:
         out_base = Path(cfg.run) / f"{REPORT_DIR}-image" if cfg.run is not None else Path(f"{REPORT_DIR}-image")
-    out = fresh_dir(out_base)
+    out = reporting.fresh_dir(out_base)
     print(f"{cfg.image}: features {np.round(features, 3).tolist()} -> MLP {value:.3f} -> {kind} "
           f"(aperture {aperture:.2f}) -> {out}", flush=True)
-    if not cv2.imwrite(str(out / "features_debug.png"), debug_picture(info)):
-        raise ValueError(f"could not write {out / 'features_debug.png'}")
     env = SwarmHandEnv(render_mode="rgb_array", config=env_cfg)
     controller = PaperMLPController(model)
     episode = run_episode(env, controller, EpisodeSpec(kind, aperture, cfg.seed), record=True)
     env_class = model.classify(episode.target.features)[0]
-    cv2.imwrite(str(out / "formation.png"), cv2.cvtColor(episode.final_frame, cv2.COLOR_RGB2BGR))
-    video = None
-    if cfg.video:
-        frames = episode_frames(episode, env_cfg, f"photo -> {kind} a={aperture:.2f}")
-        video = write_video(frames, out / f"video_{kind}").name
     report = {
         "image": cfg.image,
         "features": {n: float(v) for n, v in zip(FEATURE_NAMES, features)},
@@ -655,10 +426,8 @@ def evaluate_image(cfg: EvalConfig) -> dict:
         "iou": [round(float(v), 6) for v in episode.ious],
         "eval_config": cfg.to_dict(),
         "env_config": env_cfg.to_dict(),
-        "files": {"debug": "features_debug.png", "formation": "formation.png", "video": video},
     }
-    _write_json(out / "image_report.json", report)
-    print(f"final IoU {episode.final_iou:.3f}; wrote {out}", flush=True)
+    report = reporting.write_image_report(out, report, info, episode, env_cfg, video=cfg.video)
     return {**report, "out": str(out)}
 
 

@@ -1,0 +1,29 @@
+"""The controllers that learn nothing: the floor of the benchmark.
+
+A controller has a ``name`` and ``act(env) -> action`` (float32 (action_dim,) in [-1, 1]).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class ZeroController:
+    """No force anywhere: the swarm stays a settling block (the floor of the benchmark)."""
+
+    name = "zero"
+
+    def act(self, env) -> np.ndarray:
+        return np.zeros(env.unwrapped.config.action_dim, np.float32)
+
+
+class RandomController:
+    """Uniform random region forces in [-1, 1], drawn from its own seeded Generator."""
+
+    name = "random"
+
+    def __init__(self, rng: np.random.Generator):
+        self.rng = rng
+
+    def act(self, env) -> np.ndarray:
+        return self.rng.uniform(-1.0, 1.0, env.unwrapped.config.action_dim).astype(np.float32)

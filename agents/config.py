@@ -1,0 +1,223 @@
+"""``TrainConfig``: everything a training run needs, and the run folder's saved config.
+
+``python train.py`` runs ``TrainConfig()``; ``agents.training.main(cfg)`` runs any other. A run
+folder holds ``config.json`` = {"train": TrainConfig fields, "env": EnvConfig fields}, which
+``read_run_config`` reads back.
+
+Why the DAgger warm start (measured on this 2-core machine, seed 0, held-out eval env of 20-25
+episodes): PPO from scratch (16 envs, lr 3e-4, gamma 0.98, log std -1, no observation
+normalisation) went from 0.14 (zero action) to 0.21 mean final IoU in 100k steps, with gamma
+0.95, 32 envs or log std -1.6 no better; VecNormalize on the observations gave the same IoU
+at 25k steps with an approx KL of 0.3-1 per update (0.08 without). The oracle-labelled
+DAgger warm start reaches 0.757 after 8 rounds and 0.811 after the default 24 (about 10
+minutes); PPO fine-tuning at lr 1e-5..3e-4 then held or lowered that IoU in every run
+(default: 0.811 -> 0.782 over 200k steps).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from swarm_env.task import EnvConfig
+
+ALGOS = ("mlp", "ppo", "all")
+ACTIVATIONS = ("tanh", "relu")
+"""Hidden activations of the PPO networks (agents.ppo maps them to torch modules)."""
+# The eval env's seeds are offset from the training seed so its targets are held out
+# from the training episodes' first draws.
+EVAL_SEED_OFFSET = 10_000
+# DAgger's episodes are seeded far from both the training envs' and the eval env's seeds.
+DAGGER_SEED_OFFSET = 1_000_000
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything ``train.py`` needs; ``python train.py`` runs ``TrainConfig()``.
+
+    Step counts are env steps summed over all parallel envs (SB3's ``num_timesteps``).
+    """
+
+    name: str | None = None
+    """Run folder name under ``out``; None: ``"<algo>_seed<seed>"``."""
+    out: str = "runs"
+    """Folder that holds the run folders."""
+    algo: str = "all"
+    """What to train: "mlp" (the paper's MLP), "ppo", or "all" (the MLP first, then PPO)."""
+    seed: int = 0
+    """Seeds the MLP's initialisation, PPO's torch/numpy state and the training envs (env i
+    gets seed + i); the eval env gets seed + EVAL_SEED_OFFSET."""
+    resume: bool = False
+    """Continue the run folder's PPO from its latest checkpoint (its saved config is used;
+    only total_timesteps is taken from this config)."""
+    total_timesteps: int = 200_000
+    """PPO's budget in env steps (with resume: the total, counting the steps already done).
+    Short by default: PPO fine-tuning has not improved on the DAgger warm start here (500k
+    steps at learning_rate 3e-5 took the held-out IoU from 0.776 to 0.711)."""
+    num_envs: int = 16
+    """Parallel training envs (one batched SPH kernel call steps them all)."""
+    n_steps: int = 128
+    """Steps per env per rollout; a rollout is num_envs * n_steps transitions."""
+    batch_size: int = 512
+    """Minibatch size of each gradient step."""
+    n_epochs: int = 5
+    """Passes over each rollout."""
+    learning_rate: float = 1e-5
+    """Adam step size (constant); small, so PPO refines the warm-started policy rather than
+    overwriting it (3e-4 and 1e-4 lost IoU within 50k steps after the warm start, 3e-5 within
+    500k). From scratch 3e-4 is the usual choice."""
+    gamma: float = 0.98
+    """Discount: an effective horizon of about 50 of the 200 steps of an episode."""
+    gae_lambda: float = 0.95
+    """GAE's bias/variance trade-off."""
+    clip_range: float = 0.2
+    """PPO's ratio clip."""
+    target_kl: float | None = 0.02
+    """Stop an update's epochs early once the approximate KL exceeds 1.5 x this (None: never)."""
+    ent_coef: float = 0.0
+    """Entropy bonus (the state-independent log std already keeps exploring)."""
+    vf_coef: float = 0.5
+    """Weight of the value loss."""
+    max_grad_norm: float = 0.5
+    """Gradient norm clip."""
+    net_arch: tuple[int, ...] = (256, 256)
+    """Hidden layers of the policy and (separately) of the value network."""
+    activation: str = "tanh"
+    """Hidden activation: "tanh" or "relu"."""
+    log_std_init: float = -2.0
+    """Initial log std of the Gaussian policy (std 0.14 of the [-1, 1] force range per entry:
+    enough to explore around the warm-started mean without wrecking its formations; from
+    scratch -1, std 0.37, is the better start)."""
+    norm_obs: bool = False
+    """VecNormalize observations (running mean/std). Off: the observation is already in
+    [-1, 1], and standardising the rarely occupied grid cells blows them up to the clip."""
+    norm_reward: bool = True
+    """VecNormalize rewards by the running std of the discounted return (training only)."""
+    clip_obs: float = 10.0
+    """Clip of the normalised observations."""
+    dagger_rounds: int = 24
+    """Rounds of the DAgger warm start before PPO (0: PPO from scratch; see the module notes).
+    Round 0 follows the oracle (agents.oracle), later rounds the current policy; every visited
+    observation is labelled with the oracle's action and the policy mean is fitted to all
+    labels so far."""
+    dagger_episodes: int = 20
+    """Episodes per DAgger round (seeded from seed + DAGGER_SEED_OFFSET)."""
+    dagger_epochs: int = 20
+    """Passes over the labelled data after each round (mean squared action error, Adam)."""
+    dagger_lr: float = 1e-3
+    """Adam step size of the DAgger fit."""
+    checkpoint_every: int = 100_000
+    """Save model + VecNormalize to checkpoints/ every this many env steps (0: only at the
+    end and on Ctrl-C)."""
+    eval_every: int = 100_000
+    """Evaluate the deterministic policy every this many env steps (0: only at the end)."""
+    eval_episodes: int = 25
+    """Episodes of each evaluation (run in parallel on as many eval envs)."""
+    torch_threads: int = 1
+    """torch.set_num_threads during training: the env kernel uses the other core."""
+    progress_bar: bool = True
+    """Show SB3's progress bar (tqdm + rich)."""
+    env: dict = field(default_factory=dict)
+    """SwarmHand-v0 options (EnvConfig fields); {} is the benchmark's default env."""
+
+    def __post_init__(self):
+        if self.name is not None and (not isinstance(self.name, str) or not self.name
+                                      or self.name in (".", "..") or re.search(r"[/\\]", self.name)):
+            raise ValueError(f"name must be a plain folder name (no '/' or '\\'), got {self.name!r}")
+        if not isinstance(self.out, str) or not self.out:
+            raise ValueError(f"out must be a non-empty path, got {self.out!r}")
+        if self.algo not in ALGOS:
+            raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {tuple(ACTIVATIONS)}, got {self.activation!r}")
+        for name, low in (("seed", 0), ("total_timesteps", 1), ("num_envs", 1), ("n_steps", 2),
+                          ("batch_size", 2), ("n_epochs", 1), ("checkpoint_every", 0),
+                          ("eval_every", 0), ("eval_episodes", 1), ("torch_threads", 1),
+                          ("dagger_rounds", 0), ("dagger_episodes", 1), ("dagger_epochs", 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        if self.batch_size > self.num_envs * self.n_steps:
+            raise ValueError(f"batch_size must be <= num_envs * n_steps = {self.num_envs * self.n_steps}, "
+                             f"got {self.batch_size}")
+        for name, low, high in (("learning_rate", 0.0, math.inf), ("dagger_lr", 0.0, math.inf),
+                                ("gamma", 0.0, 1.0),
+                                ("gae_lambda", 0.0, 1.0), ("clip_range", 0.0, math.inf),
+                                ("max_grad_norm", 0.0, math.inf), ("clip_obs", 0.0, math.inf)):
+            value = getattr(self, name)
+            if not _is_real(value) or not low < value <= high:
+                raise ValueError(f"{name} must be a number in ({low}, {high}], got {value!r}")
+        if self.target_kl is not None and (not _is_real(self.target_kl) or self.target_kl <= 0):
+            raise ValueError(f"target_kl must be None or a number > 0, got {self.target_kl!r}")
+        for name in ("ent_coef", "vf_coef"):
+            value = getattr(self, name)
+            if not _is_real(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if not _is_real(self.log_std_init):
+            raise ValueError(f"log_std_init must be a finite number, got {self.log_std_init!r}")
+        arch = tuple(self.net_arch)
+        if not arch or any(isinstance(w, bool) or not isinstance(w, (int, np.integer)) or w < 1 for w in arch):
+            raise ValueError(f"net_arch must be a non-empty sequence of integers >= 1, got {self.net_arch!r}")
+        object.__setattr__(self, "net_arch", tuple(int(w) for w in arch))
+        for name in ("resume", "norm_obs", "norm_reward", "progress_bar"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        if not isinstance(self.env, dict):
+            raise ValueError(f"env must be a dict of EnvConfig options, got {type(self.env).__name__}")
+        try:
+            EnvConfig.from_kwargs(**self.env)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"env: {err}") from err
+
+    @property
+    def run_name(self) -> str:
+        return self.name if self.name is not None else f"{self.algo}_seed{self.seed}"
+
+    @property
+    def run_dir(self) -> Path:
+        return Path(self.out) / self.run_name
+
+    @property
+    def env_config(self) -> EnvConfig:
+        return EnvConfig.from_kwargs(**self.env)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "TrainConfig":
+        """Inverse of to_dict (lists back to tuples, as JSON stores them); unknown keys raise."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"unknown TrainConfig field(s) {unknown}")
+        data = dict(data)
+        if "net_arch" in data:
+            data["net_arch"] = tuple(data["net_arch"])
+        if "env" in data:
+            data["env"] = {k: tuple(v) if isinstance(v, list) else v for k, v in data["env"].items()}
+        return cls(**data)
+
+
+def _is_real(value) -> bool:
+    return (not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating))
+            and math.isfinite(value))
+
+
+
+def read_run_config(run_dir) -> TrainConfig:
+    """The TrainConfig saved in ``run_dir/config.json``; missing or invalid raises naming it."""
+    path = Path(run_dir) / "config.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"no run config at {path} (is {run_dir} a train.py run folder?)")
+    try:
+        return TrainConfig.from_dict(json.loads(path.read_text())["train"])
+    except (ValueError, KeyError, TypeError) as err:
+        raise ValueError(f"corrupt run config {path}: {err}") from err
+
+
