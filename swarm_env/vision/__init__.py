@@ -3,11 +3,24 @@ extractor and its debug CLI (``features``; ``python -m swarm_env.vision.features
 and its numba kernels (``kernels``: thinning, skeleton paths).
 
 It knows nothing of the RL task: ``swarm_env.task`` builds on it. The public entry points
-are re-exported here (``from swarm_env.vision import extract_features, render_preshape``).
+are importable from here (``from swarm_env.vision import extract_features, render_preshape``);
+they load on first use, so that running a submodule as a script does not import it twice.
 """
 
-from swarm_env.vision.preshapes import PRESHAPES, render_preshape
-from swarm_env.vision.features import FEATURE_NAMES, analyse, debug_picture, extract_features
+import importlib
 
-__all__ = ["FEATURE_NAMES", "PRESHAPES", "analyse", "debug_picture", "extract_features",
-           "render_preshape"]
+_PUBLIC = {
+    "PRESHAPES": "swarm_env.vision.preshapes",
+    "render_preshape": "swarm_env.vision.preshapes",
+    "FEATURE_NAMES": "swarm_env.vision.features",
+    "analyse": "swarm_env.vision.features",
+    "debug_picture": "swarm_env.vision.features",
+    "extract_features": "swarm_env.vision.features",
+}
+__all__ = sorted(_PUBLIC)
+
+
+def __getattr__(name):
+    if name not in _PUBLIC:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(_PUBLIC[name]), name)
