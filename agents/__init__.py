@@ -1,1 +1,7 @@
-"""Controllers for SwarmHand-v0: the paper's supervised MLP (``agents.mlp``)."""
+"""Controllers for SwarmHand-v0 and the pipelines that train and evaluate them.
+
+One module per controller family: ``baselines`` (zero, random), ``mlp`` (the paper's supervised
+MLP), ``oracle`` (privileged closed loop), ``ppo`` (SB3 PPO), ``dagger`` (imitation of the
+oracle). ``config`` + ``training`` train them (``train.main``); ``evaluation`` runs them on the
+held-out set and ``reporting`` writes the report (``eval.main``).
+"""

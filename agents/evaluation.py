@@ -1,4 +1,4 @@
-"""Evaluation of SwarmHand controllers on a seeded held-out set, and the reports of it.
+"""Evaluation of SwarmHand controllers on a seeded held-out set: run the episodes, summarise.
 
 Every controller meets the same targets: episode j of the held-out set resets a single
 ``SwarmHandEnv`` (configured as in the run's ``config.json``) with ``seed = EvalConfig.seed + j``
