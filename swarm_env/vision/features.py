@@ -35,8 +35,8 @@ import sys
 import cv2
 import numpy as np
 
-from swarm_env.vision.kernels import best_branch_split, skeleton_longest_path, zhang_suen_thin
-from swarm_env.vision.preshapes import SKIN_CB, SKIN_CR
+from swarm_env.vision.kernels import (best_branch_split, foreground_pixels, skeleton_longest_path,
+                                      walk_from_tip, zhang_suen_thin)
 
 FEATURE_NAMES = ("line_edge", "u_fit", "v_fit", "two_curves_fit", "one_curve_fit", "aperture")
 
@@ -48,6 +48,19 @@ MAX_HAND_FRACTION = 0.85  # ... and at most this (else there is no figure/ground
 MAX_NOISE_FLIPS = 0.12  # a 5x5 median filter may change at most this fraction of the pixels
 MIN_CONTRAST = 16  # grey levels between the darkest and brightest pixel
 MIN_SKIN_FRACTION = 0.002  # below this a colour image is segmented as grey instead
+# Skin locus in normalised (r, g) chromaticity: centre and half-axes of the accepted ellipse,
+# wide enough for every human skin tone from very light to very dark.
+SKIN_RG = (0.44, 0.315)
+SKIN_RG_HALF = (0.095, 0.035)
+MIN_SKIN_INTENSITY = 24.0  # R + G + B below this is too dark for its chromaticity to count
+MAX_CANDIDATES = 4  # skin components examined, largest first
+# A skin region holds two materials when Otsu's classes on its colour axis are this far apart
+# (Fisher's criterion) with at least MIN_SPLIT_SHARE of the pixels each; the colour axes are
+# scaled by SPLIT_SCALE (r, g, log intensity) first.
+SPLIT_FISHER = 25.0
+MIN_SPLIT_SHARE = 0.08
+SPLIT_SCALE = (0.02, 0.01, 0.25)
+WRIST_DROP = 0.62  # the forearm ends where the stroke narrows below this share of its width
 PINHOLE_FRACTION = 0.02  # holes below this fraction of the hand's area are filled
 # Decision margins (dimensionless) and the logistic widths that soften them.
 LINE_SAG = 0.1  # whole stroke: sagitta / length below this -> one straight line
@@ -58,6 +71,9 @@ BRANCH_SAG_WIDTH = 0.01
 # or flaring arms turn by 180 degrees or less).
 INWARD_TURN = math.radians(205.0)
 INWARD_TURN_WIDTH = math.radians(7.0)
+
+
+_DISK3 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
 
 
 def _logistic(x: float) -> float:
@@ -117,21 +133,108 @@ def _otsu_figure(gray: np.ndarray) -> np.ndarray:
     return binary
 
 
+def _skin_chroma(img: np.ndarray):
+    """Normalised chromaticity r = R / (R + G + B), g = G / (R + G + B) of a box-blurred BGR
+    image (two (H, W) float32), its intensity sum R + G + B, and the skin-locus mask (bool):
+    the chromaticity inside the ellipse SKIN_RG +- SKIN_RG_HALF, where illumination changes
+    (brightness, gradients, shadows) do not move a pixel."""
+    f = cv2.blur(img, (5, 5)).astype(np.float32)
+    total = f[..., 0] + f[..., 1] + f[..., 2] + 1.0
+    r = f[..., 2] / total
+    g = f[..., 1] / total
+    d2 = ((r - SKIN_RG[0]) / SKIN_RG_HALF[0]) ** 2 + ((g - SKIN_RG[1]) / SKIN_RG_HALF[1]) ** 2
+    return r, g, total, (d2 < 1.0) & (total > MIN_SKIN_INTENSITY)
+
+
+def _hand_score(piece: np.ndarray) -> float:
+    """How hand-like a binary region (uint8 {0, 1}) is: fingers make it far from convex, and
+    a hand meets the image border at most where its forearm leaves it. Larger is better."""
+    contours, _ = cv2.findContours(piece, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    contour = max(contours, key=cv2.contourArea)
+    area = float(np.count_nonzero(piece))
+    hull = max(cv2.contourArea(cv2.convexHull(contour)), 1.0)
+    concavity = max(0.0, 1.0 - area / hull)
+    h, w = piece.shape
+    sides = [piece[0], piece[-1], piece[:, 0], piece[:, -1]]
+    touched = sum(bool(side.any()) for side in sides)
+    contact = sum(int(side.sum()) for side in sides) / float(max(h, w))
+    border = 1.0 if touched == 0 else (0.7 if touched == 1 and contact < 0.3 else 0.1)
+    return (concavity + 0.05) * area ** 0.75 * border
+
+
+def _colour_split(piece, r, g, total):
+    """The region split in two by colour when it holds two materials (a hand touching a
+    skin-coloured object): Otsu on the principal axis of its (r, g, log intensity), kept when
+    the classes are apart by SPLIT_FISHER (Fisher's criterion). Returns a list of regions."""
+    sel = piece.astype(bool)
+    feats = np.stack([r[sel] / SPLIT_SCALE[0], g[sel] / SPLIT_SCALE[1],
+                      np.log(total[sel]) / SPLIT_SCALE[2]], 1)
+    feats -= feats.mean(0)
+    _, _, vt = np.linalg.svd(feats[:: max(1, len(feats) // 2000)], full_matrices=False)
+    proj = feats @ vt[0]
+    lo, hi = float(proj.min()), float(proj.max())
+    if hi - lo < 1e-6:
+        return [piece]
+    levels = np.clip(np.round((proj - lo) / (hi - lo) * 255), 0, 255).astype(np.uint8)
+    threshold, _ = cv2.threshold(levels.reshape(-1, 1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    upper = levels > threshold
+    share = upper.mean()
+    if not MIN_SPLIT_SHARE <= share <= 1.0 - MIN_SPLIT_SHARE:
+        return [piece]
+    a, b = proj[upper], proj[~upper]
+    fisher = (a.mean() - b.mean()) ** 2 / (a.var() + b.var() + 1e-12)
+    if fisher < SPLIT_FISHER:
+        return [piece]
+    out = []
+    for part in (upper, ~upper):
+        sub = np.zeros_like(piece)
+        sub[sel] = part
+        out.append(cv2.morphologyEx(sub, cv2.MORPH_OPEN, _DISK3))
+    return out
+
+
+def _components(binary: np.ndarray, min_area: int):
+    """Connected components of a binary image with at least min_area pixels, largest first."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
+    order = [i for i in np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1
+             if stats[i, cv2.CC_STAT_AREA] >= min_area]
+    return [(labels == i).astype(np.uint8) for i in order[:MAX_CANDIDATES]]
+
+
+def _segment_photo(img: np.ndarray) -> np.ndarray | None:
+    """Hand region of a colour photo (uint8 {0, 1}) or None when no skin region is found:
+    skin-locus pixels, split into components and by colour, the most hand-like kept."""
+    r, g, total, skin = _skin_chroma(img)
+    if skin.mean() < MIN_SKIN_FRACTION or skin.mean() > MAX_HAND_FRACTION:
+        return None
+    binary = cv2.morphologyEx(skin.astype(np.uint8), cv2.MORPH_OPEN, _DISK3)
+    min_area = int(MIN_HAND_FRACTION * binary.size)
+    best, best_score = None, 0.0
+    for comp in _components(binary, min_area):
+        for part in _colour_split(comp, r, g, total):
+            for piece in _components(part, min_area):
+                score = _hand_score(piece)
+                if score > best_score:
+                    best, best_score = piece, score
+    return best
+
+
 def _segment(img: np.ndarray) -> np.ndarray:
     """Hand mask, uint8 {0, 1}: one component, pinholes filled."""
+    binary = None
     if img.ndim == 3 and not (np.array_equal(img[..., 0], img[..., 1])
                               and np.array_equal(img[..., 1], img[..., 2])):
-        ycc = cv2.cvtColor(img, cv2.COLOR_BGR2YCrCb)
-        binary = cv2.inRange(ycc, (0, SKIN_CR[0], SKIN_CB[0]), (255, SKIN_CR[1], SKIN_CB[1]))
-        if binary.mean() < 255.0 * MIN_SKIN_FRACTION:
+        piece = _segment_photo(img)
+        if piece is not None:
+            binary = piece * 255
+        else:
             binary = _otsu_figure(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY))
     else:
         binary = _otsu_figure(img if img.ndim == 2 else img[..., 0])
     smooth = cv2.medianBlur(binary, 5)
     if np.count_nonzero(smooth != binary) > MAX_NOISE_FLIPS * binary.size:
         raise ValueError("no hand in the image: it looks like noise (no coherent region)")
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
-    opened = cv2.morphologyEx(smooth, cv2.MORPH_OPEN, kernel)
+    opened = cv2.morphologyEx(smooth, cv2.MORPH_OPEN, _DISK3)
     contours, hierarchy = cv2.findContours(opened, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
         raise ValueError("no hand in the image: nothing is left after noise filtering")
@@ -151,6 +254,62 @@ def _segment(img: np.ndarray) -> np.ndarray:
             cv2.drawContours(mask, contours, child, 0, cv2.FILLED)
         child = hierarchy[0, child, 0]
     return mask
+
+
+def _largest_component(binary: np.ndarray) -> np.ndarray:
+    """The largest 8-connected component of a binary image, uint8 {0, 1}."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
+    if n <= 2:
+        return (binary != 0).astype(np.uint8)
+    return (labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
+
+
+def _cut_forearm(crop, skel, offset, shape):
+    """Remove the forearm that enters the hand from the image border, at the wrist.
+
+    crop: the hand mask cropped with a 2-pixel margin, skel its skeleton, offset the crop's
+    (row, col) in the image of the given shape. From the skeleton tip nearest the border the
+    walk follows the arm (``walk_from_tip``) until the stroke narrows to a finger or the
+    skeleton branches (the palm's fingers). Returns the skeleton without the walk (its largest
+    component) and the mask without the arm's inscribed disks along the walk; both unchanged
+    when the mask does not touch the border.
+    """
+    h, w = shape
+    r0, c0 = offset
+    mask = crop[2:-2, 2:-2]
+    touches = (r0 + 2 == 0, c0 + 2 == 0, r0 + crop.shape[0] - 2 == h, c0 + crop.shape[1] - 2 == w)
+    if not any(touches):
+        return skel, crop
+    dist = cv2.distanceTransform(crop, cv2.DIST_L2, 3)
+    neighbours = cv2.filter2D(skel, -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT)
+    rows, cols = foreground_pixels(skel * (neighbours == 2))  # tips: a single neighbour
+    if rows.size < 1:
+        return skel, crop
+    far = 10 ** 6
+    to_border = np.minimum(
+        np.minimum(np.where(touches[0], rows + r0, far), np.where(touches[2], h - 1 - rows - r0, far)),
+        np.minimum(np.where(touches[1], cols + c0, far), np.where(touches[3], w - 1 - cols - c0, far)))
+    start = int(np.argmin(to_border))
+    # The arm's width where it crosses the border: the forks thinning leaves at its cut end
+    # lie within that many steps, and are no wrist.
+    contact = max(int(mask[0].sum()) * touches[0], int(mask[-1].sum()) * touches[2],
+                  int(mask[:, 0].sum()) * touches[1], int(mask[:, -1].sum()) * touches[3])
+    walk = walk_from_tip(skel, dist, int(rows[start]), int(cols[start]), WRIST_DROP,
+                         int(0.8 * contact) + 2, skel.shape[0] + skel.shape[1])
+    if len(walk) < 3:
+        return skel, crop
+    cut_skel = skel.copy()
+    cut_skel[walk[:-1, 0], walk[:-1, 1]] = 0
+    cut_skel = _largest_component(cut_skel)
+    # The arm is the union of the walk's inscribed disks, up to one radius before the stop
+    # (the stop lies in the palm or at a finger's base, which stay).
+    radii = dist[walk[:, 0], walk[:, 1]]
+    last = len(walk) - 1 - int(radii[-1])
+    arm = np.zeros_like(crop)
+    for (r, c), rad in zip(walk[:max(last, 0)], radii[:max(last, 0)]):
+        cv2.circle(arm, (int(c), int(r)), int(rad + 1.5), 1, -1)
+    hand = _largest_component(crop * (1 - arm))
+    return cut_skel, hand
 
 
 def _smooth_resample(path: np.ndarray, width: float) -> np.ndarray:
@@ -198,13 +357,16 @@ def analyse(image) -> dict:
     r0, r1, c0, c1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
     crop = np.zeros((r1 - r0 + 4, c1 - c0 + 4), np.uint8)
     crop[2:-2, 2:-2] = mask[r0:r1, c0:c1]
+    skel, crop = _cut_forearm(crop, zhang_suen_thin(crop), (int(r0) - 2, int(c0) - 2), mask.shape)
+    mask = np.zeros_like(mask)
+    mask[r0:r1, c0:c1] = crop[2:-2, 2:-2]
+    ys = np.nonzero(crop)[0]
     fmask = crop.astype(np.float32)
     grad = np.hypot(cv2.Sobel(fmask, cv2.CV_32F, 1, 0), cv2.Sobel(fmask, cv2.CV_32F, 0, 1))
     edges = grad > 1.0
     # A step edge lights two pixel rows under the 3x3 Sobel, so the perimeter is half the count.
     perimeter = max(1.0, 0.5 * np.count_nonzero(edges))
     width = 2.0 * float(len(ys)) / perimeter
-    skel = zhang_suen_thin(crop)
     path_rc = skeleton_longest_path(skel)
     if len(path_rc) < 4:
         raise ValueError("no hand-like shape in the image: the region has no elongated stroke")

@@ -240,3 +240,78 @@ def best_branch_split(pts, margin):
             best_cost = cost
             best = k
     return best
+
+
+@njit(cache=True)
+def _crossing_number(skel, r, c):
+    """0 -> 1 transitions around pixel (r, c) in the cyclic 8-neighbourhood of a skeleton."""
+    dr, dc = neighbour_offsets()
+    h, w = skel.shape
+    crossings = 0
+    for j in range(8):
+        r1 = r + dr[j]
+        c1 = c + dc[j]
+        r2 = r + dr[(j + 1) % 8]
+        c2 = c + dc[(j + 1) % 8]
+        on = 0 <= r1 < h and 0 <= c1 < w and skel[r1, c1] != 0
+        on_next = 0 <= r2 < h and 0 <= c2 < w and skel[r2, c2] != 0
+        if not on and on_next:
+            crossings += 1
+    return crossings
+
+
+@njit(cache=True)
+def walk_from_tip(skel, dist, start_r, start_c, drop, min_steps, max_steps):
+    """Walk along a skeleton from a tip until the stroke narrows or branches.
+
+    skel: (H, W) uint8 skeleton; dist: (H, W) float32 distance to the background (pixels);
+    (start_r, start_c): a skeleton pixel, the tip the walk starts at; each step goes to the
+    unvisited neighbour of largest dist (along the ridge). After min_steps steps the walk stops
+    once dist falls below drop * (the largest dist met so far), or at a branch point: the
+    pixel or one of its skeleton neighbours has a crossing number >= 3 (a step can pass a
+    branch pixel diagonally). max_steps bounds the walk. Returns an (n, 2) int64 array of the
+    visited (row, col), the last being the stop.
+    """
+    dr, dc = neighbour_offsets()
+    h, w = skel.shape
+    out = np.empty((max_steps + 1, 2), np.int64)
+    seen = np.zeros((h, w), np.bool_)
+    r, c = start_r, start_c
+    out[0, 0] = r
+    out[0, 1] = c
+    seen[r, c] = True
+    widest = dist[r, c]
+    n = 1
+    while n <= max_steps:
+        nr = -1
+        nc = -1
+        branch = _crossing_number(skel, r, c) > 2
+        for j in range(8):
+            rr = r + dr[j]
+            cc = c + dc[j]
+            if not (0 <= rr < h and 0 <= cc < w) or skel[rr, cc] == 0:
+                continue
+            if _crossing_number(skel, rr, cc) > 2:
+                branch = True
+            if not seen[rr, cc] and (nr < 0 or dist[rr, cc] > dist[nr, nc]):
+                nr = rr
+                nc = cc
+        if branch and n > min_steps:
+            break
+        if nr < 0:
+            break
+        # Mark every neighbour seen: a diagonal step must not walk back round a corner.
+        for j in range(8):
+            rr = r + dr[j]
+            cc = c + dc[j]
+            if 0 <= rr < h and 0 <= cc < w:
+                seen[rr, cc] = True
+        r, c = nr, nc
+        out[n, 0] = r
+        out[n, 1] = c
+        n += 1
+        if dist[r, c] > widest:
+            widest = dist[r, c]
+        if n > min_steps and dist[r, c] < drop * widest:
+            break
+    return out[:n]
