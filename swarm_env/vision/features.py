@@ -60,6 +60,7 @@ MAX_CANDIDATES = 4  # skin components examined, largest first
 SPLIT_FISHER = 25.0
 MIN_SPLIT_SHARE = 0.08
 SPLIT_SCALE = (0.02, 0.01, 0.25)
+PALM_WIDENING = 1.45  # the stroke is this much wider than its median at a palm
 WRIST_DROP = 0.62  # the forearm ends where the stroke narrows below this share of its width
 PINHOLE_FRACTION = 0.02  # holes below this fraction of the hand's area are filled
 # Decision margins (dimensionless) and the logistic widths that soften them.
@@ -372,10 +373,20 @@ def analyse(image) -> dict:
         raise ValueError("no hand-like shape in the image: the region has no elongated stroke")
     pts = _smooth_resample(path_rc[:, ::-1].astype(np.float64), width)
     length = float(np.hypot(*np.diff(pts, axis=0).T).sum())
-    k = best_branch_split(pts, PATH_POINTS // 8)
+    # The base of the fingers: the palm, where the stroke is widest, when it is clearly wider
+    # than the fingers; else the corner no smooth branch fits (a V's vertex).
+    dist = cv2.distanceTransform(crop, cv2.DIST_L2, 3)
+    ix = np.clip(np.round(pts).astype(np.int64), 0, np.array(crop.shape[::-1]) - 1)
+    profile = dist[ix[:, 1], ix[:, 0]]
+    margin = PATH_POINTS // 8
+    inner = profile[margin:PATH_POINTS - margin]
+    palm = float(inner.max()) > PALM_WIDENING * float(np.median(profile))
+    k = margin + int(np.argmax(inner)) if palm else best_branch_split(pts, margin)
     # Where two fingers merge, the skeleton forks above the true base and hooks into it: judge
-    # each branch's straightness on its part at least one stroke width away from the base.
-    skip = min(int(math.ceil(width * (PATH_POINTS - 1) / max(length, 1e-9))), k // 2,
+    # each branch's straightness on its part at least one stroke width (or the palm's radius
+    # and half a stroke width) away from the base.
+    reach = float(profile[k]) + 0.5 * width if palm else width
+    skip = min(int(math.ceil(reach * (PATH_POINTS - 1) / max(length, 1e-9))), k // 2,
                (PATH_POINTS - 1 - k) // 2)
     sag_total = _sagitta(pts)
     sag_a, sag_b = _sagitta(pts[: k + 1 - skip]), _sagitta(pts[k + skip:])

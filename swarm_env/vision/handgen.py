@@ -184,13 +184,13 @@ def _geometry(kind, a, rng, size):
     the forearm polygon or None, and the drawn parameters."""
     radius = 0.5 * float(rng.uniform(0.09, 0.24))  # finger radius in hand units (length ~ 1)
     fingers = _fingers(kind, a, rng, radius)
-    palm_r = radius * float(rng.uniform(1.5, 3.0))
+    palm_r = radius * float(rng.uniform(2.0, 3.2))
     palm_aspect = float(rng.uniform(0.8, 1.3))
     palm_c = np.array([float(rng.uniform(-0.3, 0.3)) * radius, -0.55 * palm_r * palm_aspect])
     forearm = bool(rng.random() < 0.5)
     arm_dir = -0.5 * math.pi + math.radians(float(rng.uniform(-20.0, 20.0)))
-    # A forearm is at least about twice as wide as a finger.
-    arm_r = max(palm_r * float(rng.uniform(0.75, 0.95)), 1.8 * radius)
+    # A forearm is over twice as wide as a finger.
+    arm_r = max(palm_r * float(rng.uniform(0.75, 0.95)), 2.2 * radius)
     mirror = bool(rng.random() < 0.5)
     rotation = math.radians(float(rng.uniform(-30.0, 30.0)))
     stretch = float(rng.uniform(0.8, 1.25))  # aspect of the camera pixels
