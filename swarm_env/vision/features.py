@@ -70,8 +70,8 @@ BRANCH_SAG = 0.05  # one branch: sagitta / length below this -> straight
 BRANCH_SAG_WIDTH = 0.01
 # Total turning along the stroke above this -> the tips bend toward each other (a U's parallel
 # or flaring arms turn by 180 degrees or less).
-INWARD_TURN = math.radians(205.0)
-INWARD_TURN_WIDTH = math.radians(7.0)
+INWARD_TURN = math.radians(190.0)
+INWARD_TURN_WIDTH = math.radians(3.0)
 
 
 _DISK3 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
@@ -269,8 +269,9 @@ def _cut_forearm(crop, skel, offset, shape):
     """Remove the forearm that enters the hand from the image border, at the wrist.
 
     crop: the hand mask cropped with a 2-pixel margin, skel its skeleton, offset the crop's
-    (row, col) in the image of the given shape. From the skeleton tip nearest the border the
-    walk follows the arm (``walk_from_tip``) until the stroke narrows to a finger or the
+    (row, col) in the image of the given shape. From the skeleton pixel nearest the border
+    (thinning leaves a fork, not always a tip, at the arm's cut end) the walk follows the
+    arm's ridge inward (``walk_from_tip``) until the stroke narrows to a finger or the
     skeleton branches (the palm's fingers). Returns the skeleton without the walk (its largest
     component) and the mask without the arm's inscribed disks along the walk; both unchanged
     when the mask does not touch the border.
@@ -282,9 +283,8 @@ def _cut_forearm(crop, skel, offset, shape):
     if not any(touches):
         return skel, crop
     dist = cv2.distanceTransform(crop, cv2.DIST_L2, 3)
-    neighbours = cv2.filter2D(skel, -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT)
-    rows, cols = foreground_pixels(skel * (neighbours == 2))  # tips: a single neighbour
-    if rows.size < 1:
+    rows, cols = foreground_pixels(skel)
+    if rows.size < 3:
         return skel, crop
     far = 10 ** 6
     to_border = np.minimum(

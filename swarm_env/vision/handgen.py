@@ -15,9 +15,10 @@ gap (the meaning it has in ``swarm_env.vision.preshapes`` and the paper's matrix
 - ``u``: two fingers leave the base sideways and bend up (thumb and index as a U); the arms
   end parallel at a = 0 and flare out by up to 30 degrees each at a = 1, the bottom widening.
 - ``v``: two straight fingers from one base, opening 28 -> 90 degrees.
-- ``two_curves``: two fingers splayed from the base and curling toward each other (a pinch),
-  less with growing ``a``.
-- ``line_curve``: one straight finger and one curling toward it (a C), less with growing ``a``.
+- ``two_curves``: two fingers splayed from the base (60 -> 68 degrees each) and curling toward
+  each other (a pinch; 108 -> 78 degrees), uncurled further where their tips would touch.
+- ``line_curve``: one straight finger and one splayed 65 -> 85 degrees from it and curling toward
+  it (a C; 145 -> 65 degrees), uncurled where the tips would touch.
 
 Styles: ``mask`` (a binary silhouette, white on black or inverted, ragged edges and specks)
 and ``photo`` (skin tones across the human range from very light to very dark, cylindrical
@@ -109,10 +110,10 @@ def _fingers(kind, a, rng, radius):
         return s / s.sum()
 
     def length():
-        return float(rng.uniform(0.85, 1.15))
+        return float(rng.uniform(0.9, 1.1))
 
     def slant():
-        return float(rng.uniform(-deg(6.0), deg(6.0)))
+        return float(rng.uniform(-deg(5.0), deg(5.0)))
 
     base_gap = float(rng.uniform(0.0, 0.6)) * radius
     taper = float(rng.uniform(0.7, 0.95))
@@ -135,25 +136,31 @@ def _fingers(kind, a, rng, radius):
             fingers.append(_chain((0, 0), heading, length() * (0.55 + bottom), flex, radius, taper))
         return fingers
     if kind in ("two_curves", "line_curve"):
-        for _ in range(60):
+        # A curling finger flexes mostly at PIP and DIP.
+        def curl_shares():
+            s = np.array([rng.uniform(0.1, 0.25), rng.uniform(0.35, 0.5), rng.uniform(0.3, 0.45)])
+            return s / s.sum()
+
+        if kind == "two_curves":
+            splay = deg(60.0 + 8.0 * a) + slant()
+            curl = deg(108.0 - 30.0 * a) * float(rng.uniform(0.97, 1.03))
+        else:
+            splay = deg(65.0 + 20.0 * a) + slant()
+            curl = deg(145.0 - 80.0 * a) * float(rng.uniform(0.97, 1.03))
+        shares_a, shares_b = curl_shares(), curl_shares()
+        len_a, len_b, tilt, flex = length(), length(), slant(), straight_flex()
+        while True:
             if kind == "two_curves":
-                splay = deg(58.0 + 10.0 * a) + slant()
-                curl = deg(150.0 - 45.0 * a) * float(rng.uniform(0.93, 1.07))
-                left = _chain((-base_gap, 0), up + splay, length(), -curl * shares(), radius, taper)
-                right = _chain((base_gap, 0), up - splay + slant(), length(), curl * shares(),
-                               radius, taper)
-                fingers = [left, right]
+                fingers = [_chain((-base_gap, 0), up + splay, len_a, -curl * shares_a, radius, taper),
+                           _chain((base_gap, 0), up - splay + tilt, len_b, curl * shares_b, radius,
+                                  taper)]
             else:
-                splay = deg(78.0 + 10.0 * a) + slant()
-                curl = deg(150.0 - 60.0 * a) * float(rng.uniform(0.93, 1.07))
-                line = _chain((-base_gap, 0), up + slant(), 0.9 * length(), straight_flex(),
-                              radius, taper)
-                hook = _chain((base_gap, 0), up - splay, length(), curl * shares(), radius, taper)
-                fingers = [line, hook]
-            if _tips_clear(fingers, 3.0 * radius):
+                fingers = [_chain((-base_gap, 0), up + tilt, 0.9 * len_a, flex, radius, taper),
+                           _chain((base_gap, 0), up - splay, len_b, curl * shares_b, radius, taper)]
+            # Uncurl (3 degrees at a time) until the tips do not touch.
+            if _tips_clear(fingers, 3.0 * radius) or curl < deg(20.0):
                 return fingers
-            a = min(1.0, a + 0.05)  # open a little until the tips do not touch (rare)
-        return fingers
+            curl -= deg(3.0)
     raise ValueError(f"unknown hand kind {kind!r}; expected one of {KINDS}")
 
 
