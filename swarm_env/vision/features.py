@@ -54,12 +54,12 @@ SKIN_RG = (0.44, 0.315)
 SKIN_RG_HALF = (0.095, 0.035)
 MIN_SKIN_INTENSITY = 24.0  # R + G + B below this is too dark for its chromaticity to count
 MAX_CANDIDATES = 4  # skin components examined, largest first
-# A skin region holds two materials when Otsu's classes on its colour axis are this far apart
-# (Fisher's criterion) with at least MIN_SPLIT_SHARE of the pixels each; the colour axes are
-# scaled by SPLIT_SCALE (r, g, log intensity) first.
-SPLIT_FISHER = 25.0
-MIN_SPLIT_SHARE = 0.08
-SPLIT_SCALE = (0.02, 0.01, 0.25)
+# The hand's colour model (see _hand_colour_region): core pixels lie this deep in the seed
+# region [px]; a pixel is hand within COLOUR_K robust standard deviations of the model in r,
+# g and log intensity, or within the floors.
+CORE_DEPTH = 2.5
+COLOUR_K = 4.0
+COLOUR_FLOOR = (0.02, 0.012, 0.35)
 PALM_WIDENING = 1.45  # the stroke is this much wider than its median at a palm
 WRIST_DROP = 0.62  # the forearm ends where the stroke narrows below this share of its width
 PINHOLE_FRACTION = 0.02  # holes below this fraction of the hand's area are filled
@@ -163,35 +163,45 @@ def _hand_score(piece: np.ndarray) -> float:
     return (concavity + 0.05) * area ** 0.75 * border
 
 
-def _colour_split(piece, r, g, total):
-    """The region split in two by colour when it holds two materials (a hand touching a
-    skin-coloured object): Otsu on the principal axis of its (r, g, log intensity), kept when
-    the classes are apart by SPLIT_FISHER (Fisher's criterion). Returns a list of regions."""
-    sel = piece.astype(bool)
-    feats = np.stack([r[sel] / SPLIT_SCALE[0], g[sel] / SPLIT_SCALE[1],
-                      np.log(total[sel]) / SPLIT_SCALE[2]], 1)
-    feats -= feats.mean(0)
-    _, _, vt = np.linalg.svd(feats[:: max(1, len(feats) // 2000)], full_matrices=False)
-    proj = feats @ vt[0]
-    lo, hi = float(proj.min()), float(proj.max())
-    if hi - lo < 1e-6:
-        return [piece]
-    levels = np.clip(np.round((proj - lo) / (hi - lo) * 255), 0, 255).astype(np.uint8)
-    threshold, _ = cv2.threshold(levels.reshape(-1, 1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    upper = levels > threshold
-    share = upper.mean()
-    if not MIN_SPLIT_SHARE <= share <= 1.0 - MIN_SPLIT_SHARE:
-        return [piece]
-    a, b = proj[upper], proj[~upper]
-    fisher = (a.mean() - b.mean()) ** 2 / (a.var() + b.var() + 1e-12)
-    if fisher < SPLIT_FISHER:
-        return [piece]
-    out = []
-    for part in (upper, ~upper):
-        sub = np.zeros_like(piece)
-        sub[sel] = part
-        out.append(cv2.morphologyEx(sub, cv2.MORPH_OPEN, _DISK3))
-    return out
+def _hand_colour_region(piece, r, g, total):
+    """Pixels of the hand's own colour around a seed region (uint8 {0, 1}).
+
+    The hand is one material: its chromaticity (r, g) is nearly constant and its log intensity
+    varies smoothly (illumination gradient, shading). The model is fitted on the region's core
+    (pixels at least CORE_DEPTH from its edge, away from blur): the median and the median
+    absolute deviation (MAD) of r and g, and a least-squares plane of log intensity over the
+    image with its residual MAD. A pixel belongs to the hand when each of the three lies within
+    COLOUR_K MADs (with floors COLOUR_FLOOR) of the model; the component holding most of the
+    core is returned. A skin-coloured object touching the hand, of another tone, falls out.
+    """
+    core = cv2.distanceTransform(piece, cv2.DIST_L2, 3) >= CORE_DEPTH
+    if np.count_nonzero(core) < 20:
+        core = piece.astype(bool)
+    ys, xs = np.nonzero(core)
+    if ys.size > 4000:
+        pick = np.linspace(0, ys.size - 1, 4000).astype(np.int64)
+        ys, xs = ys[pick], xs[pick]
+    log_i = np.log(total)
+    h, w = piece.shape
+    design = np.stack([np.ones(ys.size), xs / w, ys / h], 1)
+    coef, *_ = np.linalg.lstsq(design, log_i[ys, xs], rcond=None)
+    tolerances = []
+    for values in (r[ys, xs], g[ys, xs], log_i[ys, xs] - design @ coef):
+        centre = float(np.median(values))
+        mad = float(np.median(np.abs(values - centre)))
+        tolerances.append((centre, mad))
+    yy, xx = np.mgrid[0:h, 0:w]
+    plane = coef[0] + coef[1] * (xx / w) + coef[2] * (yy / h)
+    inside = np.ones((h, w), bool)
+    for (centre, mad), values, floor in zip(tolerances, (r, g, log_i - plane), COLOUR_FLOOR):
+        inside &= np.abs(values - centre) <= max(COLOUR_K * 1.4826 * mad, floor)
+    region = cv2.morphologyEx(inside.astype(np.uint8), cv2.MORPH_OPEN, _DISK3)
+    n, labels = cv2.connectedComponents(region, connectivity=8)
+    if n < 2:
+        return piece
+    votes = np.bincount(labels[core], minlength=n)
+    votes[0] = 0
+    return (labels == int(np.argmax(votes))).astype(np.uint8)
 
 
 def _components(binary: np.ndarray, min_area: int):
@@ -212,12 +222,12 @@ def _segment_photo(img: np.ndarray) -> np.ndarray | None:
     min_area = int(MIN_HAND_FRACTION * binary.size)
     best, best_score = None, 0.0
     for comp in _components(binary, min_area):
-        for part in _colour_split(comp, r, g, total):
-            for piece in _components(part, min_area):
-                score = _hand_score(piece)
-                if score > best_score:
-                    best, best_score = piece, score
-    return best
+        score = _hand_score(comp)
+        if score > best_score:
+            best, best_score = comp, score
+    if best is None:
+        return None
+    return _hand_colour_region(best, r, g, total)
 
 
 def _segment(img: np.ndarray) -> np.ndarray:
