@@ -53,7 +53,9 @@ MIN_SKIN_FRACTION = 0.002  # below this a colour image is segmented as grey inst
 SKIN_RG = (0.44, 0.315)
 SKIN_RG_HALF = (0.095, 0.035)
 MIN_SKIN_INTENSITY = 24.0  # R + G + B below this is too dark for its chromaticity to count
-MAX_CANDIDATES = 4  # skin components examined, largest first
+MAX_CANDIDATES = 6  # photo regions whose shape is scored, by colour and size
+EDGE_SIGMA = 1.2  # Gaussian smoothing before the Canny edges of a photo [px]
+EDGE_THRESHOLDS = (20, 50)  # Canny's hysteresis thresholds (L2 gradient of the smoothed photo)
 # The hand's colour model (see _hand_colour_region): core pixels lie this deep in the seed
 # region [px]; a pixel is hand within COLOUR_K robust standard deviations of the model in r,
 # g and log intensity, or within the floors.
@@ -75,6 +77,7 @@ INWARD_TURN_WIDTH = math.radians(3.0)
 
 
 _DISK3 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+_DISK5 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
 
 
 def _logistic(x: float) -> float:
@@ -204,30 +207,42 @@ def _hand_colour_region(piece, r, g, total):
     return (labels == int(np.argmax(votes))).astype(np.uint8)
 
 
-def _components(binary: np.ndarray, min_area: int):
-    """Connected components of a binary image with at least min_area pixels, largest first."""
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
-    order = [i for i in np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1
-             if stats[i, cv2.CC_STAT_AREA] >= min_area]
-    return [(labels == i).astype(np.uint8) for i in order[:MAX_CANDIDATES]]
-
-
 def _segment_photo(img: np.ndarray) -> np.ndarray | None:
-    """Hand region of a colour photo (uint8 {0, 1}) or None when no skin region is found:
-    skin-locus pixels, split into components and by colour, the most hand-like kept."""
-    r, g, total, skin = _skin_chroma(img)
-    if skin.mean() < MIN_SKIN_FRACTION or skin.mean() > MAX_HAND_FRACTION:
-        return None
-    binary = cv2.morphologyEx(skin.astype(np.uint8), cv2.MORPH_OPEN, _DISK3)
-    min_area = int(MIN_HAND_FRACTION * binary.size)
+    """Hand region of a colour photo (uint8 {0, 1}), or None when no skin-coloured region is found.
+
+    Canny edges of the smoothed photo split it into edge-bounded regions; each is scored by
+    how skin-like its mean chromaticity is (a Gaussian of its distance from the skin locus)
+    times how hand-like its shape is (``_hand_score``). The best region seeds the hand's
+    colour model (``_hand_colour_region``), which recovers the parts spurious edges cut off
+    and drops touching objects of another colour; the result is grown back by the edge
+    band's width."""
+    r, g, total, _ = _skin_chroma(img)
+    edges = cv2.Canny(cv2.GaussianBlur(img, (0, 0), EDGE_SIGMA), *EDGE_THRESHOLDS, L2gradient=True)
+    free = (cv2.dilate(edges, _DISK3) == 0).astype(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(free, connectivity=4)
+    area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
+    flat = labels.ravel()
+    mean_r = np.bincount(flat, r.ravel(), n) / np.maximum(area, 1.0)
+    mean_g = np.bincount(flat, g.ravel(), n) / np.maximum(area, 1.0)
+    skin_like = np.exp(-2.0 * (((mean_r - SKIN_RG[0]) / SKIN_RG_HALF[0]) ** 2
+                               + ((mean_g - SKIN_RG[1]) / SKIN_RG_HALF[1]) ** 2))
+    skin_like[0] = 0.0  # label 0 is the edge band
+    skin_like[area < MIN_HAND_FRACTION * free.size] = 0.0
+    # Shapes are scored for the few regions whose colour and size could make them the hand.
+    order = np.argsort(-skin_like * area ** 0.75)[:MAX_CANDIDATES]
     best, best_score = None, 0.0
-    for comp in _components(binary, min_area):
-        score = _hand_score(comp)
+    for i in order:
+        if skin_like[i] < 1e-3:
+            break
+        piece = (labels == i).astype(np.uint8)
+        score = skin_like[i] * _hand_score(piece)
         if score > best_score:
-            best, best_score = comp, score
+            best, best_score = piece, score
     if best is None:
         return None
-    return _hand_colour_region(best, r, g, total)
+    core = cv2.erode(best, _DISK5)
+    region = _hand_colour_region(core if np.count_nonzero(core) > 20 else best, r, g, total)
+    return cv2.dilate(region, _DISK5)
 
 
 def _segment(img: np.ndarray) -> np.ndarray:
