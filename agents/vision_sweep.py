@@ -1,6 +1,6 @@
 """How well the vision pipeline generalises: one command, figures as JSON.
 
-    python -m swarm_env.vision.sweep --json [--set test|dev] [--n 500] [--project-n 500]
+    python -m agents.vision_sweep --json [--set test|dev] [--n 500] [--project-n 500]
                                      [--seed 0] [--out vision-sweep]
 
 runs ``analyse`` on two sources and prints, per source: the share of images whose five
@@ -31,6 +31,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from agents.mlp import train_paper_mlp
 from swarm_env.vision import handgen
 from swarm_env.vision.features import analyse, debug_picture
 from swarm_env.vision.preshapes import PRESHAPES, STYLES, render_preshape
@@ -211,8 +212,6 @@ def run(split: str = "test", n: int = 500, project_n: int = 500, seed: int = 0,
         out: str | Path | None = "vision-sweep", model=None) -> dict:
     """Measure both sources; write the figures into out (None: write nothing)."""
     if model is None:
-        from agents.mlp import train_paper_mlp
-
         model = train_paper_mlp(seed=0)
     sources = {"independent": (independent_samples(split, n, seed), n),
                "project": (project_samples(project_n, seed), project_n)}
@@ -242,7 +241,7 @@ def run(split: str = "test", n: int = 500, project_n: int = 500, seed: int = 0,
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m swarm_env.vision.sweep",
+    parser = argparse.ArgumentParser(prog="python -m agents.vision_sweep",
                                      description="Measure the vision pipeline on an independent hand "
                                                  "renderer and on the project's own; print JSON.")
     parser.add_argument("--json", action="store_true", help="print the full report as JSON")
