@@ -53,6 +53,7 @@ MIN_SKIN_FRACTION = 0.002  # below this a colour image is segmented as grey inst
 SKIN_RG = (0.44, 0.315)
 SKIN_RG_HALF = (0.095, 0.035)
 MIN_SKIN_INTENSITY = 24.0  # R + G + B below this is too dark for its chromaticity to count
+MAX_GROWTH = 5.0  # the colour model may grow the seed region to at most this multiple
 MAX_CANDIDATES = 6  # photo regions whose shape is scored, by colour and size
 EDGE_SIGMA = 1.2  # Gaussian smoothing before the Canny edges of a photo [px]
 EDGE_THRESHOLDS = (20, 50)  # Canny's hysteresis thresholds (L2 gradient of the smoothed photo)
@@ -162,8 +163,8 @@ def _hand_score(piece: np.ndarray) -> float:
     sides = [piece[0], piece[-1], piece[:, 0], piece[:, -1]]
     touched = sum(bool(side.any()) for side in sides)
     contact = sum(int(side.sum()) for side in sides) / float(max(h, w))
-    border = 1.0 if touched == 0 else (0.7 if touched == 1 and contact < 0.3 else 0.1)
-    return (concavity + 0.05) * area ** 0.75 * border
+    border = 1.0 if touched == 0 else (0.7 if touched == 1 and contact < 0.35 else 0.02)
+    return (concavity + 0.05) ** 2 * math.sqrt(area) * border
 
 
 def _hand_colour_region(piece, r, g, total):
@@ -230,19 +231,23 @@ def _segment_photo(img: np.ndarray) -> np.ndarray | None:
     skin_like[area < MIN_HAND_FRACTION * free.size] = 0.0
     # Shapes are scored for the few regions whose colour and size could make them the hand.
     order = np.argsort(-skin_like * area ** 0.75)[:MAX_CANDIDATES]
+    # Each candidate seeds the hand's colour model; the most hand-like result is the hand
+    # (a seed that is one fragment of the hand grows into all of it).
     best, best_score = None, 0.0
     for i in order:
         if skin_like[i] < 1e-3:
             break
-        piece = (labels == i).astype(np.uint8)
-        score = skin_like[i] * _hand_score(piece)
+        seed = (labels == i).astype(np.uint8)
+        core = cv2.erode(seed, _DISK5)
+        region = _hand_colour_region(core if np.count_nonzero(core) > 20 else seed, r, g, total)
+        if np.count_nonzero(region) > MAX_GROWTH * np.count_nonzero(seed):
+            region = seed  # the colour model leaked into a background of the hand's colour
+        score = skin_like[i] * _hand_score(region)
         if score > best_score:
-            best, best_score = piece, score
+            best, best_score = region, score
     if best is None:
         return None
-    core = cv2.erode(best, _DISK5)
-    region = _hand_colour_region(core if np.count_nonzero(core) > 20 else best, r, g, total)
-    return cv2.dilate(region, _DISK5)
+    return cv2.dilate(best, _DISK5)
 
 
 def _segment(img: np.ndarray) -> np.ndarray:
