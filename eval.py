@@ -2,12 +2,16 @@
 
     python eval.py --run runs/<name> [--controllers zero,random,mlp,ppo,oracle] [--episodes N]
                    [--seed S] [--out DIR] [--no-video]
-    python eval.py --image hand.jpg [--run runs/<name>] [--out DIR]
+    python eval.py --image hand.jpg [--controller mlp|oracle|ppo|dagger] [--run runs/<name>] [--out DIR]
 
 The first writes report.json, report.md, formations.png, iou_curves.png and a video per class
 for the best controller into DIR (default <run>/report; an existing folder gets a "-2", "-3", ...
-sibling instead). The second writes the feature debug picture, the final formation, the video
-and image_report.json. The run folder itself is only read. See agents/evaluation.py
+sibling instead). The second makes the photo's own segmented hand the swarm's target and runs
+the chosen controller on it (mlp, the default, is the paper's path: the MLP's class of the
+photo's features -> that class's force pattern; ppo and dagger need --run); it writes
+side_by_side.png (photo | vision stages | target | final formation), the feature debug picture,
+the final formation, the video and image_report.json with the final IoU against the photo's
+silhouette. The run folder itself is only read. See agents/evaluation.py
 (running and summarising) and agents/reporting.py (the files).
 """
 
@@ -17,7 +21,7 @@ import argparse
 import dataclasses
 import sys
 
-from agents.evaluation import CONTROLLERS, EvalConfig, evaluate
+from agents.evaluation import CONTROLLERS, IMAGE_CONTROLLERS, EvalConfig, evaluate
 
 
 def parse_args(argv: list[str] | None = None) -> EvalConfig:
@@ -32,12 +36,15 @@ def parse_args(argv: list[str] | None = None) -> EvalConfig:
     parser.add_argument("--seed", type=int, default=defaults["seed"], help="reset seed of held-out episode 0")
     parser.add_argument("--out", help="output folder (default <run>/report)")
     parser.add_argument("--no-video", dest="video", action="store_false", help="skip the videos")
-    parser.add_argument("--image", help="a hand photo: run features -> paper MLP -> swarm on it")
+    parser.add_argument("--image", help="a hand photo: the swarm forms its segmented hand")
+    parser.add_argument("--controller", choices=IMAGE_CONTROLLERS, default=defaults["controller"],
+                        help="controller of the --image episode (default mlp: the paper's path, "
+                             "MLP class -> force pattern; ppo and dagger need --run)")
     args = parser.parse_args(argv)
     try:
         return EvalConfig(run=args.run, controllers=args.controllers, episodes=args.episodes,
                           apertures=args.apertures, seed=args.seed, out=args.out, video=args.video,
-                          image=args.image)
+                          image=args.image, controller=args.controller)
     except ValueError as err:
         parser.error(str(err))
 

@@ -32,6 +32,9 @@ from swarm_env.vision.features import FEATURE_NAMES, analyse
 
 CONTROLLERS = ("zero", "random", "mlp", "ppo", "oracle")
 """Controller names eval knows, in report order."""
+IMAGE_CONTROLLERS = ("mlp", "oracle", "ppo", "dagger")
+"""Controllers of the --image episode: mlp (the paper's path, the default), oracle, and the
+run's learned policies ppo and dagger (PPO warm-started by DAgger on the oracle)."""
 
 MLP_FILE = "mlp.pt"
 """The paper MLP in a run folder (agents.mlp.PaperMLP.save); PPO is found by agents.ppo."""
@@ -71,6 +74,10 @@ class EvalConfig:
     """Write the videos (MP4, GIF if ffmpeg fails)."""
     image: str | None = None
     """A hand photo: run the paper pipeline on it instead of the held-out evaluation."""
+    controller: str = "mlp"
+    """Controller of the image episode, from IMAGE_CONTROLLERS: "mlp" (the paper's path: the
+    MLP's class of the photo's features -> that class's force pattern), "oracle", "ppo" or
+    "dagger" (these two need run)."""
     success_iou: float = 0.8
     """An episode succeeds when its final IoU is at least this."""
 
@@ -115,10 +122,16 @@ class EvalConfig:
         if isinstance(self.success_iou, bool) or not isinstance(self.success_iou, (int, float)) \
                 or not 0.0 < self.success_iou <= 1.0:
             raise ValueError(f"success_iou must be a number in (0, 1], got {self.success_iou!r}")
+        if self.controller not in IMAGE_CONTROLLERS:
+            raise ValueError(f"unknown image controller {self.controller!r}; choose from {list(IMAGE_CONTROLLERS)}")
         if self.image is None:
             if self.run is None:
                 raise ValueError("run is required to evaluate controllers (or give image for the photo pipeline)")
+            if self.controller != "mlp":
+                raise ValueError("controller applies with image only; the held-out mode takes controllers")
         else:
+            if self.controller in ("ppo", "dagger") and self.run is None:
+                raise ValueError(f"controller {self.controller!r} needs run: the run folder it was trained in")
             if self.controllers is not None:
                 raise ValueError("controllers do not apply with image: the photo pipeline runs the paper MLP")
             path = Path(self.image)
@@ -271,10 +284,14 @@ def held_out_set(kinds: tuple[str, ...], episodes: int, apertures: tuple[float, 
     return specs
 
 
-def run_episode(env: SwarmHandEnv, controller, spec: EpisodeSpec, record: bool = False) -> Episode:
-    """Reset env to spec, let the controller act for config.max_episode_steps steps."""
+def run_episode(env: SwarmHandEnv, controller, spec: EpisodeSpec, record: bool = False,
+                options: dict | None = None) -> Episode:
+    """Reset env to spec (or to the given reset options, with spec's seed), let the controller
+    act for config.max_episode_steps steps."""
     cfg = env.config
-    _, info = env.reset(seed=spec.seed, options={"preshape": spec.kind, "aperture": spec.aperture})
+    if options is None:
+        options = {"preshape": spec.kind, "aperture": spec.aperture}
+    _, info = env.reset(seed=spec.seed, options=options)
     steps = cfg.max_episode_steps
     ious = np.empty(steps + 1)
     ious[0] = info["iou"]
@@ -378,55 +395,82 @@ def evaluate_run(cfg: EvalConfig) -> dict:
     return {**report, "out": str(out)}
 
 
-def evaluate_image(cfg: EvalConfig) -> dict:
-    """The paper's pipeline on a hand photo: features -> paper MLP class -> the swarm forms
-    that class's preshape (aperture from the features) under the paper MLP controller.
+def image_controller(cfg: EvalConfig, run: RunFolder | None):
+    """The controller of the image episode, its env config and its source (what it is).
 
-    Writes (agents.reporting.write_image_report) features_debug.png (mask | edges | skeleton |
-    fitted branches), formation.png, the video and image_report.json. The MLP is the run's
-    mlp.pt when run is given, else train_paper_mlp(seed=0)."""
-    from agents.mlp import BODY_FORCE_CLASS, PaperMLPController, train_paper_mlp
+    mlp is the run's mlp.pt, or train_paper_mlp(seed=0) without a run; oracle needs nothing;
+    ppo is the run's PPO policy, dagger the same policy for a run that trained with DAgger
+    (dagger_rounds > 0). Missing artefacts raise ValueError naming them."""
+    env_cfg = run.env_config if run is not None else task.EnvConfig()
+    name = cfg.controller
+    if name == "mlp":
+        from agents.mlp import PaperMLPController, train_paper_mlp
+
+        if run is None:
+            print("training the paper MLP (seed 0)...", flush=True)
+            return PaperMLPController(train_paper_mlp(seed=0)), env_cfg, "train_paper_mlp(seed=0)"
+        try:
+            return PaperMLPController(load_paper_mlp(run)), env_cfg, str(run.path / MLP_FILE)
+        except FileNotFoundError as err:
+            raise ValueError(f"controller 'mlp' needs the run's paper MLP: {err}") from None
+    if name == "oracle":
+        from agents.oracle import OracleController
+
+        return OracleController(), env_cfg, "oracle (privileged: reads the target mask)"
+    if name == "dagger" and not run.config["train"].get("dagger_rounds"):
+        raise ValueError(f"controller 'dagger' is not available in {run.path}: it trained without "
+                         "DAgger (dagger_rounds is 0 in its config.json); use --controller ppo")
+    from agents.ppo import load_ppo_controller
+
+    try:
+        controller = load_ppo_controller(run.path)
+    except FileNotFoundError as err:
+        raise ValueError(f"controller {name!r} is not available in {run.path}: {err}") from None
+    return controller, env_cfg, f"{name} policy of {run.path}"
+
+
+def evaluate_image(cfg: EvalConfig) -> dict:
+    """A hand photo as the swarm's target: the photo goes through the vision pipeline, its
+    features fill the observation and its segmented silhouette is the target
+    (``reset(options={"target_image": ...})``); the chosen controller (cfg.controller) forms it.
+
+    With mlp (the paper's path) the MLP classifies the photo's features and the swarm gets
+    that class's force pattern. The score is the final IoU against the photo's own silhouette.
+    Writes (agents.reporting.write_image_report) side_by_side.png (photo | vision stages |
+    target | final formation), features_debug.png, formation.png, the video and
+    image_report.json."""
+    from agents.mlp import BODY_FORCE_CLASS
 
     info = analyse(cfg.image)
     features = info["features"]
-    if cfg.run is not None:
-        run = load_run(cfg.run)
-        try:
-            model = load_paper_mlp(run)
-        except FileNotFoundError as err:
-            raise ValueError(f"the photo pipeline needs the run's paper MLP: {err}") from None
-        env_cfg, source = run.env_config, str(run.path / MLP_FILE)
-    else:
-        print("training the paper MLP (seed 0)...", flush=True)
-        model, env_cfg, source = train_paper_mlp(seed=0), task.EnvConfig(), "train_paper_mlp(seed=0)"
-    value = float(model.predict(features)[0])
-    kind = model.classify(features)[0]
-    aperture = float(features[FEATURE_NAMES.index("aperture")])
+    run = load_run(cfg.run) if cfg.run is not None else None
+    controller, env_cfg, source = image_controller(cfg, run)
     if cfg.out is not None:
         out_base = Path(cfg.out)
     else:
         out_base = Path(cfg.run) / f"{REPORT_DIR}-image" if cfg.run is not None else Path(f"{REPORT_DIR}-image")
     out = reporting.fresh_dir(out_base)
-    print(f"{cfg.image}: features {np.round(features, 3).tolist()} -> MLP {value:.3f} -> {kind} "
-          f"(aperture {aperture:.2f}) -> {out}", flush=True)
+    aperture = float(features[FEATURE_NAMES.index("aperture")])
+    print(f"{cfg.image}: features {np.round(features, 3).tolist()} -> {cfg.controller} -> {out}", flush=True)
     env = SwarmHandEnv(render_mode="rgb_array", config=env_cfg)
-    controller = PaperMLPController(model)
-    episode = run_episode(env, controller, EpisodeSpec(kind, aperture, cfg.seed), record=True)
-    env_class = model.classify(episode.target.features)[0]
+    episode = run_episode(env, controller, EpisodeSpec(task.IMAGE_KIND, aperture, cfg.seed), record=True,
+                          options={"target_image": cfg.image})
     report = {
         "image": cfg.image,
         "features": {n: float(v) for n, v in zip(FEATURE_NAMES, features)},
-        "mlp": source,
-        "mlp_output": value,
-        "class": kind,
-        "body_force_class": BODY_FORCE_CLASS[kind],
+        "controller": cfg.controller,
+        "controller_source": source,
         "aperture": aperture,
-        "env_target_class": env_class,
         "final_iou": episode.final_iou,
+        "iou_against": "the photo's segmented silhouette, placed and area-matched by the env",
         "iou": [round(float(v), 6) for v in episode.ious],
         "eval_config": cfg.to_dict(),
         "env_config": env_cfg.to_dict(),
     }
+    if cfg.controller == "mlp":
+        kind = controller.predicted_kind
+        report.update({"mlp_output": float(controller.model.predict(features)[0]), "class": kind,
+                       "body_force_class": BODY_FORCE_CLASS[kind]})
     report = reporting.write_image_report(out, report, info, episode, env_cfg, video=cfg.video)
     return {**report, "out": str(out)}
 

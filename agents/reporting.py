@@ -234,6 +234,23 @@ def write_run_report(out: Path, report: dict, results: dict[str, list[Episode]],
     return report
 
 
+def side_by_side(image: np.ndarray, info: dict, episode: Episode, height: int = 256) -> np.ndarray:
+    """photo | vision stages (mask, edges, skeleton, branches) | target | final formation, BGR."""
+    def fit(picture, label):
+        if picture.ndim == 2:
+            picture = cv2.cvtColor(picture, cv2.COLOR_GRAY2BGR)
+        width = max(1, round(picture.shape[1] * height / picture.shape[0]))
+        tile = cv2.resize(picture, (width, height), interpolation=cv2.INTER_AREA)
+        tile[:24] = 255  # a white band, so that the label reads on dark pictures
+        return _label(tile, label)
+
+    target = (episode.target.mask[::-1] * 255).astype(np.uint8)
+    target = cv2.resize(target, (height, height), interpolation=cv2.INTER_NEAREST)
+    formation = cv2.cvtColor(episode.final_frame, cv2.COLOR_RGB2BGR)
+    return np.hstack([fit(image, "photo"), fit(debug_picture(info), "mask | edges | skeleton | branches"),
+                      fit(target, "target"), fit(formation, f"final IoU {episode.final_iou:.3f}")])
+
+
 def write_image_report(out: Path, report: dict, info: dict, episode: Episode,
                        env_cfg: task.EnvConfig, video: bool) -> dict:
     """Write the photo pipeline's files into out: features_debug.png (the vision stages),
@@ -241,13 +258,14 @@ def write_image_report(out: Path, report: dict, info: dict, episode: Episode,
     if not cv2.imwrite(str(out / "features_debug.png"), debug_picture(info)):
         raise ValueError(f"could not write {out / 'features_debug.png'}")
     cv2.imwrite(str(out / "formation.png"), cv2.cvtColor(episode.final_frame, cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(out / "side_by_side.png"), side_by_side(info["image"], info, episode))
     video_name = None
     if video:
-        kind, aperture = report["class"], report["aperture"]
-        frames = episode_frames(episode, env_cfg, f"photo -> {kind} a={aperture:.2f}")
-        video_name = write_video(frames, out / f"video_{kind}").name
-    report = {**report, "files": {"debug": "features_debug.png", "formation": "formation.png",
-                                  "video": video_name}}
+        name = report["controller"]
+        frames = episode_frames(episode, env_cfg, f"photo -> {name}")
+        video_name = write_video(frames, out / f"video_{name}").name
+    report = {**report, "files": {"side_by_side": "side_by_side.png", "debug": "features_debug.png",
+                                  "formation": "formation.png", "video": video_name}}
     _write_json(out / "image_report.json", report)
     print(f"final IoU {episode.final_iou:.3f}; wrote {out}", flush=True)
     return report

@@ -48,7 +48,12 @@ class SwarmHandEnv(gym.Env):
     ## Starting State
     A square block of ``n_particles`` at rest spacing, at rest, centred on the box centre
     shifted by up to ``start_offset`` of the box. The target is drawn from ``np_random`` or
-    given by ``options={"preshape": kind, "aperture": a}``.
+    given by ``options={"preshape": kind, "aperture": a}``; or any hand image is the target
+    with ``options={"target_image": image}`` (a path or an array: mask or photo): the image
+    goes through the vision pipeline, its features fill the observation and its segmented
+    silhouette (forearm removed) is placed like a drawn preshape, area-matched to the swarm;
+    ``info["preshape"]`` is then ``"image"`` and ``info["aperture"]`` the aperture feature.
+    An image the pipeline rejects raises ValueError naming the problem.
 
     ## Episode End
     Truncation after ``max_episode_steps`` env steps (an EnvConfig option, default 200; each

@@ -19,7 +19,7 @@ import numpy as np
 from swarm_env import DEFAULT_MAX_EPISODE_STEPS
 from swarm_env.physics import PhysicsConfig, lattice_block, step_swarms
 from swarm_env.raster import SUMMARY_SIZE, summarise_batch, summarise_batch_parallel
-from swarm_env.vision import FEATURE_NAMES, PRESHAPES, extract_features, render_preshape
+from swarm_env.vision import FEATURE_NAMES, PRESHAPES, analyse, extract_features, render_preshape
 
 # The target raster is drawn at this many samples per cell side, then averaged: a cell
 # belongs to the target when at least half of it is covered.
@@ -206,8 +206,10 @@ def _physics(box, dx, c0, drag, max_accel) -> PhysicsConfig:
 class Target:
     """One episode's target preshape.
 
-    kind, aperture: what was drawn; image: the rendered picture the features are extracted from
-    (uint8, mask or photo); silhouette: the hand's binary mask image (uint8 {0, 255});
+    kind, aperture: what was drawn (IMAGE_KIND and the aperture feature for a target given as
+    an image); image: the picture the features are extracted from (uint8, mask or photo, or the
+    given image); silhouette: the hand's binary mask image (uint8 {0, 255}; for a given image
+    the pipeline's segmentation, forearm removed, at its working size);
     features: float32 (6,); mask: bool (iou_cells, iou_cells), row 0 at the bottom; target_map:
     float32 (obs_grid^2,) covered share of each observation cell; transform: (s, uc, vc, x0, y0)
     mapping image pixel (u, v) to the box: x = x0 + s (u - uc), y = y0 - s (v - vc).
@@ -223,19 +225,32 @@ class Target:
     transform: tuple[float, float, float, float, float]
 
 
+IMAGE_KIND = "image"
+"""Target.kind (and info["preshape"]) of a target given as an image."""
+RESET_OPTIONS = ("preshape", "aperture", "target_image")
+
+
 def draw_target(cfg: EnvConfig, rng: np.random.Generator, options: dict | None = None) -> Target:
     """Draw a target (kind and aperture from rng, or from options) and place it in the box.
 
-    options: {"preshape": kind, "aperture": a} (either may be left out). The silhouette is
+    options: {"preshape": kind, "aperture": a} (either may be left out), or {"target_image":
+    image}: any hand image (a path or an array, as ``swarm_env.vision.extract_features``
+    takes); it goes through the vision pipeline, its features fill the observation and its
+    segmented silhouette becomes the target, placed like a drawn one. A bad image raises
+    ValueError naming the problem. The silhouette is
     scaled so its area equals the swarm's, N dx^2, and centred (canonical pose) or placed at a
     random position (randomize_pose); where the matched area would not fit in 90 % of the box
     it is scaled down to fit, and a perfect imitation then covers all of it. The scale is then
     refined so the binary target raster holds as many cells as the swarm covers.
     """
     options = dict(options or {})
-    unknown = sorted(set(options) - {"preshape", "aperture"})
+    unknown = sorted(set(options) - set(RESET_OPTIONS))
     if unknown:
-        raise ValueError(f"unknown reset option(s) {unknown}; valid: 'preshape', 'aperture'")
+        raise ValueError(f"unknown reset option(s) {unknown}; valid: {', '.join(map(repr, RESET_OPTIONS))}")
+    if "target_image" in options:
+        if "preshape" in options or "aperture" in options:
+            raise ValueError("options['target_image'] sets the target: do not also pass 'preshape' or 'aperture'")
+        return image_target(options["target_image"], cfg, rng)
     kind = options.get("preshape")
     if kind is None:
         kind = cfg.preshapes[int(rng.integers(len(cfg.preshapes)))]
@@ -262,6 +277,24 @@ def draw_target(cfg: EnvConfig, rng: np.random.Generator, options: dict | None =
     transform, mask = _placement(mask_img, cfg, rng)
     target_map = rasterise_target(mask_img, transform, cfg.box_size, cfg.obs_grid)
     return Target(kind, aperture, image, mask_img, features, mask, target_map.astype(np.float32).ravel(), transform)
+
+
+def image_target(image, cfg: EnvConfig, rng: np.random.Generator) -> Target:
+    """The target of a hand image: its features, and its segmented silhouette placed in the box
+    (area-matched and centred, or at a random position under randomize_pose, as draw_target)."""
+    if image is None:
+        raise ValueError("options['target_image'] is None; pass a hand image (a path or an array)")
+    try:
+        info = analyse(image)
+    except ValueError as err:
+        raise ValueError(f"options['target_image']: {err}") from None
+    silhouette = (info["mask"] * 255).astype(np.uint8)
+    features = info["features"]
+    transform, mask = _placement(silhouette, cfg, rng)
+    target_map = rasterise_target(silhouette, transform, cfg.box_size, cfg.obs_grid)
+    shown = image if isinstance(image, np.ndarray) else info["image"]
+    return Target(IMAGE_KIND, float(features[FEATURE_NAMES.index("aperture")]), shown, silhouette,
+                  features, mask, target_map.astype(np.float32).ravel(), transform)
 
 
 def _placement(mask_img, cfg, rng):

@@ -23,6 +23,9 @@ class SwarmHandVectorEnv(VectorEnv):
     ``autoreset_mode`` is NEXT_STEP (Gymnasium's default: the step after an episode's end
     resets it and returns its first observation with reward 0) or SAME_STEP (the ending step
     returns the new episode's first observation, the last one in ``info["final_obs"]``).
+    ``reset(options=...)`` takes the single env's options (``preshape``, ``aperture``,
+    ``target_image``) for every sub-env it resets, plus ``reset_mask``; an autoreset draws a
+    new random target.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": SwarmHandEnv.metadata["render_fps"],
