@@ -48,13 +48,17 @@ MAX_HAND_FRACTION = 0.85  # ... and at most this (else there is no figure/ground
 MAX_NOISE_FLIPS = 0.12  # a 5x5 median filter may change at most this fraction of the pixels
 MIN_CONTRAST = 16  # grey levels between the darkest and brightest pixel
 MIN_SKIN_FRACTION = 0.002  # below this a colour image is segmented as grey instead
+# Skin chroma box in YCrCb (Chai & Ngan 1999).
+SKIN_CR = (133, 173)
+SKIN_CB = (77, 127)
 # Skin locus in normalised (r, g) chromaticity: centre and half-axes of the accepted ellipse,
 # wide enough for every human skin tone from very light to very dark.
 SKIN_RG = (0.44, 0.315)
 SKIN_RG_HALF = (0.095, 0.035)
 MIN_SKIN_INTENSITY = 24.0  # R + G + B below this is too dark for its chromaticity to count
 MAX_GROWTH = 5.0  # the colour model may grow the seed region to at most this multiple
-MAX_CANDIDATES = 6  # photo regions whose shape is scored, by colour and size
+MAX_CANDIDATES = 4  # edge-bounded photo regions that seed the colour model, by colour and size
+BOX_CANDIDATES = 2  # skin-box components that seed it
 EDGE_SIGMA = 1.2  # Gaussian smoothing before the Canny edges of a photo [px]
 EDGE_THRESHOLDS = (20, 50)  # Canny's hysteresis thresholds (L2 gradient of the smoothed photo)
 # The hand's colour model (see _hand_colour_region): core pixels lie this deep in the seed
@@ -208,41 +212,58 @@ def _hand_colour_region(piece, r, g, total):
     return (labels == int(np.argmax(votes))).astype(np.uint8)
 
 
+def _skin_likeness(labels, n, r, g, in_box):
+    """Per label of a region image: how skin-like the region is, and its area. Two skin models
+    vote: the region's mean chromaticity against the rg locus (a Gaussian of its distance) and
+    the share of its pixels inside Chai & Ngan's YCrCb box. Label 0 and regions smaller than
+    a hand get 0."""
+    flat = labels.ravel()
+    area = np.bincount(flat, minlength=n).astype(np.float64)
+    mean_r = np.bincount(flat, r.ravel(), n) / np.maximum(area, 1.0)
+    mean_g = np.bincount(flat, g.ravel(), n) / np.maximum(area, 1.0)
+    box_share = np.bincount(flat, in_box.ravel().astype(np.float64), n) / np.maximum(area, 1.0)
+    locus = np.exp(-2.0 * (((mean_r - SKIN_RG[0]) / SKIN_RG_HALF[0]) ** 2
+                           + ((mean_g - SKIN_RG[1]) / SKIN_RG_HALF[1]) ** 2))
+    skin_like = 0.5 * (box_share + locus)
+    skin_like[0] = 0.0
+    skin_like[area < MIN_HAND_FRACTION * labels.size] = 0.0
+    return skin_like, area
+
+
 def _segment_photo(img: np.ndarray) -> np.ndarray | None:
     """Hand region of a colour photo (uint8 {0, 1}), or None when no skin-coloured region is found.
 
-    Canny edges of the smoothed photo split it into edge-bounded regions; each is scored by
-    how skin-like its mean chromaticity is (a Gaussian of its distance from the skin locus)
-    times how hand-like its shape is (``_hand_score``). The best region seeds the hand's
-    colour model (``_hand_colour_region``), which recovers the parts spurious edges cut off
-    and drops touching objects of another colour; the result is grown back by the edge
-    band's width."""
+    Candidate seeds come from two partitions of the photo: the regions its Canny edges bound
+    (the hand is drawn over everything, so its outline is an edge; this separates a hand from
+    a skin-coloured object of another shade) and the connected components of the skin-box
+    pixels (robust where a blurred, low-contrast hand has weak edges). The most skin-like,
+    largest seeds of each (``_skin_likeness``) seed the hand's colour model
+    (``_hand_colour_region``), which recovers the parts spurious edges cut off and drops
+    touching objects of another colour; the result scored best by skin-likeness times
+    ``_hand_score`` is the hand, grown back by the edge band's width."""
     r, g, total, _ = _skin_chroma(img)
+    ycc = cv2.cvtColor(img, cv2.COLOR_BGR2YCrCb)
+    in_box = cv2.inRange(ycc, (0, SKIN_CR[0], SKIN_CB[0]), (255, SKIN_CR[1], SKIN_CB[1]))
     edges = cv2.Canny(cv2.GaussianBlur(img, (0, 0), EDGE_SIGMA), *EDGE_THRESHOLDS, L2gradient=True)
     free = (cv2.dilate(edges, _DISK3) == 0).astype(np.uint8)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(free, connectivity=4)
-    area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
-    flat = labels.ravel()
-    mean_r = np.bincount(flat, r.ravel(), n) / np.maximum(area, 1.0)
-    mean_g = np.bincount(flat, g.ravel(), n) / np.maximum(area, 1.0)
-    skin_like = np.exp(-2.0 * (((mean_r - SKIN_RG[0]) / SKIN_RG_HALF[0]) ** 2
-                               + ((mean_g - SKIN_RG[1]) / SKIN_RG_HALF[1]) ** 2))
-    skin_like[0] = 0.0  # label 0 is the edge band
-    skin_like[area < MIN_HAND_FRACTION * free.size] = 0.0
-    # Shapes are scored for the few regions whose colour and size could make them the hand.
-    order = np.argsort(-skin_like * area ** 0.75)[:MAX_CANDIDATES]
-    # Each candidate seeds the hand's colour model; the most hand-like result is the hand
+    box = cv2.morphologyEx(cv2.medianBlur(in_box, 5), cv2.MORPH_OPEN, _DISK3) // 255
+    seeds = []
+    for binary, count in ((free, MAX_CANDIDATES), (box, BOX_CANDIDATES)):
+        n, labels = cv2.connectedComponents(binary, connectivity=4)
+        skin_like, area = _skin_likeness(labels, n, r, g, in_box > 0)
+        for i in np.argsort(-skin_like * area ** 0.75)[:count]:
+            if skin_like[i] > 1e-3:
+                seeds.append(((labels == i).astype(np.uint8), float(skin_like[i])))
+    # Each seed grows by the hand's colour model; the most hand-like result is the hand
     # (a seed that is one fragment of the hand grows into all of it).
     best, best_score = None, 0.0
-    for i in order:
-        if skin_like[i] < 1e-3:
-            break
-        seed = (labels == i).astype(np.uint8)
+    for seed, skin_like in seeds:
         core = cv2.erode(seed, _DISK5)
         region = _hand_colour_region(core if np.count_nonzero(core) > 20 else seed, r, g, total)
-        if np.count_nonzero(region) > MAX_GROWTH * np.count_nonzero(seed):
+        grown = np.count_nonzero(region)
+        if grown > MAX_GROWTH * np.count_nonzero(seed) or grown > MAX_HAND_FRACTION * region.size:
             region = seed  # the colour model leaked into a background of the hand's colour
-        score = skin_like[i] * _hand_score(region)
+        score = skin_like * _hand_score(region)
         if score > best_score:
             best, best_score = region, score
     if best is None:
