@@ -7,22 +7,31 @@ line_curve -> [1 0 0 0 1 d].
 
 Pipeline (every stage is in ``analyse``, which the debugging CLI draws):
 
-1. Load and validate; rescale so the longer side is ``WORK_SIZE`` pixels.
-2. Segment: skin in YCrCb for colour images (Otsu on grey when no skin is found), Otsu for
-   grayscale, the hand being the class that touches the image border least; reject noise;
-   median filter, morphological opening, keep the largest component, fill pinholes.
-3. Sobel edges give the perimeter P; the mean stroke width is w = 2 A / P (A = hand area).
-4. Zhang-Suen skeleton; its longest path is the main stroke (tip to tip); spurs are pruned.
-5. The path is trimmed by w/2 at each tip (thinning forks there), smoothed on the scale of
-   w and resampled to ``PATH_POINTS`` points. It is split in two branches where two
-   least-squares parabolas fit it best (a V's vertex, the base of two fingers: a corner no
-   smooth branch fits); each branch's sagitta (largest distance from its chord, over its
-   length), away from the base, says whether it is straight or curved.
+1. Load and validate (uint8, uint16, bool or float in [0, 1]; 1, 3 or 4 channels); rescale so
+   the longer side is ``WORK_SIZE`` pixels.
+2. Segment. Grayscale or binary: Otsu, the hand being the class that touches the image
+   border least. Colour photo (``_segment_photo``): seeds are the regions Canny edges bound
+   and the components of Chai & Ngan's YCrCb skin box, ranked by a skin model (the box and
+   an illumination-invariant rg-chromaticity locus that spans light to dark skin); each seed
+   grows by the hand's own colour model (median chromaticity, a plane of log intensity for
+   the illumination gradient, robust tolerances), which drops touching objects of another
+   skin tone; the most hand-like result (far from convex, at most one border contact) wins.
+   Then: reject noise, median filter, opening, the largest component, pinholes filled.
+3. Forearm: where the mask meets the image border, a walk along the skeleton's ridge from the
+   border stops at the wrist (where the stroke narrows to a finger, or at the palm's first
+   branch point); the arm's skeleton and its inscribed disks are removed.
+4. Sobel edges give the perimeter P; the mean stroke width is w = 2 A / P (A = hand area).
+   The Zhang-Suen skeleton's longest path is the main stroke (tip to tip), trimmed by w/2 at
+   each tip, smoothed on the scale of w and resampled to ``PATH_POINTS`` points.
+5. Finger base: where the stroke passes a palm (its inscribed radius clearly above the
+   stroke's median) the base is the palm; else the corner no smooth branch fits (two
+   least-squares parabolas). Each branch's sagitta (largest distance from its chord, over its
+   length), judged beyond the base (the palm's radius), says whether it is straight or curved.
 6. Scores: the stroke is one straight line, or two straight branches (V), one straight and
    one curved (line + curve), or two curved branches whose total turning tells a U (tips
-   parallel or flaring, about 180 degrees or less) from two curves bending toward each other
-   (well over 180 degrees). Each test is a logistic of its margin, so entries are near 0 or 1
-   when the shape is clear. The aperture is the tip gap over the stroke length.
+   parallel or flaring, 180 degrees or less) from two curves bending toward each other (more).
+   Each test is a logistic of its margin, so entries are near 0 or 1 when the shape is clear.
+   The aperture is the tip gap over the stroke length.
 """
 
 from __future__ import annotations
@@ -47,15 +56,14 @@ MIN_HAND_FRACTION = 0.003  # the hand covers at least this fraction of the worki
 MAX_HAND_FRACTION = 0.85  # ... and at most this (else there is no figure/ground split)
 MAX_NOISE_FLIPS = 0.12  # a 5x5 median filter may change at most this fraction of the pixels
 MIN_CONTRAST = 16  # grey levels between the darkest and brightest pixel
-MIN_SKIN_FRACTION = 0.002  # below this a colour image is segmented as grey instead
 # Skin chroma box in YCrCb (Chai & Ngan 1999).
 SKIN_CR = (133, 173)
 SKIN_CB = (77, 127)
-# Skin locus in normalised (r, g) chromaticity: centre and half-axes of the accepted ellipse,
-# wide enough for every human skin tone from very light to very dark.
+# Skin locus in normalised (r, g) chromaticity: centre and half-axes of an ellipse wide enough
+# for every human skin tone from very light to very dark (a region's skin-likeness is a
+# Gaussian of its mean's distance in these units).
 SKIN_RG = (0.44, 0.315)
 SKIN_RG_HALF = (0.095, 0.035)
-MIN_SKIN_INTENSITY = 24.0  # R + G + B below this is too dark for its chromaticity to count
 MAX_GROWTH = 5.0  # the colour model may grow the seed region to at most this multiple
 MAX_CANDIDATES = 4  # edge-bounded photo regions that seed the colour model, by colour and size
 BOX_CANDIDATES = 2  # skin-box components that seed it
@@ -112,8 +120,10 @@ def _load(image) -> np.ndarray:
         if img.min() < 0.0 or img.max() > 1.0:
             raise ValueError("float image values must lie in [0, 1]")
         img = np.round(img * 255.0).astype(np.uint8)
+    elif img.dtype == np.uint16:
+        img = (img // 257).astype(np.uint8)  # 16-bit PNG / camera data: the same picture, 8 bits
     elif img.dtype != np.uint8:
-        raise ValueError(f"image dtype must be uint8, bool or float in [0, 1], got {img.dtype}")
+        raise ValueError(f"image dtype must be uint8, uint16, bool or float in [0, 1], got {img.dtype}")
     if img.ndim == 3 and img.shape[2] == 1:
         img = img[:, :, 0]
     elif img.ndim == 3 and img.shape[2] == 4:
@@ -142,17 +152,13 @@ def _otsu_figure(gray: np.ndarray) -> np.ndarray:
     return binary
 
 
-def _skin_chroma(img: np.ndarray):
+def _chromaticity(img: np.ndarray):
     """Normalised chromaticity r = R / (R + G + B), g = G / (R + G + B) of a box-blurred BGR
-    image (two (H, W) float32), its intensity sum R + G + B, and the skin-locus mask (bool):
-    the chromaticity inside the ellipse SKIN_RG +- SKIN_RG_HALF, where illumination changes
-    (brightness, gradients, shadows) do not move a pixel."""
+    image (two (H, W) float32; illumination changes, brightness, gradients and shadows, do
+    not move a pixel in it) and its intensity sum R + G + B + 1."""
     f = cv2.blur(img, (5, 5)).astype(np.float32)
     total = f[..., 0] + f[..., 1] + f[..., 2] + 1.0
-    r = f[..., 2] / total
-    g = f[..., 1] / total
-    d2 = ((r - SKIN_RG[0]) / SKIN_RG_HALF[0]) ** 2 + ((g - SKIN_RG[1]) / SKIN_RG_HALF[1]) ** 2
-    return r, g, total, (d2 < 1.0) & (total > MIN_SKIN_INTENSITY)
+    return f[..., 2] / total, f[..., 1] / total, total
 
 
 def _hand_score(piece: np.ndarray) -> float:
@@ -241,7 +247,7 @@ def _segment_photo(img: np.ndarray) -> np.ndarray | None:
     (``_hand_colour_region``), which recovers the parts spurious edges cut off and drops
     touching objects of another colour; the result scored best by skin-likeness times
     ``_hand_score`` is the hand, grown back by the edge band's width."""
-    r, g, total, _ = _skin_chroma(img)
+    r, g, total = _chromaticity(img)
     ycc = cv2.cvtColor(img, cv2.COLOR_BGR2YCrCb)
     in_box = cv2.inRange(ycc, (0, SKIN_CR[0], SKIN_CB[0]), (255, SKIN_CR[1], SKIN_CB[1]))
     edges = cv2.Canny(cv2.GaussianBlur(img, (0, 0), EDGE_SIGMA), *EDGE_THRESHOLDS, L2gradient=True)

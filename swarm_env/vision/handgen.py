@@ -215,12 +215,11 @@ def _geometry(kind, a, rng, size):
     pad = 1.05 * radius * max(stretch, 1.0 / stretch)
     lo, hi = outline.min(0) - pad, outline.max(0) + pad
     extent = float((hi - lo).max())
-    # Scale 25 - 90 % of the image, finger width 3 - 15 % of it.
-    width_frac = float(rng.uniform(0.03, 0.15))
-    scale_frac = float(rng.uniform(0.25, 0.9))
-    want = min(scale_frac * size / extent, width_frac * size / (2.0 * radius))
-    want = max(want, min(0.25 * size / extent, 0.9 * size / extent))
-    px = min(want, 0.9 * size / extent)
+    # Pixels per hand unit: the hand spans 25 - 90 % of the image and a finger is 3 - 15 % of
+    # it wide; where the two ranges do not meet (thick fingers on a large hand) the hand fits.
+    low = max(0.25 * size / extent, 0.03 * size / (2.0 * radius))
+    high = min(0.9 * size / extent, 0.15 * size / (2.0 * radius))
+    px = float(rng.uniform(low, high)) if low <= high else min(low, 0.9 * size / extent)
     room = np.maximum(0.0, size - 4.0 - (hi - lo) * px)
     origin = 2.0 + rng.uniform(0.0, 1.0, 2) * room - lo * px
 

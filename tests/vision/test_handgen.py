@@ -1,0 +1,76 @@
+"""The independent hand renderer: independence from the project's renderer, splits, truth."""
+
+import ast
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm_env.vision import handgen
+from swarm_env.vision.preshapes import PRESHAPES
+
+
+def test_shares_no_code_with_the_project_renderer():
+    tree = ast.parse(Path(handgen.__file__).read_text())
+    imported = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            imported |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            imported.add(node.module or "")
+    assert not any(name.startswith("swarm_env") for name in imported), imported
+    assert handgen.KINDS == PRESHAPES
+
+
+def test_splits_are_deterministic_and_disjoint():
+    dev = [h.image for h in handgen.sample_set("dev", 6)]
+    again = [h.image for h in handgen.sample_set("dev", 6)]
+    test = [h.image for h in handgen.sample_set("test", 6)]
+    assert all(np.array_equal(a, b) for a, b in zip(dev, again))
+    assert not any(np.array_equal(a, b) for a, b in zip(dev, test))
+    other_seed = [h.image for h in handgen.sample_set("dev", 6, seed=1)]
+    assert not any(np.array_equal(a, b) for a, b in zip(dev, other_seed))
+
+
+def test_truth_and_styles():
+    hands = list(handgen.sample_set("dev", 40))
+    assert [h.kind for h in hands[:5]] == list(PRESHAPES)
+    assert {h.style for h in hands} == {"mask", "photo"}
+    assert any(h.forearm for h in hands) and not all(h.forearm for h in hands)
+    for h in hands:
+        assert 0.0 <= h.aperture <= 1.0
+        assert h.image.dtype == np.uint8 and h.image.shape[:2] == (256, 256)
+        assert h.image.ndim == (3 if h.style == "photo" else 2)
+        assert set(np.unique(h.silhouette)) <= {0, 255} and set(np.unique(h.hand)) <= {0, 255}
+        hand = h.hand > 0
+        border = np.concatenate([hand[0], hand[-1], hand[:, 0], hand[:, -1]])
+        assert not border.any(), "the hand itself lies inside the image"
+        sil = h.silhouette > 0
+        touches = np.concatenate([sil[0], sil[-1], sil[:, 0], sil[:, -1]]).any()
+        assert touches == h.forearm, "a forearm enters from the border"
+        assert np.all(sil[hand])
+        assert 0.03 * 256 - 1e-6 <= h.params["finger_width_px"] <= 0.15 * 256 + 1e-6
+        assert 0.25 * 256 - 1e-6 <= h.params["hand_extent_px"] <= 0.9 * 256 + 1e-6
+
+
+def test_tip_gap_grows_with_the_aperture():
+    for kind in PRESHAPES[1:]:
+        gaps = []
+        for a in (0.0, 0.5, 1.0):
+            rng = np.random.default_rng(3)
+            fingers = handgen._fingers(kind, a, rng, 0.05)
+            gaps.append(float(np.hypot(*(fingers[0][0][-1] - fingers[1][0][-1]))))
+        assert gaps[0] < gaps[1] < gaps[2], (kind, gaps)
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda: handgen.render_hand("fist", 0.5, np.random.default_rng(0)), "unknown hand kind"),
+    (lambda: handgen.render_hand("v", 1.5, np.random.default_rng(0)), "aperture"),
+    (lambda: handgen.render_hand("v", 0.5, np.random.default_rng(0), style="x"), "style"),
+    (lambda: handgen.render_hand("v", 0.5, np.random.default_rng(0), size=16), "size"),
+    (lambda: list(handgen.sample_set("train", 2)), "split"),
+    (lambda: list(handgen.sample_set("dev", 0)), "positive"),
+])
+def test_bad_arguments(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()
