@@ -7,6 +7,7 @@ import sys
 import warnings
 
 import gymnasium as gym
+import cv2
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
@@ -312,3 +313,62 @@ def test_registered_defaults_follow_the_config():
     spec = gym.spec(swarm_env.ENV_ID)
     assert spec.max_episode_steps == task.EnvConfig().max_episode_steps
     assert spec.vector_entry_point == "swarm_env.vector:SwarmHandVectorEnv"
+
+
+def _hand_photo():
+    from swarm_env.vision.handgen import render_hand
+
+    return render_hand("v", 0.6, np.random.default_rng(4), style="mask").image
+
+
+def test_target_image_option_makes_the_image_the_target(tmp_path):
+    from swarm_env.vision.features import analyse
+
+    image = _hand_photo()
+    env = SwarmHandEnv(**SMALL)
+    obs, info = env.reset(seed=5, options={"target_image": image})
+    info_vision = analyse(image)
+    np.testing.assert_array_equal(obs[:6], info_vision["features"])
+    assert info["preshape"] == task.IMAGE_KIND and info["aperture"] == pytest.approx(float(obs[5]))
+    np.testing.assert_array_equal(env.target.silhouette, info_vision["mask"] * 255)
+    # area-matched like a drawn preshape: the target raster holds about the swarm's cells
+    cfg = env.config
+    wanted = cfg.n_particles * (cfg.dx * cfg.iou_cells / cfg.box_size) ** 2
+    assert abs(int(env.target.mask.sum()) - wanted) <= 0.15 * wanted
+    path = tmp_path / "hand.png"
+    assert cv2.imwrite(str(path), image)
+    from_path, _ = env.reset(seed=5, options={"target_image": str(path)})
+    np.testing.assert_array_equal(from_path, obs)
+
+
+def test_target_image_option_is_deterministic_and_shared_by_the_vector_env():
+    image = _hand_photo()
+    rng = np.random.default_rng(0)
+    actions = [rng.uniform(-1, 1, 128).astype(np.float32) for _ in range(4)]
+    a = rollout(SwarmHandEnv(**SMALL), actions, seed=9, options={"target_image": image})
+    b = rollout(SwarmHandEnv(**SMALL), actions, seed=9, options={"target_image": image})
+    assert_same_trace(a, b)
+    venv = SwarmHandVectorEnv(2, **SMALL)
+    obs, infos = venv.reset(seed=9, options={"target_image": image})
+    np.testing.assert_array_equal(obs[0], a[0][0])
+    assert list(infos["preshape"]) == [task.IMAGE_KIND] * 2
+    single = SwarmHandEnv(**SMALL)
+    first, _ = single.reset(seed=10, options={"target_image": image})
+    np.testing.assert_array_equal(obs[1], first)
+    for action in actions:
+        obs, _, _, _, _ = venv.step(np.stack([action, action]))
+    np.testing.assert_array_equal(obs[0], a[-1][0])
+
+
+@pytest.mark.parametrize("image, match", [
+    (np.zeros((64, 64), np.uint8), "no hand"),
+    (np.zeros((64, 64), np.int32), "dtype"),
+    ("/no/such/hand.png", "does not exist"),
+    (None, "None"),
+])
+def test_bad_target_images_raise_clear_errors(image, match):
+    env = SwarmHandEnv(**SMALL)
+    with pytest.raises(ValueError, match=match):
+        env.reset(seed=0, options={"target_image": image})
+    with pytest.raises(ValueError, match="do not also pass"):
+        env.reset(seed=0, options={"target_image": _hand_photo(), "preshape": "v"})

@@ -64,6 +64,7 @@ SKIN_CB = (77, 127)
 # Gaussian of its mean's distance in these units).
 SKIN_RG = (0.44, 0.315)
 SKIN_RG_HALF = (0.095, 0.035)
+MAX_SEED_FRACTION = 0.5  # a photo region larger than this share of the image is background
 MAX_GROWTH = 5.0  # the colour model may grow the seed region to at most this multiple
 MAX_CANDIDATES = 4  # edge-bounded photo regions that seed the colour model, by colour and size
 BOX_CANDIDATES = 2  # skin-box components that seed it
@@ -221,8 +222,8 @@ def _hand_colour_region(piece, r, g, total):
 def _skin_likeness(labels, n, r, g, in_box):
     """Per label of a region image: how skin-like the region is, and its area. Two skin models
     vote: the region's mean chromaticity against the rg locus (a Gaussian of its distance) and
-    the share of its pixels inside Chai & Ngan's YCrCb box. Label 0 and regions smaller than
-    a hand get 0."""
+    the share of its pixels inside Chai & Ngan's YCrCb box. Label 0 and regions too small or
+    too large for a hand get 0."""
     flat = labels.ravel()
     area = np.bincount(flat, minlength=n).astype(np.float64)
     mean_r = np.bincount(flat, r.ravel(), n) / np.maximum(area, 1.0)
@@ -232,7 +233,7 @@ def _skin_likeness(labels, n, r, g, in_box):
                            + ((mean_g - SKIN_RG[1]) / SKIN_RG_HALF[1]) ** 2))
     skin_like = 0.5 * (box_share + locus)
     skin_like[0] = 0.0
-    skin_like[area < MIN_HAND_FRACTION * labels.size] = 0.0
+    skin_like[(area < MIN_HAND_FRACTION * labels.size) | (area > MAX_SEED_FRACTION * labels.size)] = 0.0
     return skin_like, area
 
 
@@ -274,7 +275,7 @@ def _segment_photo(img: np.ndarray) -> np.ndarray | None:
             best, best_score = region, score
     if best is None:
         return None
-    return cv2.dilate(best, _DISK5)
+    return cv2.dilate(best, _DISK3)
 
 
 def _segment(img: np.ndarray) -> np.ndarray:

@@ -217,3 +217,54 @@ def test_cli(tmp_path, capsys):
     assert debug is not None and debug.shape == (256, 4 * 256, 3)
     assert main([str(tmp_path / "missing.png")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def _photo_hand(kind="v", seed=2):
+    from swarm_env.vision.handgen import render_hand
+
+    return render_hand(kind, 0.5, np.random.default_rng(seed), style="photo").image
+
+
+def _cut_by_border():
+    image = render_preshape("v", 0.6, size=256, canonical=True)
+    return np.ascontiguousarray(image[:, 70:])  # a finger runs out of the picture
+
+
+def _no_hand_scene():
+    rng = np.random.default_rng(5)
+    scene = np.full((256, 256, 3), (170, 110, 40), np.uint8)  # a blue-green wall
+    cv2.rectangle(scene, (30, 40), (120, 200), (40, 160, 60), -1)
+    return np.clip(scene + rng.normal(0, 6, scene.shape), 0, 255).astype(np.uint8)
+
+
+def _huge():
+    small = render_preshape("line_curve", 0.5, size=256, canonical=True)
+    return cv2.resize(small, (10_000, 10_000), interpolation=cv2.INTER_NEAREST)
+
+
+@pytest.mark.parametrize("make", [
+    lambda: np.full((128, 128, 3), 90, np.uint8),                      # uniform
+    lambda: np.random.default_rng(3).integers(0, 256, (256, 256, 3), dtype=np.uint8),  # noise
+    _no_hand_scene,
+    _cut_by_border,
+    _huge,
+    lambda: render_preshape("u", 0.5, canonical=True)[..., None],      # 1 channel
+    lambda: cv2.cvtColor(_photo_hand(), cv2.COLOR_BGR2BGRA),           # RGBA
+    lambda: _photo_hand().astype(np.uint16) * 257,                     # 16 bit
+], ids=["uniform", "noise", "no-hand", "cut-by-border", "10000x10000", "1-channel", "rgba", "16-bit"])
+def test_hard_inputs_give_an_answer_or_a_clear_error(make):
+    image = make()
+    try:
+        features = extract_features(image)
+    except ValueError as err:
+        assert str(err)  # a clear message, nothing from deep inside numba or OpenCV
+        return
+    assert features.shape == (6,) and features.dtype == np.float32
+    assert np.all((features >= 0) & (features <= 1))
+
+
+def test_16_bit_and_rgba_read_as_their_8_bit_picture():
+    photo = _photo_hand()
+    f = extract_features(photo)
+    np.testing.assert_array_equal(extract_features(photo.astype(np.uint16) * 257), f)
+    np.testing.assert_array_equal(extract_features(cv2.cvtColor(photo, cv2.COLOR_BGR2BGRA)), f)

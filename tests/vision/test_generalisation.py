@@ -1,0 +1,60 @@
+"""The vision pipeline on hands it was not built on (swarm_env.vision.handgen), a CI-sized
+sample of the dev and test splits at fixed seeds; the full sweep is
+``python -m agents.vision_sweep --json``."""
+
+import numpy as np
+import pytest
+
+from agents.mlp import train_paper_mlp
+from agents.vision_sweep import independent_samples, measure, project_samples
+
+N = 60  # images per split here (12 per class, half masks, half photos)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return train_paper_mlp(seed=0)
+
+
+@pytest.fixture(scope="module", params=["dev", "test"])
+def figures(request, model):
+    result = measure(independent_samples(request.param, N, seed=0), model)
+    result.pop("failures")
+    return result
+
+
+def test_no_exception_on_valid_images(figures):
+    assert figures["exceptions"] == 0, figures["exception_messages"]
+
+
+def test_masks_meet_the_targets(figures):
+    per = figures["pattern_right_per_class_and_style"]
+    masks = [per[f"{k}/mask"] for k in ("line", "u", "v", "two_curves", "line_curve")]
+    assert np.mean(masks) >= 0.97 and min(masks) >= 0.83, per
+
+
+def test_reached_levels_hold(figures):
+    """Regression guard at the levels reached when this was written (see the issue-10 report);
+    the photo figures are below the issue's targets."""
+    assert figures["pattern_right"] >= 0.75, figures["pattern_right_per_class_and_style"]
+    assert figures["pattern_right_per_style"]["photo"] >= 0.55
+    assert figures["mlp_class_right"] >= 0.72
+    for kind, rho in figures["aperture_spearman"].items():
+        assert rho is not None and rho >= 0.3, (kind, rho)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 10's targets are not reached on photos yet "
+                                       "(segmentation of cluttered, skin-coloured scenes)")
+def test_issue_targets(figures):
+    assert figures["pattern_right"] >= 0.97
+    assert min(figures["pattern_right_per_class"].values()) >= 0.93
+    assert min(figures["pattern_right_per_style"].values()) >= 0.93
+    assert figures["mlp_class_right"] >= 0.97
+    assert min(figures["aperture_spearman"].values()) >= 0.9
+
+
+def test_project_renderer_stays_right(model):
+    result = measure(project_samples(100, seed=0), model)
+    assert result["exceptions"] == 0, result["exception_messages"]
+    assert result["pattern_right"] >= 0.99, result["confusion_pattern"]
+    assert result["mlp_class_right"] >= 0.97
