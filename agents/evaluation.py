@@ -417,7 +417,9 @@ def image_controller(cfg: EvalConfig, run: RunFolder | None):
         from agents.oracle import OracleController
 
         return OracleController(), env_cfg, "oracle (privileged: reads the target mask)"
-    if name == "dagger" and not run.config["train"].get("dagger_rounds"):
+    from agents.config import read_run_config
+
+    if name == "dagger" and not read_run_config(run.path).dagger_rounds:
         raise ValueError(f"controller 'dagger' is not available in {run.path}: it trained without "
                          "DAgger (dagger_rounds is 0 in its config.json); use --controller ppo")
     from agents.ppo import load_ppo_controller

@@ -190,15 +190,43 @@ def test_image_pipeline(full_run, tmp_path):
     result = eval_script.main(EvalConfig(image=str(photo), run=str(full_run), out=str(tmp_path / "img")))
     out = Path(result["out"])
     report = json.loads((out / "image_report.json").read_text())
-    assert report["class"] == "v" and report["env_target_class"] == "v"
+    assert report["controller"] == "mlp" and report["class"] == "v"
     assert report["mlp_output"] == pytest.approx(10.0, abs=0.5)
     assert 0.0 <= report["final_iou"] <= 1.0 and len(report["iou"]) == TINY["max_episode_steps"] + 1
+    # the target is the photo's own silhouette: photo | vision stages | target | formation
+    side = read_png(out / report["files"]["side_by_side"])
+    assert side.shape[0] == 256 and side.shape[1] > 6 * 256
     debug = read_png(out / "features_debug.png")
     assert debug.shape[1] == 4 * debug.shape[0]  # mask | edges | skeleton | fitted branches
     assert read_png(out / "formation.png").shape == (384, 384, 3)
     frames = imageio.mimread(out / report["files"]["video"], memtest=False)
     assert len(frames) == TINY["max_episode_steps"] + 1
     assert snapshot(full_run) == before
+
+
+def test_image_with_other_controllers(full_run, tmp_path):
+    photo = tmp_path / "hand.png"
+    assert cv2.imwrite(str(photo), render_preshape("line_curve", 0.5, size=256, canonical=True))
+    result = eval_script.main(EvalConfig(image=str(photo), controller="oracle", out=str(tmp_path / "o"),
+                                         video=False))
+    assert result["controller"] == "oracle" and "class" not in result
+    assert result["final_iou"] == pytest.approx(result["iou"][-1])
+    with pytest.raises(ValueError, match="needs run"):
+        EvalConfig(image=str(photo), controller="ppo")
+    dagger = eval_script.main(EvalConfig(image=str(photo), controller="dagger", run=str(full_run),
+                                         out=str(tmp_path / "d"), video=False))
+    assert dagger["controller_source"].startswith("dagger policy of")
+    bare = make_run(tmp_path / "bare")
+    with pytest.raises(ValueError, match="'ppo' is not available"):
+        eval_script.main(EvalConfig(image=str(photo), controller="ppo", run=str(bare), video=False))
+    no_dagger = make_run(tmp_path / "no_dagger")
+    config = json.loads((no_dagger / "config.json").read_text())
+    config["train"]["dagger_rounds"] = 0
+    (no_dagger / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match="'dagger' is not available"):
+        eval_script.main(EvalConfig(image=str(photo), controller="dagger", run=str(no_dagger), video=False))
+    with pytest.raises(ValueError, match="image only"):
+        EvalConfig(run=str(full_run), controller="oracle")
 
 
 def _corrupt_config(run):
