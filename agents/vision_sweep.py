@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -105,6 +106,7 @@ def measure(samples, model=None, keep_failures: int = GALLERY_ROWS) -> dict:
         if model is not None and feats is not None:
             mlp = model.classify(feats)[0]
         records.append({"kind": kind, "style": style, "aperture": aperture, "read": read,
+                        "ms": None if info is None else 1e3 * times[-1],
                         "mlp": mlp, "aperture_feature": None if feats is None else float(feats[5]),
                         "error": error})
         if (read != kind or (model is not None and mlp != kind)) and len(failures) < keep_failures:
@@ -135,6 +137,9 @@ def measure(samples, model=None, keep_failures: int = GALLERY_ROWS) -> dict:
         "exceptions": len(errors),
         "exception_messages": sorted(set(errors))[:10],
         "median_ms_per_image": 1e3 * float(np.median(times)) if times else None,
+        "median_ms_per_style": {s: (float(np.median([r["ms"] for r in v if r["ms"] is not None]))
+                                    if any(r["ms"] is not None for r in v) else None)
+                                for s, v in per_style.items()},
         "confusion_pattern": confusion,
     }
     if model is not None:
@@ -216,7 +221,9 @@ def run(split: str = "test", n: int = 500, project_n: int = 500, seed: int = 0,
     sources = {"independent": (independent_samples(split, n, seed), n),
                "project": (project_samples(project_n, seed), project_n)}
     report = {"settings": {"independent_split": split, "n": n, "project_n": project_n, "seed": seed,
-                           "mlp": "agents.mlp.train_paper_mlp(seed=0)"}}
+                           "mlp": "agents.mlp.train_paper_mlp(seed=0)",
+                           # timings are wall clock: a busy machine inflates them
+                           "load_average_1min": os.getloadavg()[0], "cpu_count": os.cpu_count()}}
     folder = None if out is None else Path(out)
     if folder is not None:
         folder.mkdir(parents=True, exist_ok=True)
