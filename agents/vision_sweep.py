@@ -123,6 +123,14 @@ def measure(samples, model=None, keep_failures: int = GALLERY_ROWS) -> dict:
             continue
         rows = [r for r in per_class[kind] if r["aperture_feature"] is not None]
         spearman[kind] = _spearman([r["aperture"] for r in rows], [r["aperture_feature"] for r in rows])
+    spearman_per_style = {}
+    for style, rows in per_style.items():
+        spearman_per_style[style] = {}
+        for kind in PATTERN:
+            if kind != "line":
+                pairs = [(r["aperture"], r["aperture_feature"]) for r in rows
+                         if r["kind"] == kind and r["aperture_feature"] is not None]
+                spearman_per_style[style][kind] = _spearman(*zip(*pairs)) if pairs else None
     errors = [r["error"] for r in records if r["error"] is not None]
     labels = list(PATTERN) + ["none"]
     confusion = {k: {p: sum(1 for r in per_class[k] if r["read"] == p) for p in labels} for k in PATTERN}
@@ -134,6 +142,7 @@ def measure(samples, model=None, keep_failures: int = GALLERY_ROWS) -> dict:
         "pattern_right_per_class_and_style": {f"{k}/{s}": share([r for r in per_class[k] if r["style"] == s])
                                               for k in PATTERN for s in STYLES},
         "aperture_spearman": spearman,
+        "aperture_spearman_per_style": spearman_per_style,
         "exceptions": len(errors),
         "exception_messages": sorted(set(errors))[:10],
         "median_ms_per_image": 1e3 * float(np.median(times)) if times else None,
