@@ -34,30 +34,14 @@ import numpy as np
 
 from agents.mlp import train_paper_mlp
 from swarm_env.vision import handgen
-from swarm_env.vision.features import analyse, debug_picture
+from swarm_env.vision.features import INDICATOR_PATTERN as PATTERN
+from swarm_env.vision.features import analyse, debug_picture, pattern_class
 from swarm_env.vision.preshapes import PRESHAPES, STYLES, render_preshape
 
-PATTERN = {
-    "line": (1, 0, 0, 0, 0),
-    "u": (0, 1, 0, 0, 0),
-    "v": (0, 0, 1, 0, 0),
-    "two_curves": (0, 0, 0, 1, 1),
-    "line_curve": (1, 0, 0, 0, 1),
-}
-"""The paper's indicator entries (features 0-4) of each class (matrix P)."""
 PROJECT_KEY = 0x9E0
 """Key of the project renderer's image seeds ([key, seed, index])."""
 GALLERY_ROWS = 40  # misread images shown in failures.png
 TILE = 192  # side of one picture in the gallery [px]
-
-
-def pattern_class(features) -> str:
-    """The class whose indicator pattern the rounded features 0-4 match, else "none"."""
-    bits = tuple(int(v > 0.5) for v in np.asarray(features)[:5])
-    for kind, pattern in PATTERN.items():
-        if bits == pattern:
-            return kind
-    return "none"
 
 
 def project_samples(n: int, seed: int = 0, size: int = 256):

@@ -1,6 +1,8 @@
 """The paper's vision side: the five hand preshapes as images (``preshapes``), the feature
 extractor and its debug CLI (``features``; ``python -m swarm_env.vision.features IMAGE``),
-and its numba kernels (``kernels``: thinning, skeleton paths).
+its numba kernels (``kernels``: thinning, skeleton paths, the wrist walk), and an independent
+hand renderer the pipeline is measured on (``handgen``: articulated fingers, photo conditions,
+dev and test splits; ``python -m agents.vision_sweep --json`` reports the figures).
 
 It knows nothing of the RL task: ``swarm_env.task`` builds on it. The public entry points
 are importable from here (``from swarm_env.vision import extract_features, render_preshape``);
@@ -16,6 +18,9 @@ _PUBLIC = {
     "analyse": "swarm_env.vision.features",
     "debug_picture": "swarm_env.vision.features",
     "extract_features": "swarm_env.vision.features",
+    "INDICATOR_PATTERN": "swarm_env.vision.features",
+    "pattern_class": "swarm_env.vision.features",
+    "render_hand": "swarm_env.vision.handgen",
 }
 __all__ = sorted(_PUBLIC)
 

@@ -48,6 +48,14 @@ from swarm_env.vision.kernels import (best_branch_split, foreground_pixels, skel
                                       walk_from_tip, zhang_suen_thin)
 
 FEATURE_NAMES = ("line_edge", "u_fit", "v_fit", "two_curves_fit", "one_curve_fit", "aperture")
+INDICATOR_PATTERN = {
+    "line": (1, 0, 0, 0, 0),
+    "u": (0, 1, 0, 0, 0),
+    "v": (0, 0, 1, 0, 0),
+    "two_curves": (0, 0, 0, 1, 1),
+    "line_curve": (1, 0, 0, 0, 1),
+}
+"""The paper's indicator entries (features 0-4) of each class (matrix P); see pattern_class."""
 
 WORK_SIZE = 256  # the longer image side during analysis, pixels
 PATH_POINTS = 64  # points of the resampled main stroke
@@ -471,6 +479,15 @@ def analyse(image) -> dict:
         "skeleton": skel, "path": pts, "split": k, "width": width, "length": length,
         "sagitta": (sag_total, sag_a, sag_b), "turning_deg": math.degrees(turning), "gap": gap,
     }
+
+
+def pattern_class(features) -> str:
+    """The class whose INDICATOR_PATTERN the rounded features 0-4 match, else "none"."""
+    bits = tuple(int(v > 0.5) for v in np.asarray(features)[:5])
+    for kind, pattern in INDICATOR_PATTERN.items():
+        if bits == pattern:
+            return kind
+    return "none"
 
 
 def extract_features(image) -> np.ndarray:

@@ -4,17 +4,11 @@ import cv2
 import numpy as np
 import pytest
 
-from swarm_env.vision.features import FEATURE_NAMES, analyse, extract_features, main
+from swarm_env.vision.features import FEATURE_NAMES, INDICATOR_PATTERN, analyse, extract_features, main
 from swarm_env.vision.preshapes import PRESHAPES, render_preshape
 
 # The paper's pattern (Fig. 4 / matrix P) of the five indicator entries per class.
-PATTERN = {
-    "line": (1, 0, 0, 0, 0),
-    "u": (0, 1, 0, 0, 0),
-    "v": (0, 0, 1, 0, 0),
-    "two_curves": (0, 0, 0, 1, 1),
-    "line_curve": (1, 0, 0, 0, 1),
-}
+PATTERN = INDICATOR_PATTERN
 
 
 def _pattern_ok(features, kind):
@@ -24,6 +18,8 @@ def _pattern_ok(features, kind):
 def test_names():
     assert FEATURE_NAMES == ("line_edge", "u_fit", "v_fit", "two_curves_fit", "one_curve_fit",
                              "aperture")
+    assert [INDICATOR_PATTERN[k] for k in PRESHAPES] == [
+        (1, 0, 0, 0, 0), (0, 1, 0, 0, 0), (0, 0, 1, 0, 0), (0, 0, 0, 1, 1), (1, 0, 0, 0, 1)]
 
 
 @pytest.mark.parametrize("style", ["mask", "photo"])
