@@ -72,6 +72,7 @@ SKIN_CB = (77, 127)
 # Gaussian of its mean's distance in these units).
 SKIN_RG = (0.44, 0.315)
 SKIN_RG_HALF = (0.095, 0.035)
+SEED_OVERLAP = 0.7  # a seed this much inside an already grown region is not grown again
 MAX_SEED_FRACTION = 0.5  # a photo region larger than this share of the image is background
 MAX_GROWTH = 5.0  # the colour model may grow the seed region to at most this multiple
 MAX_CANDIDATES = 4  # edge-bounded photo regions that seed the colour model, by colour and size
@@ -161,13 +162,17 @@ def _otsu_figure(gray: np.ndarray) -> np.ndarray:
     return binary
 
 
-def _chromaticity(img: np.ndarray):
+def _colour_planes(img: np.ndarray):
     """Normalised chromaticity r = R / (R + G + B), g = G / (R + G + B) of a box-blurred BGR
-    image (two (H, W) float32; illumination changes, brightness, gradients and shadows, do
-    not move a pixel in it) and its intensity sum R + G + B + 1."""
+    image (illumination changes, brightness, gradients and shadows, do not move a pixel in
+    it), its log intensity log(R + G + B + 1) and the pixel coordinates over the image size
+    (x / W, y / H): five (H, W) float32."""
     f = cv2.blur(img, (5, 5)).astype(np.float32)
     total = f[..., 0] + f[..., 1] + f[..., 2] + 1.0
-    return f[..., 2] / total, f[..., 1] / total, total
+    h, w = total.shape
+    x_frac = np.broadcast_to(np.arange(w, dtype=np.float32) / w, (h, w))
+    y_frac = np.broadcast_to((np.arange(h, dtype=np.float32) / h)[:, None], (h, w))
+    return f[..., 2] / total, f[..., 1] / total, np.log(total), x_frac, y_frac
 
 
 def _hand_score(piece: np.ndarray) -> float:
@@ -186,7 +191,7 @@ def _hand_score(piece: np.ndarray) -> float:
     return (concavity + 0.05) ** 2 * math.sqrt(area) * border
 
 
-def _hand_colour_region(piece, r, g, total):
+def _hand_colour_region(piece, colour):
     """Pixels of the hand's own colour around a seed region (uint8 {0, 1}).
 
     The hand is one material: its chromaticity (r, g) is nearly constant and its log intensity
@@ -196,7 +201,9 @@ def _hand_colour_region(piece, r, g, total):
     image with its residual MAD. A pixel belongs to the hand when each of the three lies within
     COLOUR_K MADs (with floors COLOUR_FLOOR) of the model; the component holding most of the
     core is returned. A skin-coloured object touching the hand, of another tone, falls out.
+    colour: (r, g, log intensity, x / W, y / H), (H, W) float32 each (``_colour_planes``).
     """
+    r, g, log_i, x_frac, y_frac = colour
     core = cv2.distanceTransform(piece, cv2.DIST_L2, 3) >= CORE_DEPTH
     if np.count_nonzero(core) < 20:
         core = piece.astype(bool)
@@ -204,20 +211,17 @@ def _hand_colour_region(piece, r, g, total):
     if ys.size > 4000:
         pick = np.linspace(0, ys.size - 1, 4000).astype(np.int64)
         ys, xs = ys[pick], xs[pick]
-    log_i = np.log(total)
-    h, w = piece.shape
-    design = np.stack([np.ones(ys.size), xs / w, ys / h], 1)
+    design = np.stack([np.ones(ys.size), x_frac[ys, xs], y_frac[ys, xs]], 1).astype(np.float64)
     coef, *_ = np.linalg.lstsq(design, log_i[ys, xs], rcond=None)
     tolerances = []
     for values in (r[ys, xs], g[ys, xs], log_i[ys, xs] - design @ coef):
         centre = float(np.median(values))
         mad = float(np.median(np.abs(values - centre)))
         tolerances.append((centre, mad))
-    yy, xx = np.mgrid[0:h, 0:w]
-    plane = coef[0] + coef[1] * (xx / w) + coef[2] * (yy / h)
-    inside = np.ones((h, w), bool)
+    plane = np.float32(coef[0]) + np.float32(coef[1]) * x_frac + np.float32(coef[2]) * y_frac
+    inside = np.ones(piece.shape, bool)
     for (centre, mad), values, floor in zip(tolerances, (r, g, log_i - plane), COLOUR_FLOOR):
-        inside &= np.abs(values - centre) <= max(COLOUR_K * 1.4826 * mad, floor)
+        inside &= np.abs(values - np.float32(centre)) <= np.float32(max(COLOUR_K * 1.4826 * mad, floor))
     region = cv2.morphologyEx(inside.astype(np.uint8), cv2.MORPH_OPEN, _DISK3)
     n, labels = cv2.connectedComponents(region, connectivity=8)
     if n < 2:
@@ -256,7 +260,8 @@ def _segment_photo(img: np.ndarray) -> np.ndarray | None:
     (``_hand_colour_region``), which recovers the parts spurious edges cut off and drops
     touching objects of another colour; the result scored best by skin-likeness times
     ``_hand_score`` is the hand, grown back by the edge band's width."""
-    r, g, total = _chromaticity(img)
+    colour = _colour_planes(img)
+    r, g = colour[0], colour[1]
     ycc = cv2.cvtColor(img, cv2.COLOR_BGR2YCrCb)
     in_box = cv2.inRange(ycc, (0, SKIN_CR[0], SKIN_CB[0]), (255, SKIN_CR[1], SKIN_CB[1]))
     edges = cv2.Canny(cv2.GaussianBlur(img, (0, 0), EDGE_SIGMA), *EDGE_THRESHOLDS, L2gradient=True)
@@ -272,11 +277,17 @@ def _segment_photo(img: np.ndarray) -> np.ndarray | None:
     # Each seed grows by the hand's colour model; the most hand-like result is the hand
     # (a seed that is one fragment of the hand grows into all of it).
     best, best_score = None, 0.0
+    grown_from = []
     for seed, skin_like in seeds:
+        size = np.count_nonzero(seed)
+        # A seed mostly inside a region grown before grows into that region again.
+        if any(np.count_nonzero(seed & done) > SEED_OVERLAP * size for done in grown_from):
+            continue
         core = cv2.erode(seed, _DISK5)
-        region = _hand_colour_region(core if np.count_nonzero(core) > 20 else seed, r, g, total)
+        region = _hand_colour_region(core if np.count_nonzero(core) > 20 else seed, colour)
+        grown_from.append(region)
         grown = np.count_nonzero(region)
-        if grown > MAX_GROWTH * np.count_nonzero(seed) or grown > MAX_HAND_FRACTION * region.size:
+        if grown > MAX_GROWTH * size or grown > MAX_HAND_FRACTION * region.size:
             region = seed  # the colour model leaked into a background of the hand's colour
         score = skin_like * _hand_score(region)
         if score > best_score:
