@@ -86,6 +86,7 @@ CORE_DEPTH = 2.5
 COLOUR_K = 4.0
 COLOUR_FLOOR = (0.02, 0.012, 0.35)
 PALM_WIDENING = 1.45  # the stroke is this much wider than its median at a palm
+MIN_HAND_SHARE = 0.3  # the hand keeps at least this share of the skeleton when an arm is cut off
 WRIST_DROP = 0.62  # the forearm ends where the stroke narrows below this share of its width
 PINHOLE_FRACTION = 0.02  # holes below this fraction of the hand's area are filled
 # Decision margins (dimensionless) and the logistic widths that soften them.
@@ -379,6 +380,8 @@ def _cut_forearm(crop, skel, offset, shape):
     cut_skel = skel.copy()
     cut_skel[walk[:-1, 0], walk[:-1, 1]] = 0
     cut_skel = _largest_component(cut_skel)
+    if np.count_nonzero(cut_skel) < MIN_HAND_SHARE * np.count_nonzero(skel):
+        return skel, crop  # the walk ran through the whole shape: a finger cut by the border, no arm
     # The arm is the union of the walk's inscribed disks, up to one radius before the stop
     # (the stop lies in the palm or at a finger's base, which stay).
     radii = dist[walk[:, 0], walk[:, 1]]
