@@ -52,12 +52,19 @@ class OracleConfig:
     """Velocity damping on top of the medium's drag [1/s]."""
     ridge: float = 1e-2
     """Ridge weight of the least-squares fit, relative to the mean squared region weight."""
+    reassign_every: int = 1
+    """Env steps between assignments of particles to goal cells (1: every step). The
+    assignment is O(N^3): at 2,304 particles it takes seconds, and reassigning every 10
+    steps keeps an episode to minutes."""
 
     def __post_init__(self):
         for name in ("gain", "damping", "ridge"):
             value = getattr(self, name)
             if not np.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        every = self.reassign_every
+        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+            raise ValueError(f"reassign_every must be an integer >= 1, got {every!r}")
 
 
 def goal_sites(target: Target, cfg: EnvConfig) -> np.ndarray:
@@ -67,20 +74,23 @@ def goal_sites(target: Target, cfg: EnvConfig) -> np.ndarray:
     return np.stack([(cols + 0.5) * cell, (rows + 0.5) * cell], axis=1)
 
 
-def oracle_action(pos: np.ndarray, vel: np.ndarray, sites: np.ndarray, cfg: EnvConfig,
-                  oracle: OracleConfig = OracleConfig()) -> np.ndarray:
-    """The oracle's action for one swarm: float32 (action_dim,) in [-1, 1].
-
-    pos, vel: float64 (N, 2) [m], [m/s]; sites: goal sites (M, 2) from goal_sites.
-    """
+def assign_goals(pos: np.ndarray, sites: np.ndarray) -> np.ndarray:
+    """Each particle's goal, float64 (N, 2) [m]: a minimum-cost assignment of squared distances
+    to distinct sites; with more particles than sites the rest head for their nearest site."""
     cost = ((pos[:, None, :] - sites[None, :, :]) ** 2).sum(axis=2)
     particle, site = linear_sum_assignment(cost)
     goals = pos.copy()
     goals[particle] = sites[site]
     if particle.size < pos.shape[0]:
-        # More particles than target cells: the rest head for their nearest cell.
         free = np.setdiff1d(np.arange(pos.shape[0]), particle)
         goals[free] = sites[cost[free].argmin(axis=1)]
+    return goals
+
+
+def action_towards(goals: np.ndarray, pos: np.ndarray, vel: np.ndarray, cfg: EnvConfig,
+                   oracle: OracleConfig = OracleConfig()) -> np.ndarray:
+    """The region forces (float32 (action_dim,) in [-1, 1]) that best deliver each particle's
+    PD acceleration towards its goal (see the module docstring)."""
     desired = oracle.gain * (goals - pos) - oracle.damping * vel
     weights = region_weights(pos, cfg.region_rows, cfg.region_cols, cfg.box_size, cfg.box_size)
     gram = weights.T @ weights
@@ -98,11 +108,18 @@ class OracleController:
         self.oracle = oracle
         self._sites: np.ndarray | None = None
         self._target: Target | None = None
+        self._goals: np.ndarray | None = None
+        self._since_assignment = 0
 
     def act(self, env) -> np.ndarray:
         base = env.unwrapped
+        pos, vel = base.particles
         if base.target is not self._target:
             self._target = base.target
             self._sites = goal_sites(base.target, base.config)
-        pos, vel = base.particles
-        return oracle_action(pos, vel, self._sites, base.config, self.oracle)
+            self._goals = None
+        if self._goals is None or self._since_assignment >= self.oracle.reassign_every:
+            self._goals = assign_goals(pos, self._sites)
+            self._since_assignment = 0
+        self._since_assignment += 1
+        return action_towards(self._goals, pos, vel, base.config, self.oracle)

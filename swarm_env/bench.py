@@ -26,7 +26,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from swarm_env.physics import PhysicsConfig, lattice_block, sph, step_swarms
+from swarm_env.physics import PhysicsConfig, lattice_block, solver, sph, step_swarms
 
 PYSPH_DAM_BREAK_PARTICLE_STEPS_PER_S = 1.7e6
 
@@ -124,10 +124,9 @@ def reference_step_parallel(pos, vel, field, width, height, h, mass, rho0, b_con
 
 
 def kernel_args(cfg, n_substeps):
-    """The scalar arguments step_swarms passes to the kernels, in order."""
-    return (cfg.box_width, cfg.box_height, cfg.h, cfg.mass, cfg.rho0, cfg.pressure_constant,
-            cfg.gamma, cfg.alpha, cfg.beta, cfg.c0, cfg.drag, cfg.dt, int(n_substeps),
-            bool(cfg.clip_negative_pressure), bool(cfg.no_slip), 0.5 * cfg.dx)
+    """The scalar arguments of reference_step after (pos, vel, field), in order: those of
+    sph.step_swarm without its exp table."""
+    return solver.kernel_args(cfg, n_substeps)[:-1]
 
 
 def _time(fn, min_seconds):
@@ -224,10 +223,12 @@ def _env_steps_per_s(step, batch, min_seconds):
     return {"env_steps_per_s": batch / seconds, "cpu_seconds_per_env_step": cpu / batch}
 
 
-def bench_env(min_seconds=3.0, counts=(16, 64)):
+def bench_env(min_seconds=3.0, counts=(16, 64), subproc_envs=16):
     """Section "env": env-steps/s of SwarmHand-v0 at its default config, as a single env, as
-    the native vector env and, over the single env, as gymnasium's SyncVectorEnv and SB3's
-    SubprocVecEnv (fork start method, one process per env, as SB3 users run it)."""
+    the native vector env and gymnasium's SyncVectorEnv over the single env at each count,
+    and SB3's SubprocVecEnv over subproc_envs single envs (fork start method, one process
+    per env, as SB3 users run it; more processes than that only slow a 2-core machine
+    down). native_over_sb3_subproc is each native figure over that one SB3 figure."""
     import gymnasium as gym
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
@@ -237,33 +238,162 @@ def bench_env(min_seconds=3.0, counts=(16, 64)):
     rng = np.random.default_rng(0)
     single = gym.make(swarm_env.ENV_ID)
     single.reset(seed=0)
-    actions = rng.uniform(-1.0, 1.0, (64, single.action_space.shape[0])).astype(np.float32)
+    width = max(max(counts), subproc_envs)
+    actions = rng.uniform(-1.0, 1.0, (width, single.action_space.shape[0])).astype(np.float32)
 
     def step_single():
         single.step(actions[0])
 
     result = {"config": single.unwrapped.config.to_dict(), "single": _env_steps_per_s(step_single, 1, min_seconds)}
+    subproc = SubprocVecEnv([lambda: gym.make(swarm_env.ENV_ID) for _ in range(subproc_envs)], start_method="fork")
+    subproc.seed(0)
+    subproc.reset()
+    batch = actions[:subproc_envs]
+    reference = _env_steps_per_s(lambda: subproc.step(batch), subproc_envs, min_seconds)
+    subproc.close()
+    result[f"sb3_subproc_{subproc_envs}_envs"] = reference
     for n in counts:
-        batch = np.resize(actions, (n, actions.shape[1]))
+        batch = actions[:n]
         native = SwarmHandVectorEnv(n)
         native.reset(seed=0)
         sync = gym.vector.SyncVectorEnv([lambda: gym.make(swarm_env.ENV_ID) for _ in range(n)])
         sync.reset(seed=0)
-        subproc = SubprocVecEnv([lambda: gym.make(swarm_env.ENV_ID) for _ in range(n)], start_method="fork")
-        subproc.seed(0)
-        subproc.reset()
         figures = {
             "native": _env_steps_per_s(lambda: native.step(batch), n, min_seconds),
             "gymnasium_sync": _env_steps_per_s(lambda: sync.step(batch), n, min_seconds),
-            "sb3_subproc": _env_steps_per_s(lambda: subproc.step(batch), n, min_seconds),
         }
-        subproc.close()
-        figures["native_over_sb3_subproc"] = (figures["native"]["env_steps_per_s"]
-                                              / figures["sb3_subproc"]["env_steps_per_s"])
+        figures["native_over_sb3_subproc"] = figures["native"]["env_steps_per_s"] / reference["env_steps_per_s"]
         figures["native_over_gymnasium_sync"] = (figures["native"]["env_steps_per_s"]
                                                  / figures["gymnasium_sync"]["env_steps_per_s"])
         result[f"{n}_envs"] = figures
     return result
+
+
+def bench_scale(min_seconds=3.0, cases=((144, 64), (576, 16), (2304, 4))):
+    """Section "scale": the native vector env at larger swarms, (n_particles, envs) per case,
+    random actions, substeps derived so every env step lasts the same physical time.
+    ns_per_particle_step = wall seconds / (envs x particles x substeps), over all threads
+    together; cpu_ns_per_particle_step the same in process CPU time."""
+    from swarm_env.vector import SwarmHandVectorEnv
+
+    rng = np.random.default_rng(0)
+    rows = []
+    for particles, envs in cases:
+        env = SwarmHandVectorEnv(envs, n_particles=particles)
+        env.reset(seed=0)
+        cfg = env.config
+        actions = rng.uniform(-1.0, 1.0, (envs, cfg.action_dim)).astype(np.float32)
+        seconds, cpu = _time(lambda: env.step(actions), min_seconds)
+        work = envs * particles * cfg.substeps
+        rows.append({"n_particles": particles, "envs": envs, "substeps": cfg.substeps,
+                     "step_seconds": cfg.step_seconds, "env_steps_per_s": envs / seconds,
+                     "ns_per_particle_step": 1e9 * seconds / work, "cpu_ns_per_particle_step": 1e9 * cpu / work})
+    return {"cases": rows, "cost_growth_largest_over_smallest":
+            rows[-1]["ns_per_particle_step"] / rows[0]["ns_per_particle_step"]}
+
+
+def bench_step_split(min_seconds=1.0, warm_steps=60):
+    """Section "step_split": where one default single-env step goes, in process CPU
+    microseconds: the SPH kernel (sph.step_swarm: substeps x (density, wall images, force)
+    plus the Verlet list builds and the integration, the rest), the observation/IoU raster
+    (raster.summarise_batch) and the Python of SwarmHandEnv.step around them. The state is
+    the one after warm_steps random steps; each part is timed alone on it."""
+    import gymnasium as gym
+
+    import swarm_env
+    from swarm_env import raster, task
+
+    env = gym.make(swarm_env.ENV_ID).unwrapped
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(warm_steps):
+        env.step(rng.uniform(-1.0, 1.0, env.action_space.shape).astype(np.float32))
+    cfg = env.config
+    phys = cfg.physics
+    pos0, vel0 = env.particles
+    n = pos0.shape[0]
+    h = phys.h
+    table = solver.kernel_args(phys, 1)[-1]
+    xs = pos0[:, 0].copy()
+    ys = pos0[:, 1].copy()
+    support = sph.SUPPORT_RADIUS * h
+    cap = 32 * n + 64
+    nbr_start = np.empty(n + 1, dtype=np.int64)
+    nbr = np.empty(cap, dtype=np.int32)
+    wall_i = np.empty(cap, dtype=np.int32)
+    wall_j = np.empty(cap, dtype=np.int32)
+    pair_f = np.empty((3, cap))
+    rho = np.empty(n)
+    flags = np.array([sph.wall_flags(x, y, phys.box_width, phys.box_height, support) for x, y in pos0])
+    ghost_f = np.empty((3 * n + 6 * cap, 5))
+    ghost_ts = np.empty(2 * ghost_f.shape[0], dtype=np.int32)
+
+    def build():
+        return sph.build_neighbour_list(xs, ys, phys.box_width, phys.box_height, support + sph.SKIN * h,
+                                        support + 0.5 * sph.SKIN * h, nbr_start, nbr, wall_i, wall_j)
+
+    candidates, nwall = build()
+    pairs = sph.density_pass(xs, ys, h, table, nbr_start, nbr, rho, pair_f)
+
+    def images():
+        return sph.image_pass(xs, ys, flags, phys.box_width, phys.box_height, h, phys.no_slip, table,
+                              wall_i, wall_j, nwall, rho.copy(), ghost_ts, ghost_f)
+
+    nghost = images()
+    rho_full = rho.copy()
+    sph.image_pass(xs, ys, flags, phys.box_width, phys.box_height, h, phys.no_slip, table, wall_i, wall_j,
+                   nwall, rho_full, ghost_ts, ghost_f)
+    rho_full *= phys.mass / (math.pi * h * h)
+    pterm = np.array([sph.tait_pressure(r, phys.rho0, phys.pressure_constant, phys.gamma, True) / (r * r)
+                      for r in rho_full])
+    vxs = vel0[:, 0].copy()
+    vys = vel0[:, 1].copy()
+    axs = np.empty(n)
+    ays = np.empty(n)
+    field = np.ascontiguousarray(rng.uniform(-1.0, 1.0, (cfg.region_rows, cfg.region_cols, 2)) * cfg.max_force)
+    args = solver.kernel_args(phys, cfg.substeps)
+    work = [pos0.copy(), vel0.copy()]
+
+    def kernel():
+        work[0][:] = pos0
+        work[1][:] = vel0
+        sph.step_swarm(work[0], work[1], field, *args)
+
+    summary = task.Summary(cfg, 1)
+    mask = env.target.mask[None]
+    action = rng.uniform(-1.0, 1.0, env.action_space.shape).astype(np.float32)
+    state = (env._pos.copy(), env._vel.copy())
+
+    def env_step():
+        env._pos[:] = state[0]
+        env._vel[:] = state[1]
+        env.step(action)
+
+    cpu = {name: _time(fn, min_seconds)[1] for name, fn in {
+        "build": build,
+        "density": lambda: sph.density_pass(xs, ys, h, table, nbr_start, nbr, rho, pair_f),
+        "images": images,
+        "force": lambda: sph.force_pass(vxs, vys, rho_full, pterm, h, phys.mass, phys.alpha, phys.beta, phys.c0,
+                                        nbr_start, nbr, pair_f, nghost, ghost_ts, ghost_f, axs, ays),
+        "kernel": kernel,
+        "observation": lambda: raster.summarise_batch(pos0[None], vel0[None], phys.dx, h, phys.box_width,
+                                                      phys.box_height, cfg.max_speed, mask, summary.density,
+                                                      summary.swarm, summary.iou),
+        "env_step": env_step,
+    }.items()}
+    us = {k: 1e6 * v for k, v in cpu.items()}
+    per_step = {
+        "density_pass": cfg.substeps * us["density"],
+        "wall_images": cfg.substeps * us["images"],
+        "force_pass": cfg.substeps * us["force"],
+        "one_list_build": us["build"],
+    }
+    per_step["integration_and_list_builds"] = us["kernel"] - sum(v for k, v in per_step.items()
+                                                                  if k != "one_list_build")
+    return {"particles": n, "substeps": cfg.substeps, "pairs": int(pairs), "candidates": int(candidates),
+            "cpu_us_per_env_step": {"total": us["env_step"], "sph_kernel": us["kernel"], **per_step,
+                                     "observation_iou": us["observation"],
+                                     "python": us["env_step"] - us["kernel"] - us["observation"]}}
 
 
 def bench_features(repeats=20):
@@ -297,6 +427,8 @@ def bench_features(repeats=20):
 
 SECTIONS = {"sph": bench_sph}
 SECTIONS["env"] = bench_env
+SECTIONS["scale"] = bench_scale
+SECTIONS["step_split"] = bench_step_split
 SECTIONS["features"] = bench_features
 
 

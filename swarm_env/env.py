@@ -104,9 +104,10 @@ class SwarmHandEnv(gym.Env):
         if self.target is None:
             raise RuntimeError("call reset() before step()")
         self._action = task.check_actions(action, self.config, 1)
-        task.advance(self._pos, self._vel, self._action, self.config)
         previous = self._iou
-        obs, self._iou = self._observe()
+        t = self.target
+        obs, self._iou = self._summary.step(self._pos, self._vel, self._action, t.mask[None], t.features[None],
+                                            t.target_map[None])
         terms = task.reward_terms(self._iou, previous, self._action, self.config)
         reward = float(sum(terms.values())[0])
         self._elapsed_steps += 1

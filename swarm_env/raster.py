@@ -9,6 +9,7 @@ cell (j, i) covers [i W/cols, (i+1) W/cols] x [j H/rows, (j+1) H/rows].
 import numpy as np
 from numba import njit, prange
 
+from swarm_env.physics import sph
 from swarm_env.physics.sph import SUPPORT_RADIUS
 
 # Feature vector, occupancy grid, then centroid (2), spread (2) and mean velocity (2).
@@ -41,19 +42,29 @@ def number_density_raster(pos, dx, h, width, height, out):
             if r2 < support2:
                 lattice += np.exp(-r2 * inv_h2)
     scale = 1.0 / lattice
+    # exp(-r^2/h^2) = exp(-dx^2/h^2) exp(-dy^2/h^2): a particle's 5-6 columns and rows cost
+    # one exp each instead of one per cell (the product differs from the exp of the sum
+    # by an ulp or so, which moves the 0.5 threshold of the IoU nowhere measurable)
+    span = int(2.0 * support / min(cw, ch)) + 3
+    col_w = np.empty(span)
+    col_d2 = np.empty(span)
     for p in range(pos.shape[0]):
         x = pos[p, 0]
         y = pos[p, 1]
         i_lo = max(int((x - support) / cw), 0)
-        i_hi = min(int((x + support) / cw), cols - 1)
+        i_hi = min(int((x + support) / cw), cols - 1, i_lo + span - 1)
         j_lo = max(int((y - support) / ch), 0)
-        j_hi = min(int((y + support) / ch), rows - 1)
+        j_hi = min(int((y + support) / ch), rows - 1, j_lo + span - 1)
+        for i in range(i_lo, i_hi + 1):
+            d2 = ((i + 0.5) * cw - x) ** 2
+            col_d2[i - i_lo] = d2
+            col_w[i - i_lo] = scale * np.exp(-d2 * inv_h2)
         for j in range(j_lo, j_hi + 1):
             dy2 = ((j + 0.5) * ch - y) ** 2
+            row_w = np.exp(-dy2 * inv_h2)
             for i in range(i_lo, i_hi + 1):
-                r2 = ((i + 0.5) * cw - x) ** 2 + dy2
-                if r2 < support2:
-                    out[j, i] += scale * np.exp(-r2 * inv_h2)
+                if col_d2[i - i_lo] + dy2 < support2:
+                    out[j, i] += col_w[i - i_lo] * row_w
 
 
 @njit(cache=True)
@@ -147,3 +158,43 @@ def summarise_batch_parallel(pos, vel, dx, h, width, height, max_speed, target_m
     for b in prange(pos.shape[0]):
         iou[b] = summarise_swarm(pos[b], vel[b], dx, h, width, height, max_speed,
                                  target_masks[b], density[b], out[b])
+
+
+@njit(cache=True)
+def _is_finite(pos, vel):
+    for p in range(pos.shape[0]):
+        if not (np.isfinite(pos[p, 0]) and np.isfinite(pos[p, 1])
+                and np.isfinite(vel[p, 0]) and np.isfinite(vel[p, 1])):
+            return False
+    return True
+
+
+@njit(cache=True)
+def step_and_summarise_batch(pos, vel, fields, physics, dx, h, width, height, max_speed, target_masks,
+                             density, out, iou, finite):
+    """One env step of B swarms: sph.step_swarm then summarise_swarm, swarm by swarm, serially.
+
+    physics: the tuple of sph.step_swarm's arguments after (pos, vel, field)
+    (swarm_env.physics.solver.kernel_args); fields: float64 (B, Gy, Gx, 2) [m/s^2];
+    finite: bool (B,), written: False where the state became non-finite (that swarm's
+    summary is then not computed). dx ... iou as summarise_batch.
+    """
+    for b in range(pos.shape[0]):
+        sph.step_swarm(pos[b], vel[b], fields[b], *physics)
+        finite[b] = _is_finite(pos[b], vel[b])
+        if finite[b]:
+            iou[b] = summarise_swarm(pos[b], vel[b], dx, h, width, height, max_speed, target_masks[b],
+                                     density[b], out[b])
+
+
+@njit(cache=True, parallel=True)
+def step_and_summarise_parallel(pos, vel, fields, physics, dx, h, width, height, max_speed, target_masks,
+                                density, out, iou, finite):
+    """step_and_summarise_batch with one thread per swarm, physics and summary in one parallel
+    region; each swarm's arithmetic is unchanged, so results are bitwise equal to the serial version."""
+    for b in prange(pos.shape[0]):
+        sph.step_swarm(pos[b], vel[b], fields[b], *physics)
+        finite[b] = _is_finite(pos[b], vel[b])
+        if finite[b]:
+            iou[b] = summarise_swarm(pos[b], vel[b], dx, h, width, height, max_speed, target_masks[b],
+                                     density[b], out[b])

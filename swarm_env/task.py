@@ -17,8 +17,10 @@ import cv2
 import numpy as np
 
 from swarm_env import DEFAULT_MAX_EPISODE_STEPS
-from swarm_env.physics import PhysicsConfig, lattice_block, step_swarms
-from swarm_env.raster import SUMMARY_SIZE, summarise_batch, summarise_batch_parallel
+from swarm_env.physics import PhysicsConfig, lattice_block
+from swarm_env.physics.solver import kernel_args
+from swarm_env.raster import (SUMMARY_SIZE, step_and_summarise_batch, step_and_summarise_parallel,
+                              summarise_batch, summarise_batch_parallel)
 from swarm_env.vision import FEATURE_NAMES, PRESHAPES, analyse, extract_features, render_preshape
 
 # The target raster is drawn at this many samples per cell side, then averaged: a cell
@@ -26,6 +28,9 @@ from swarm_env.vision import FEATURE_NAMES, PRESHAPES, analyse, extract_features
 _SUPERSAMPLE = 4
 # Threshold of the binary mask images (render_preshape gives 0 / 255).
 _MASK_LEVEL = 127
+# Physical time of an env step [s] when substeps is derived: 8 SPH steps of the default
+# 144-particle swarm (dt = 0.663 ms), so its episodes are what they always were.
+DEFAULT_STEP_DURATION = 0.0053
 
 
 @dataclass(frozen=True)
@@ -52,8 +57,16 @@ class EnvConfig:
     """Linear drag of the medium [1/s]; terminal speed is max_force / drag per axis."""
     sound_speed_factor: float = 10.0
     """Artificial sound speed over the largest expected speed (max_speed)."""
-    substeps: int = 8
-    """SPH time steps per env step (each of PhysicsConfig.dt)."""
+    substeps: int | None = None
+    """SPH time steps per env step (each of PhysicsConfig.dt). None (default): derived from
+    step_duration, so an env step, and an episode, last the same physical time whatever
+    n_particles (dt shrinks with dx: 8 substeps at 144 particles, 16 at 576, 32 at 2,304).
+    After construction it holds the resolved count."""
+    step_duration: float | None = None
+    """Physical time one env step should last [s]; substeps = max(1, round(step_duration /
+    dt)), and the step then lasts step_seconds = substeps dt. None: DEFAULT_STEP_DURATION
+    (unless substeps is given; giving both is an error). After construction it is None
+    whenever substeps was resolved from it, so to_dict() round-trips."""
     max_episode_steps: int = DEFAULT_MAX_EPISODE_STEPS
     """Env steps per episode before truncation (the registered TimeLimit and the vector env)."""
     obs_grid: int = 16
@@ -84,7 +97,15 @@ class EnvConfig:
     """Weight of the force penalty (-weight * mean squared action)."""
 
     def __post_init__(self):
-        ints = ("n_particles", "substeps", "max_episode_steps", "obs_grid", "image_size")
+        if self.substeps is not None and self.step_duration is not None:
+            raise ValueError("give substeps or step_duration, not both (substeps = round(step_duration / dt))")
+        if self.step_duration is not None:
+            value = self.step_duration
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+                    or not math.isfinite(value) or value <= 0:
+                raise ValueError(f"step_duration must be a finite number > 0 [s], got {value!r}")
+        ints = ("n_particles", "max_episode_steps", "obs_grid", "image_size") + (
+            ("substeps",) if self.substeps is not None else ())
         for name in ints:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
@@ -130,7 +151,12 @@ class EnvConfig:
         if self.n_particles < 4:
             raise ValueError(f"n_particles must be >= 4, got {self.n_particles!r}")
         # Builds the PhysicsConfig once, so bad physics values fail here, naming their field.
-        _ = self.physics
+        dt = self.physics.dt
+        if self.substeps is None:
+            duration = DEFAULT_STEP_DURATION if self.step_duration is None else float(self.step_duration)
+            object.__setattr__(self, "substeps", max(1, int(round(duration / dt))))
+            object.__setattr__(self, "step_duration", None)
+        object.__setattr__(self, "substeps", int(self.substeps))
 
     @property
     def dx(self) -> float:
@@ -378,27 +404,41 @@ def check_actions(actions: np.ndarray, cfg: EnvConfig, batch: int) -> np.ndarray
     return np.clip(arr, -1.0, 1.0)
 
 
-def advance(pos: np.ndarray, vel: np.ndarray, actions: np.ndarray, cfg: EnvConfig) -> None:
-    """Apply clipped actions (B, action_dim) as region forces for one env step, in place."""
-    field = actions.reshape(-1, cfg.region_rows, cfg.region_cols, 2) * cfg.max_force
-    step_swarms(pos, vel, np.ascontiguousarray(field), cfg.physics, cfg.substeps)
-
-
 class Summary:
-    """Scratch buffers and kernel call that fill observations and IoU for a batch."""
+    """Scratch buffers and kernel calls that step a batch and fill its observations and IoU."""
 
     def __init__(self, cfg: EnvConfig, batch: int):
         self.cfg = cfg
         self.density = np.zeros((batch, cfg.iou_cells, cfg.iou_cells))
         self.swarm = np.zeros((batch, cfg.obs_grid ** 2 + SUMMARY_SIZE), dtype=np.float32)
         self.iou = np.zeros(batch)
-        self._kernel = summarise_batch if batch == 1 else summarise_batch_parallel
+        self._finite = np.ones(batch, dtype=bool)
+        serial = batch == 1  # one swarm gains nothing from a parallel region, which costs tens of us
+        self._kernel = summarise_batch if serial else summarise_batch_parallel
+        self._step_kernel = step_and_summarise_batch if serial else step_and_summarise_parallel
         phys = cfg.physics
+        self._physics = kernel_args(phys, cfg.substeps)
         self._scalars = (phys.dx, phys.h, phys.box_width, phys.box_height, cfg.max_speed)
 
     def __call__(self, pos, vel, target_masks, features, target_maps) -> tuple[np.ndarray, np.ndarray]:
         """Observations float32 (B, observation_dim) and IoU float64 (B,), fresh arrays."""
         self._kernel(pos, vel, *self._scalars, target_masks, self.density, self.swarm, self.iou)
+        return self._assemble(features, target_maps)
+
+    def step(self, pos, vel, actions, target_masks, features, target_maps) -> tuple[np.ndarray, np.ndarray]:
+        """Apply clipped actions (B, action_dim) from check_actions as region forces for one env
+        step, in place, then summarise as __call__ does, in one kernel call (one parallel
+        region for a batch)."""
+        cfg = self.cfg
+        fields = actions.reshape(-1, cfg.region_rows, cfg.region_cols, 2) * cfg.max_force
+        self._step_kernel(pos, vel, fields, self._physics, *self._scalars, target_masks, self.density,
+                          self.swarm, self.iou, self._finite)
+        if not self._finite.all():
+            raise FloatingPointError("SPH state became non-finite; the physics time step is too long "
+                                     "for this configuration")
+        return self._assemble(features, target_maps)
+
+    def _assemble(self, features, target_maps):
         parts = [features, self.swarm]
         if self.cfg.observes_target:
             parts.append(target_maps)

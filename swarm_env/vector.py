@@ -109,11 +109,13 @@ class SwarmHandVectorEnv(VectorEnv):
         self._actions = task.check_actions(actions, self.config, self.num_envs)
         restarting = self._autoreset.copy()
         self._actions[restarting] = 0.0
-        task.advance(self._pos, self._vel, self._actions, self.config)
-        for i in np.flatnonzero(restarting):
-            self._reset_one(i, {})
         previous = self._iou
-        obs, self._iou = self._observe()
+        obs, self._iou = self._summary.step(self._pos, self._vel, self._actions, self._masks, self._features,
+                                            self._target_maps)
+        if restarting.any():
+            for i in np.flatnonzero(restarting):
+                self._reset_one(i, {})
+            obs, self._iou = self._observe()
         terms = task.reward_terms(self._iou, previous, self._actions, self.config)
         rewards = sum(terms.values())
         self._steps[~restarting] += 1

@@ -144,6 +144,13 @@ def _gaussian_table():
     return table
 
 
+def kernel_args(cfg, n_substeps):
+    """The arguments of sph.step_swarm after (pos, vel, field), in order, for cfg and n_substeps."""
+    return (cfg.box_width, cfg.box_height, cfg.h, cfg.mass, cfg.rho0, cfg.pressure_constant,
+            cfg.gamma, cfg.alpha, cfg.beta, cfg.c0, cfg.drag, cfg.dt, int(n_substeps),
+            bool(cfg.clip_negative_pressure), bool(cfg.no_slip), 0.5 * cfg.dx, _gaussian_table())
+
+
 def lattice_block(nx, ny, dx, origin=(0.0, 0.0)):
     """Square lattice of nx x ny particles at spacing dx filling [x0, x0+nx dx] x [y0, y0+ny dx].
 
@@ -214,9 +221,7 @@ def step_swarms(pos, vel, force_field, cfg, n_substeps):
     if accel > cfg.max_body_accel * (1.0 + 1e-9):
         raise ValueError(f"force_field magnitude {accel:.6g} exceeds cfg.max_body_accel={cfg.max_body_accel}")
     field = np.ascontiguousarray(force_field)
-    args = (cfg.box_width, cfg.box_height, cfg.h, cfg.mass, cfg.rho0, cfg.pressure_constant,
-            cfg.gamma, cfg.alpha, cfg.beta, cfg.c0, cfg.drag, cfg.dt, int(n_substeps),
-            bool(cfg.clip_negative_pressure), bool(cfg.no_slip), 0.5 * cfg.dx, _gaussian_table())
+    args = kernel_args(cfg, n_substeps)
     if pos.shape[0] == 1:
         # one swarm gains nothing from a parallel region, which costs tens of microseconds
         pairs = sph.step_swarm(pos[0], vel[0], field[0], *args)

@@ -26,14 +26,19 @@ velocity), so no particle ever leaves the box whatever the force; and a stiff sp
 (wall_accel) holds the first row at its rest distance dx/2, where the images' repulsion
 is weakest.
 
-Neighbour search: a cell list with cells at least h wide, built by a stable counting sort
-each substep; the particles are gathered in cell order, each pair is visited once (a
-forward stencil of whole cells), and the pairs found by the density pass (with their
-separation and exp(-R^2)) are reused by the force pass; per-particle terms (p/rho^2) are
-computed once per particle. exp(-R^2) in the pair loops comes from a cubic Hermite table
-(gaussian_table, absolute error < 1e-11), cheaper than libm's exp. Nothing is reordered
-across particles or swarms, and there is no fastmath: a swarm gives the same bits alone
-or in any batch.
+Neighbour search: a Verlet list (build_neighbour_list) of the pairs within 2h + SKIN h,
+found through a cell grid of cells at least that wide (3 x 3 stencil over the occupied
+cells only) and rebuilt whenever a particle has moved SKIN h / 2 since the last build, so
+it always holds every pair within 2h (most env steps build it once). Particles keep their
+own order in structure-of-arrays form; each pair is visited once (i < j, ascending j), the
+density pass records its separation and exp(-R^2) for the force pass, and per-particle
+terms (p/rho^2) are computed once per particle. Candidates beyond 2h are evaluated
+branch-free and add exactly 0. exp(-R^2) comes from a cubic Hermite table (gaussian_table,
+absolute error < 1e-11), cheaper than libm's exp. Nothing is reordered across particles or
+swarms, and there is no fastmath: a swarm gives the same bits alone or in any batch, and,
+because the list's order depends on particle indices only, whenever the list was built.
+(The pair order, and with it the last bits, differ from the cell-ordered list of earlier
+versions: the dam break validation and the oracle's IoU are unchanged to 1e-5.)
 
 Integrator (per substep of length dt): drift-kick-drift leapfrog (symplectic, second order):
 x += dt/2 v; v += dt a(x, v); x += dt/2 v. It needs one force evaluation per step and
@@ -49,9 +54,9 @@ from numba import njit, prange
 SUPPORT_RADIUS = 2.0  # K of eq. 3: the kernel support is r < K h
 CUT = np.exp(-SUPPORT_RADIUS ** 2)  # exp(-R^2) at the cut
 TABLE_INTERVALS = 512  # of the exp(-R^2) table: error < 1e-11 (gaussian_table)
-# cells are at least support / CELLS_PER_SUPPORT wide: with 2, the forward stencil covers
-# 12.5 cells of h^2 instead of 4.5 cells of 4 h^2, 30 % fewer candidate pairs
-CELLS_PER_SUPPORT = 2
+# Verlet skin over h: the neighbour list holds the pairs within (2 + SKIN) h and is rebuilt
+# once a particle has moved SKIN h / 2 since its build
+SKIN = 0.3
 
 
 @njit(cache=True)
@@ -222,146 +227,101 @@ def tait_pressure(rho, rho0, b_const, gamma, clip_negative):
 
 
 @njit(cache=True)
-def grid_shape(width, height, h):
-    """Cell grid (ncx, ncy) over the box, cells at least 2h / CELLS_PER_SUPPORT wide."""
-    cell = SUPPORT_RADIUS * h / CELLS_PER_SUPPORT
-    return max(1, int(width / cell)), max(1, int(height / cell))
+def grid_shape(width, height, reach):
+    """Cell grid (ncx, ncy) over the box with cells at least reach wide (3 x 3 stencil)."""
+    return max(1, int(width / reach)), max(1, int(height / reach))
 
 
 @njit(cache=True)
-def sort_into_cells(pos, width, height, h, cstart, cursor, cell_of, order, xs, ys, flags):
-    """Stable counting sort of particles into the cell grid of grid_shape(width, height, h).
-
-    pos: float64 (N, 2) [m] inside the box. Fills cstart (ncell + 1,) int64 (particles of
-    cell c are sorted slots cstart[c]:cstart[c+1], cells row-major from the bottom left),
-    order (N,) int64 (sorted slot -> particle), xs, ys (N,) sorted positions [m] and flags
-    (N,) int64: bits 1/2/4/8 set when within 2h of the left/right/bottom/top wall.
-    cursor, cell_of: scratch (ncell,), (N,) int64. Cost O(N + ncell).
-    """
-    n = pos.shape[0]
-    support = SUPPORT_RADIUS * h
-    ncx, ncy = grid_shape(width, height, h)
-    inv_cw = ncx / width
-    inv_ch = ncy / height
-    cstart[:] = 0
-    for i in range(n):
-        # clamped both ways so that even a non-finite position cannot index out of bounds
-        c = (min(max(int(pos[i, 1] * inv_ch), 0), ncy - 1) * ncx
-             + min(max(int(pos[i, 0] * inv_cw), 0), ncx - 1))
-        cell_of[i] = c
-        cstart[c + 1] += 1
-    for c in range(ncx * ncy):
-        cstart[c + 1] += cstart[c]
-        cursor[c] = cstart[c]
-    for i in range(n):
-        c = cell_of[i]
-        k = cursor[c]
-        cursor[c] = k + 1
-        order[k] = i
-    for k in range(n):
-        i = order[k]
-        x = pos[i, 0]
-        y = pos[i, 1]
-        xs[k] = x
-        ys[k] = y
-        fl = 0
-        if x < support:
-            fl |= 1
-        if width - x < support:
-            fl |= 2
-        if y < support:
-            fl |= 4
-        if height - y < support:
-            fl |= 8
-        flags[k] = fl
+def wall_flags(x, y, width, height, margin):
+    """Bits 1/2/4/8 set when (x, y) is within margin of the left/right/bottom/top wall."""
+    fl = 0
+    if x < margin:
+        fl |= 1
+    if width - x < margin:
+        fl |= 2
+    if y < margin:
+        fl |= 4
+    if height - y < margin:
+        fl |= 8
+    return fl
 
 
 @njit(cache=True)
-def _row_range(cstart, cx, cy, dy, ncx, ncy):
-    # slots of the forward stencil's row dy: cells cx .. cx+S (dy = 0) or cx-S .. cx+S
-    # (dy = 1..S) of row cy + dy, contiguous because cells are numbered row by row
-    # (S = CELLS_PER_SUPPORT). The pair (i, j) is thus visited once.
-    y = cy + dy
-    if y >= ncy:
-        return 0, 0
-    lo = cx if dy == 0 else max(cx - CELLS_PER_SUPPORT, 0)
-    hi = min(cx + CELLS_PER_SUPPORT, ncx - 1)
-    return cstart[y * ncx + lo], cstart[y * ncx + hi + 1]
+def build_neighbour_list(xs, ys, width, height, reach, wall_margin, nbr_start, nbr, wall_i, wall_j):
+    """Verlet list: for every particle i, the particles j > i within reach, in ascending j.
 
-
-@njit(cache=True)
-def candidate_pair_bound(cstart, ncx, ncy):
-    """Upper bound on the pairs real_pairs can find: sum over cells of n_c x (stencil slots)."""
-    total = 0
-    for cy in range(ncy):
-        for cx in range(ncx):
-            c = cy * ncx + cx
-            if cstart[c + 1] == cstart[c]:
-                continue  # a swarm fills a small part of the box: most cells are empty
-            cand = 0
-            for dy in range(CELLS_PER_SUPPORT + 1):
-                lo, hi = _row_range(cstart, cx, cy, dy, ncx, ncy)
-                cand += hi - lo
-            total += (cstart[c + 1] - cstart[c]) * cand
-    return total
-
-
-@njit(cache=True)
-def real_pairs(xs, ys, flags, cstart, ncx, ncy, h, mass, table, rho, pair_ij, pair_f, near_wall):
-    """Summation density over real particles, rho_a = sum_b m W_s,ab (b = a included), and the pair list.
-
-    xs, ys, flags (N,) sorted by cell, cstart (ncx*ncy + 1,) from sort_into_cells (grid
-    grid_shape). Writes rho (N,) [kg/m^3]; records each pair within 2h once:
-    pair_ij[2q], pair_ij[2q+1] = (i, j) with i < j (int32), pair_f[q] = (rx, ry,
-    exp(-R^2) from table, see gaussian_table), r = x_i - x_j; and in near_wall the
-    indices q of the pairs whose particles are both near the same wall. The buffers must hold candidate_pair_bound pairs.
-    Returns (pair count, near-wall pair count).
+    xs, ys: float64 (N,) positions [m] in the box; reach = 2h + skin [m]. Found through a
+    cell grid of cells >= reach (grid_shape) filled by a counting sort, each particle
+    scanning the 3 x 3 cells around its own. Writes nbr_start (N + 1,) int64 and nbr
+    (capacity,) int32: the candidates of i are nbr[nbr_start[i]:nbr_start[i+1]]; and, in
+    the same (i, j) order, the candidate pairs whose particles are both within wall_margin
+    of the same wall into wall_i, wall_j (capacity,) int32. The order of the list depends
+    only on the particle indices, so any list built from any earlier state that still
+    contains every pair within 2h gives the same sums (see step_swarm).
+    Returns (candidates, wall candidates); when candidates exceed nbr's capacity nothing
+    past it is written and the caller must grow the buffers and build again.
     """
     n = xs.shape[0]
-    support2 = (SUPPORT_RADIUS * h) ** 2
-    inv_h2 = 1.0 / (h * h)
-    w_scale = mass / (np.pi * h * h)
-    for k in range(n):
-        rho[k] = 1.0 - CUT
-    row_lo = np.empty(CELLS_PER_SUPPORT + 1, dtype=np.int64)
-    row_hi = np.empty(CELLS_PER_SUPPORT + 1, dtype=np.int64)
-    npair = 0
-    nnear = 0
-    for cy in range(ncy):
-        for cx in range(ncx):
-            c = cy * ncx + cx
-            if cstart[c + 1] == cstart[c]:
-                continue
-            for dy in range(CELLS_PER_SUPPORT + 1):
-                row_lo[dy], row_hi[dy] = _row_range(cstart, cx, cy, dy, ncx, ncy)
-            for i in range(cstart[c], cstart[c + 1]):
-                xi = xs[i]
-                yi = ys[i]
-                fi = flags[i]
-                rho_i = 0.0
-                for dy in range(CELLS_PER_SUPPORT + 1):
-                    lo = i + 1 if dy == 0 else row_lo[dy]
-                    for j in range(lo, row_hi[dy]):
-                        rx = xi - xs[j]
-                        ry = yi - ys[j]
-                        r2 = rx * rx + ry * ry
-                        if r2 < support2:
-                            w = gaussian_from_table(table, r2 * inv_h2)
-                            rho_i += w - CUT
-                            rho[j] += w - CUT
-                            pair_ij[2 * npair] = i
-                            pair_ij[2 * npair + 1] = j
-                            pair_f[npair, 0] = rx
-                            pair_f[npair, 1] = ry
-                            pair_f[npair, 2] = w
-                            if fi & flags[j]:
-                                near_wall[nnear] = npair
-                                nnear += 1
-                            npair += 1
-                rho[i] += rho_i
-    for k in range(n):
-        rho[k] *= w_scale
-    return npair, nnear
+    cap = nbr.shape[0]
+    reach2 = reach * reach
+    ncx, ncy = grid_shape(width, height, reach)
+    inv_cw = ncx / width
+    inv_ch = ncy / height
+    ncell = ncx * ncy
+    cstart = np.zeros(ncell + 1, dtype=np.int64)
+    cell_of = np.empty(n, dtype=np.int64)
+    order = np.empty(n, dtype=np.int64)
+    flags = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        # clamped both ways so that even a non-finite position cannot index out of bounds
+        c = (min(max(int(ys[i] * inv_ch), 0), ncy - 1) * ncx
+             + min(max(int(xs[i] * inv_cw), 0), ncx - 1))
+        cell_of[i] = c
+        cstart[c + 1] += 1
+        flags[i] = wall_flags(xs[i], ys[i], width, height, wall_margin)
+    for c in range(ncell):
+        cstart[c + 1] += cstart[c]
+    cursor = cstart[:ncell].copy()
+    for i in range(n):
+        c = cell_of[i]
+        order[cursor[c]] = i
+        cursor[c] += 1
+    count = 0
+    nwall = 0
+    nbr_start[0] = 0
+    for i in range(n):
+        xi = xs[i]
+        yi = ys[i]
+        cx = cell_of[i] % ncx
+        cy = cell_of[i] // ncx
+        first = count
+        for gy in range(max(cy - 1, 0), min(cy + 2, ncy)):
+            lo = cstart[gy * ncx + max(cx - 1, 0)]
+            hi = cstart[gy * ncx + min(cx + 1, ncx - 1) + 1]
+            for k in range(lo, hi):
+                j = order[k]
+                if j <= i:
+                    continue
+                rx = xi - xs[j]
+                ry = yi - ys[j]
+                if rx * rx + ry * ry < reach2:
+                    if count < cap:
+                        # insertion into the sorted run of i's candidates
+                        m = count
+                        while m > first and nbr[m - 1] > j:
+                            nbr[m] = nbr[m - 1]
+                            m -= 1
+                        nbr[m] = j
+                    count += 1
+        nbr_start[i + 1] = count
+        if count <= cap and flags[i] != 0:
+            for q in range(first, count):
+                if flags[i] & flags[nbr[q]]:
+                    wall_i[nwall] = i
+                    wall_j[nwall] = nbr[q]
+                    nwall += 1
+    return count, nwall
 
 
 @njit(cache=True)
@@ -374,31 +334,70 @@ def _image_velocity_signs(mx, my, no_slip):
 
 
 @njit(cache=True)
-def image_pairs(xs, ys, flags, width, height, h, mass, no_slip, table, pair_ij, near_wall, nnear, rho,
-                ghost_ts, ghost_f):
-    """Wall images' share of the density, rho_a += sum_b' m W_s(|x_a - x_b'|), and their entries.
+def density_pass(xs, ys, h, table, nbr_start, nbr, rho, pair_f):
+    """Real particles' share of the summation density, rho_a = sum_b m W_s,ab (b = a included).
 
-    b' is b mirrored across a wall (mx, my = 0 none, 1 left/bottom, 2 right/top; both near
-    a corner). An image of b is never nearer to a than b itself, so only b = a and the
-    recorded real pairs with both particles near the same wall are tried. xs, ys, flags
-    (N,) from sort_into_cells; pair_ij, near_wall, nnear from real_pairs; rho (N,) updated
-    [kg/m^3]. Each image interaction is a directed entry: ghost_ts[2q] = target,
-    ghost_ts[2q+1] = source, ghost_f[q] = (rx, ry, exp(-R^2), sx, sy), r = target - image,
-    image velocity (sx vx, sy vy) of the source's. The buffers must hold 3 N + 6 nnear
-    entries. Returns the entry count.
+    Over the Verlet list of build_neighbour_list (each pair once, i < j), every candidate
+    tried, branch-free: a candidate beyond 2h adds exactly 0. Writes rho (N,) in units of
+    m / (pi h^2) (density_pass's caller scales) and pair_f (3, capacity): rx, ry
+    (r = x_i - x_j [m]) and exp(-R^2) from table (0 beyond 2h) per candidate, for the force
+    pass. Returns the number of pairs within 2h.
     """
     n = xs.shape[0]
     support2 = (SUPPORT_RADIUS * h) ** 2
     inv_h2 = 1.0 / (h * h)
-    w_scale = mass / (np.pi * h * h)
+    top = SUPPORT_RADIUS * SUPPORT_RADIUS
+    for i in range(n):
+        rho[i] = 1.0 - CUT
+    active = 0
+    for i in range(n):
+        xi = xs[i]
+        yi = ys[i]
+        rho_i = 0.0
+        for q in range(nbr_start[i], nbr_start[i + 1]):
+            j = nbr[q]
+            rx = xi - xs[j]
+            ry = yi - ys[j]
+            r2 = rx * rx + ry * ry
+            inside = r2 < support2
+            w = gaussian_from_table(table, min(r2 * inv_h2, top))
+            w = w if inside else 0.0
+            dw = w - CUT if inside else 0.0
+            rho_i += dw
+            rho[j] += dw
+            pair_f[0, q] = rx
+            pair_f[1, q] = ry
+            pair_f[2, q] = w
+            active += inside
+        rho[i] += rho_i
+    return active
+
+
+@njit(cache=True)
+def image_pass(xs, ys, flags, width, height, h, no_slip, table, wall_i, wall_j, nwall, rho,
+               ghost_ts, ghost_f):
+    """Wall images' share of the density, rho_a += sum_b' W_s(|x_a - x_b'|), and their entries.
+
+    b' is b mirrored across a wall (mx, my = 0 none, 1 left/bottom, 2 right/top; both near
+    a corner). An image of b is never nearer to a than b itself, so only b = a and the
+    candidate pairs with both particles near the same wall (wall_i, wall_j, nwall from
+    build_neighbour_list) are tried. flags (N,) from wall_flags at margin 2h; rho (N,)
+    updated in units of m / (pi h^2). Each image interaction is a directed entry:
+    ghost_ts[2q] = target, ghost_ts[2q+1] = source, ghost_f[q] = (rx, ry, exp(-R^2), sx,
+    sy), r = target - image, image velocity (sx vx, sy vy) of the source's. The buffers
+    must hold 3 N + 6 nwall entries. Returns the entry count.
+    """
+    n = xs.shape[0]
+    support2 = (SUPPORT_RADIUS * h) ** 2
+    inv_h2 = 1.0 / (h * h)
     nghost = 0
-    for q in range(-n, nnear):
+    for q in range(-n, nwall):
         if q < 0:
             i = q + n
             j = i
         else:
-            i = pair_ij[2 * near_wall[q]]
-            j = pair_ij[2 * near_wall[q] + 1]
+            i = wall_i[q]
+            j = wall_j[q]
         fb = flags[i] & flags[j]
         if fb == 0:
             continue
@@ -419,7 +418,7 @@ def image_pairs(xs, ys, flags, width, height, h, mass, no_slip, table, pair_ij, 
                     continue
                 w = gaussian_from_table(table, r2 * inv_h2)
                 sx, sy = _image_velocity_signs(mx, my, no_slip)
-                rho[i] += w_scale * (w - CUT)
+                rho[i] += w - CUT
                 ghost_ts[2 * nghost] = i
                 ghost_ts[2 * nghost + 1] = j
                 ghost_f[nghost, 0] = gxr
@@ -431,7 +430,7 @@ def image_pairs(xs, ys, flags, width, height, h, mass, no_slip, table, pair_ij, 
                 if i != j:
                     # j seen from i's image: the mirrored component is shared, the
                     # other one changes sign
-                    rho[j] += w_scale * (w - CUT)
+                    rho[j] += w - CUT
                     ghost_ts[2 * nghost] = j
                     ghost_ts[2 * nghost + 1] = i
                     ghost_f[nghost, 0] = gxr if mx != 0 else -gxr
@@ -444,60 +443,50 @@ def image_pairs(xs, ys, flags, width, height, h, mass, no_slip, table, pair_ij, 
 
 
 @njit(cache=True)
-def density_pass(xs, ys, flags, cstart, width, height, h, mass, no_slip, table, rho,
-                 pair_ij, pair_f, near_wall, ghost_ts, ghost_f):
-    """Summation density with walls (real_pairs then image_pairs), growing the buffers as needed.
-
-    Arguments as real_pairs and image_pairs (cells from sort_into_cells).
-    Returns (npair, pair_ij, pair_f, near_wall, nghost, ghost_ts, ghost_f), the buffers
-    possibly new.
-    """
-    ncx, ncy = grid_shape(width, height, h)
-    need = candidate_pair_bound(cstart, ncx, ncy)
-    if need > pair_f.shape[0]:
-        pair_f = np.empty((need + need // 4, 3))
-        pair_ij = np.empty(2 * pair_f.shape[0], dtype=np.int32)
-        near_wall = np.empty(pair_f.shape[0], dtype=np.int32)
-    npair, nnear = real_pairs(xs, ys, flags, cstart, ncx, ncy, h, mass, table, rho, pair_ij, pair_f, near_wall)
-    need = 3 * xs.shape[0] + 6 * nnear
-    if need > ghost_f.shape[0]:
-        ghost_f = np.empty((need + need // 4, 5))
-        ghost_ts = np.empty(2 * ghost_f.shape[0], dtype=np.int32)
-    nghost = image_pairs(xs, ys, flags, width, height, h, mass, no_slip, table, pair_ij, near_wall, nnear,
-                         rho, ghost_ts, ghost_f)
-    return npair, pair_ij, pair_f, near_wall, nghost, ghost_ts, ghost_f
-
-
-@njit(cache=True)
-def force_pass(vxs, vys, rho, pterm, h, mass, alpha, beta, c0, npair, pair_ij, pair_f,
+def force_pass(vxs, vys, rho, pterm, h, mass, alpha, beta, c0, nbr_start, nbr, pair_f,
                nghost, ghost_ts, ghost_f, axs, ays):
-    """Pressure and viscous acceleration of eq. 4 over the pairs recorded by density_pass.
+    """Pressure and viscous acceleration of eq. 4 over the candidates of density_pass.
 
     dv_a/dt = sum_b m (p_a/rho_a^2 + p_b/rho_b^2 + Pi_ab) (2/h^2) W_ab r_ab (that is,
-    -sum_b m (...) grad_a W_ab). vxs, vys, rho (N,) sorted velocities [m/s] and densities;
+    -sum_b m (...) grad_a W_ab). vxs, vys, rho (N,) velocities [m/s] and densities;
     pterm (N,) = p/rho^2 per particle (hoisted out of the pair loop). Writes axs, ays (N,)
-    [m/s^2]; real pairs act antisymmetrically, image entries on their target only.
+    [m/s^2]; real pairs act antisymmetrically, image entries on their target only. A
+    candidate beyond 2h has W = 0 in pair_f and adds exactly 0.
     """
     n = vxs.shape[0]
     eps = 0.01 * h * h
     f_scale = 2.0 / (h * h) * mass / (np.pi * h * h)
+    visc = -alpha * c0
     for k in range(n):
         axs[k] = 0.0
         ays[k] = 0.0
-    for q in range(npair):
-        i = pair_ij[2 * q]
-        j = pair_ij[2 * q + 1]
-        rx = pair_f[q, 0]
-        ry = pair_f[q, 1]
-        # min() instead of a branch: Pi vanishes for receding pairs (mu = 0), and the sign
-        # of v.r is unpredictable, so a branch would mispredict half the time
-        mu = h * min((vxs[i] - vxs[j]) * rx + (vys[i] - vys[j]) * ry, 0.0) / (rx * rx + ry * ry + eps)
-        s = pterm[i] + pterm[j] + (-alpha * c0 * mu + beta * mu * mu) * 2.0 / (rho[i] + rho[j])
-        s *= f_scale * pair_f[q, 2]
-        axs[i] += s * rx
-        ays[i] += s * ry
-        axs[j] -= s * rx
-        ays[j] -= s * ry
+    for i in range(n):
+        vxi = vxs[i]
+        vyi = vys[i]
+        pti = pterm[i]
+        rhoi = rho[i]
+        axi = 0.0
+        ayi = 0.0
+        for q in range(nbr_start[i], nbr_start[i + 1]):
+            j = nbr[q]
+            rx = pair_f[0, q]
+            ry = pair_f[1, q]
+            # min() instead of a branch: Pi vanishes for receding pairs (mu = 0), and the
+            # sign of v.r is unpredictable, so a branch would mispredict half the time.
+            # Pi_ab = mu (visc + beta mu) / rho_ab with mu = h vr / (r^2 + eps) and
+            # 1 / rho_ab = 2 / (rho_a + rho_b), through one division instead of two
+            sum_rho = rhoi + rho[j]
+            hvr = h * min((vxi - vxs[j]) * rx + (vyi - vys[j]) * ry, 0.0)
+            inv = 1.0 / ((rx * rx + ry * ry + eps) * sum_rho)
+            mu = hvr * sum_rho * inv
+            s = pti + pterm[j] + 2.0 * hvr * (visc + beta * mu) * inv
+            s *= f_scale * pair_f[2, q]
+            axi += s * rx
+            ayi += s * ry
+            axs[j] -= s * rx
+            ays[j] -= s * ry
+        axs[i] += axi
+        ays[i] += ayi
     for q in range(nghost):
         a = ghost_ts[2 * q]
         b = ghost_ts[2 * q + 1]
@@ -505,7 +494,7 @@ def force_pass(vxs, vys, rho, pterm, h, mass, alpha, beta, c0, npair, pair_ij, p
         ry = ghost_f[q, 1]
         vr = (vxs[a] - ghost_f[q, 3] * vxs[b]) * rx + (vys[a] - ghost_f[q, 4] * vys[b]) * ry
         mu = h * min(vr, 0.0) / (rx * rx + ry * ry + eps)
-        s = pterm[a] + pterm[b] + (-alpha * c0 * mu + beta * mu * mu) * 2.0 / (rho[a] + rho[b])
+        s = pterm[a] + pterm[b] + (visc * mu + beta * mu * mu) * 2.0 / (rho[a] + rho[b])
         s *= f_scale * ghost_f[q, 2]
         axs[a] += s * rx
         ays[a] += s * ry
@@ -519,23 +508,29 @@ def swarm_density(pos, width, height, h, mass, no_slip):
     in the particles' own order.
     """
     n = pos.shape[0]
-    ncx, ncy = grid_shape(width, height, h)
-    ncell = ncx * ncy
-    cstart = np.empty(ncell + 1, dtype=np.int64)
-    order = np.empty(n, dtype=np.int64)
-    xs = np.empty(n)
-    ys = np.empty(n)
-    flags = np.empty(n, dtype=np.int64)
-    sort_into_cells(pos, width, height, h, cstart, np.empty(ncell, dtype=np.int64),
-                    np.empty(n, dtype=np.int64), order, xs, ys, flags)
-    rho_sorted = np.empty(n)
-    density_pass(xs, ys, flags, cstart, width, height, h, mass, no_slip, gaussian_table(TABLE_INTERVALS), rho_sorted,
-                 np.empty(0, dtype=np.int32), np.empty((0, 3)), np.empty(0, dtype=np.int32),
-                 np.empty(0, dtype=np.int32), np.empty((0, 5)))
+    xs = pos[:, 0].copy()
+    ys = pos[:, 1].copy()
+    support = SUPPORT_RADIUS * h
+    table = gaussian_table(TABLE_INTERVALS)
+    nbr_start = np.empty(n + 1, dtype=np.int64)
+    cap = 32 * n + 64
+    while True:
+        nbr = np.empty(cap, dtype=np.int32)
+        wall_i = np.empty(cap, dtype=np.int32)
+        wall_j = np.empty(cap, dtype=np.int32)
+        count, nwall = build_neighbour_list(xs, ys, width, height, support, support, nbr_start, nbr, wall_i, wall_j)
+        if count <= cap:
+            break
+        cap = count
     rho = np.empty(n)
-    for k in range(n):
-        rho[order[k]] = rho_sorted[k]
-    return rho
+    density_pass(xs, ys, h, table, nbr_start, nbr, rho, np.empty((3, cap)))
+    flags = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        flags[i] = wall_flags(xs[i], ys[i], width, height, support)
+    need = 3 * n + 6 * nwall
+    image_pass(xs, ys, flags, width, height, h, no_slip, table, wall_i, wall_j, nwall, rho,
+               np.empty(2 * need, dtype=np.int32), np.empty((need, 5)))
+    return rho * (mass / (np.pi * h * h))
 
 
 @njit(cache=True)
@@ -550,65 +545,97 @@ def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, al
     alpha, beta (viscosity); c0 [m/s]; drag [1/s]; dt [s]; clip_negative: clip negative
     pressure to 0; no_slip: no-slip (else free-slip) wall images; gap: rest distance of
     the first row from a wall, dx/2 [m] (wall_accel); table: gaussian_table(TABLE_INTERVALS).
-    Returns the number of real pairs evaluated (summed over substeps).
+    Returns the number of real pairs within 2h evaluated (summed over substeps).
+
+    The Verlet list (build_neighbour_list, reach 2h + SKIN h) is rebuilt whenever a
+    particle has moved more than SKIN h / 2 since the last build, so it always holds every
+    pair within 2h; because its order depends only on particle indices and candidates
+    beyond 2h add exactly 0, the result does not depend on when it was built: 10 substeps
+    in one call and 4 + 6 in two give the same bits.
     """
     n = pos.shape[0]
-    ncx, ncy = grid_shape(width, height, h)
-    ncell = ncx * ncy
-    cstart = np.empty(ncell + 1, dtype=np.int64)
-    cursor = np.empty(ncell, dtype=np.int64)
-    cell_of = np.empty(n, dtype=np.int64)
-    order = np.empty(n, dtype=np.int64)
-    xs = np.empty(n)
-    ys = np.empty(n)
-    vxs = np.empty(n)
-    vys = np.empty(n)
+    support = SUPPORT_RADIUS * h
+    skin = SKIN * h
+    reach = support + skin
+    moved2 = (0.5 * skin) ** 2
+    w_scale = mass / (np.pi * h * h)
+    xs = pos[:, 0].copy()
+    ys = pos[:, 1].copy()
+    vxs = vel[:, 0].copy()
+    vys = vel[:, 1].copy()
+    x_built = np.empty(n)
+    y_built = np.empty(n)
     flags = np.empty(n, dtype=np.int64)
     rho = np.empty(n)
     pterm = np.empty(n)
     axs = np.empty(n)
     ays = np.empty(n)
-    # sized for a dense swarm's candidate bound (about 30 per particle): no regrowth per call
-    pair_f = np.empty((32 * n + 64, 3))
-    pair_ij = np.empty(2 * pair_f.shape[0], dtype=np.int32)
-    near_wall = np.empty(pair_f.shape[0], dtype=np.int32)
+    nbr_start = np.empty(n + 1, dtype=np.int64)
+    # sized for a dense swarm's candidates (about 14 per particle at rest): no regrowth per call
+    cap = 24 * n + 64
+    nbr = np.empty(cap, dtype=np.int32)
+    wall_i = np.empty(cap, dtype=np.int32)
+    wall_j = np.empty(cap, dtype=np.int32)
+    pair_f = np.empty((3, cap))
     ghost_f = np.empty((4 * n + 16, 5))
     ghost_ts = np.empty(2 * ghost_f.shape[0], dtype=np.int32)
     half = 0.5 * dt
     total_pairs = 0
+    nwall = 0
+    built = False
     for _ in range(n_substeps):
         for i in range(n):
-            x, vx = reflect_into_box(pos[i, 0] + half * vel[i, 0], vel[i, 0], width)
-            y, vy = reflect_into_box(pos[i, 1] + half * vel[i, 1], vel[i, 1], height)
-            pos[i, 0] = x
-            pos[i, 1] = y
-            vel[i, 0] = vx
-            vel[i, 1] = vy
-        sort_into_cells(pos, width, height, h, cstart, cursor, cell_of, order, xs, ys, flags)
+            xs[i], vxs[i] = reflect_into_box(xs[i] + half * vxs[i], vxs[i], width)
+            ys[i], vys[i] = reflect_into_box(ys[i] + half * vys[i], vys[i], height)
+        rebuild = not built
+        if built:
+            for i in range(n):
+                dxi = xs[i] - x_built[i]
+                dyi = ys[i] - y_built[i]
+                if dxi * dxi + dyi * dyi > moved2:
+                    rebuild = True
+                    break
+        if rebuild:
+            while True:
+                count, nwall = build_neighbour_list(xs, ys, width, height, reach, support + 0.5 * skin,
+                                                    nbr_start, nbr, wall_i, wall_j)
+                if count <= cap:
+                    break
+                cap = count + count // 4
+                nbr = np.empty(cap, dtype=np.int32)
+                wall_i = np.empty(cap, dtype=np.int32)
+                wall_j = np.empty(cap, dtype=np.int32)
+                pair_f = np.empty((3, cap))
+            need = 3 * n + 6 * nwall
+            if need > ghost_f.shape[0]:
+                ghost_f = np.empty((need + need // 4, 5))
+                ghost_ts = np.empty(2 * ghost_f.shape[0], dtype=np.int32)
+            x_built[:] = xs
+            y_built[:] = ys
+            built = True
+        total_pairs += density_pass(xs, ys, h, table, nbr_start, nbr, rho, pair_f)
+        for i in range(n):
+            flags[i] = wall_flags(xs[i], ys[i], width, height, support)
+        nghost = image_pass(xs, ys, flags, width, height, h, no_slip, table, wall_i, wall_j, nwall, rho,
+                            ghost_ts, ghost_f)
         for k in range(n):
-            vxs[k] = vel[order[k], 0]
-            vys[k] = vel[order[k], 1]
-        npair, pair_ij, pair_f, near_wall, nghost, ghost_ts, ghost_f = density_pass(
-            xs, ys, flags, cstart, width, height, h, mass, no_slip, table, rho,
-            pair_ij, pair_f, near_wall, ghost_ts, ghost_f)
-        total_pairs += npair
-        for k in range(n):
+            rho[k] *= w_scale
             pterm[k] = tait_pressure(rho[k], rho0, b_const, gamma, clip_negative) / (rho[k] * rho[k])
-        force_pass(vxs, vys, rho, pterm, h, mass, alpha, beta, c0, npair, pair_ij, pair_f,
+        force_pass(vxs, vys, rho, pterm, h, mass, alpha, beta, c0, nbr_start, nbr, pair_f,
                    nghost, ghost_ts, ghost_f, axs, ays)
         for k in range(n):
-            i = order[k]
             fx, fy = sample_body_accel(field, xs[k], ys[k], width, height)
             fx += wall_accel(xs[k], width, gap, c0)
             fy += wall_accel(ys[k], height, gap, c0)
             vx = vxs[k] + dt * (axs[k] + fx - drag * vxs[k])
             vy = vys[k] + dt * (ays[k] + fy - drag * vys[k])
-            x, vx = reflect_into_box(xs[k] + half * vx, vx, width)
-            y, vy = reflect_into_box(ys[k] + half * vy, vy, height)
-            pos[i, 0] = x
-            pos[i, 1] = y
-            vel[i, 0] = vx
-            vel[i, 1] = vy
+            xs[k], vxs[k] = reflect_into_box(xs[k] + half * vx, vx, width)
+            ys[k], vys[k] = reflect_into_box(ys[k] + half * vy, vy, height)
+    for i in range(n):
+        pos[i, 0] = xs[i]
+        pos[i, 1] = ys[i]
+        vel[i, 0] = vxs[i]
+        vel[i, 1] = vys[i]
     return total_pairs
 
 

@@ -1,6 +1,7 @@
 """Validation of the SPH core against experiment.
 
     python -m swarm_env.physics.validate dam_break --json [--png PATH] [--dx 0.03]
+    python -m swarm_env.physics.validate dam_break --convergence --json [--dxs 0.06,0.03,0.015]
 
 dam_break: a water column L wide and 2L high (L = 1 m) collapses under gravity in a 4 x 4 m
 tank (the setup of PySPH's dam_break_2d). The surge front Z (the right edge of the
@@ -9,6 +10,14 @@ with the experiment of Koshizuka & Oka (1996) for 0 < T <= 2.5; the error is the
 |Z_sim - Z_exp| / Z_exp over the experimental points (the simulated front is interpolated
 linearly in time). Gravity is the body force; the same kernels, walls and integrator as
 the environment; c0 = 10 sqrt(2 g 2L), ten times the largest free-fall speed.
+
+--convergence runs the dam break at each spacing of --dxs (successive ones in a constant
+ratio r, default 0.06, 0.03, 0.015) and reports, besides each run's error against the
+experiment, the self-convergence of the front: d_k = mean over T in [0, T_max] of
+|Z_k(T) - Z_{k+1}(T)| / L between successive resolutions, the observed order
+p_k = log(d_k / d_{k+1}) / log r for each triple, and, where p > 0, the Richardson
+extrapolation Z_inf = Z_n + (Z_n - Z_{n-1}) / (r^p - 1) of the finest pair with its error
+against the experiment: how far the converged front would stand from it.
 """
 
 import argparse
@@ -98,6 +107,50 @@ def dam_break(dx=0.03, t_max=T_MAX, samples_per_unit_t=20, experiment=None):
     }
 
 
+def convergence(dxs=(0.06, 0.03, 0.015), t_max=T_MAX, samples_per_unit_t=20):
+    """Dam break at each spacing of dxs (coarse to fine, constant ratio) and the front's
+    self-convergence (see the module docstring). Returns a JSON-ready dict."""
+    dxs = tuple(float(d) for d in dxs)
+    if len(dxs) < 2 or any(d <= 0 for d in dxs) or any(a <= b for a, b in zip(dxs, dxs[1:])):
+        raise ValueError(f"dxs must be two or more decreasing spacings > 0, got {dxs!r}")
+    ratios = [a / b for a, b in zip(dxs, dxs[1:])]
+    if max(ratios) - min(ratios) > 1e-9 * max(ratios):
+        raise ValueError(f"successive spacings must share one refinement ratio, got ratios {ratios}")
+    ratio = ratios[0]
+    runs = [dam_break(dx, t_max, samples_per_unit_t) for dx in dxs]
+    grid = np.linspace(0.0, t_max, int(round(t_max * samples_per_unit_t)) + 1)
+    fronts = [np.interp(grid, r["T"], r["front"]) for r in runs]
+    diffs = [float(np.mean(np.abs(a - b))) for a, b in zip(fronts, fronts[1:])]
+    orders = [float(math.log(a / b) / math.log(ratio)) if a > 0 and b > 0 else None
+              for a, b in zip(diffs, diffs[1:])]
+    result = {
+        "case": "dam_break_convergence",
+        "dx": list(dxs),
+        "refinement_ratio": ratio,
+        "particles": [r["particles"] for r in runs],
+        "steps": [r["steps"] for r in runs],
+        "seconds": [r["seconds"] for r in runs],
+        "mean_rel_error": [r["mean_rel_error"] for r in runs],
+        "max_rel_error": [r["max_rel_error"] for r in runs],
+        "front_at_experiment": [r["front_at_experiment"] for r in runs],
+        "T_experiment": runs[0]["T_experiment"],
+        "front_experiment": runs[0]["front_experiment"],
+        "front_difference": diffs,
+        "observed_order": orders,
+    }
+    if orders and orders[-1] is not None and orders[-1] > 0:
+        p = orders[-1]
+        z_exp = np.array(runs[0]["front_experiment"])
+        fine = np.array(runs[-1]["front_at_experiment"])
+        coarse = np.array(runs[-2]["front_at_experiment"])
+        extrapolated = fine + (fine - coarse) / (ratio ** p - 1.0)
+        rel = np.abs(extrapolated - z_exp) / z_exp
+        result["extrapolated_front_at_experiment"] = [round(float(z), 6) for z in extrapolated]
+        result["extrapolated_mean_rel_error"] = float(rel.mean())
+        result["extrapolated_signed_rel_error"] = [round(float(e), 6) for e in (extrapolated - z_exp) / z_exp]
+    return result
+
+
 def save_plot(result, path):
     """Front Z/L against T, simulation and experiment, as a PNG at path."""
     import matplotlib
@@ -134,7 +187,24 @@ def main(argv=None):
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--png", type=Path, help="save a plot of the front against the experiment")
     parser.add_argument("--dx", type=float, default=0.03, help="particle spacing [m]")
+    parser.add_argument("--convergence", action="store_true",
+                        help="run the spacings of --dxs and report the front's self-convergence")
+    parser.add_argument("--dxs", default="0.06,0.03,0.015",
+                        help="comma-separated decreasing spacings for --convergence [m]")
     args = parser.parse_args(argv)
+    if args.convergence:
+        try:
+            result = convergence(tuple(float(d) for d in args.dxs.split(",")))
+        except ValueError as err:
+            parser.error(str(err))
+        if args.json:
+            print(json.dumps(result))
+        else:
+            for k, dx in enumerate(result["dx"]):
+                print(f"dx = {dx}: {result['particles'][k]} particles, mean relative error "
+                      f"{100 * result['mean_rel_error'][k]:.2f} %")
+            print(f"front differences {result['front_difference']}, observed orders {result['observed_order']}")
+        return
     result = CASES[args.case](dx=args.dx)
     if args.png:
         save_plot(result, args.png)
