@@ -237,6 +237,7 @@ def test_bad_actions_raise_clear_errors_and_large_ones_are_clipped():
     (dict(region_grid=(0, 4)), "region_grid"), (dict(preshapes=("fist",)), "fist"),
     (dict(aperture_range=(0.8, 0.2)), "aperture_range"), (dict(target_style="sketch"), "target_style"),
     (dict(substeps=0), "substeps"), (dict(fluid_area_fraction=0.9), "fluid_area_fraction"),
+    (dict(step_duration=0.0), "step_duration"), (dict(substeps=4, step_duration=0.01), "step_duration"),
 ])
 def test_bad_config_values_name_the_field(kwargs, field):
     with pytest.raises(ValueError, match=field):
@@ -372,3 +373,45 @@ def test_bad_target_images_raise_clear_errors(image, match):
         env.reset(seed=0, options={"target_image": image})
     with pytest.raises(ValueError, match="do not also pass"):
         env.reset(seed=0, options={"target_image": _hand_photo(), "preshape": "v"})
+
+
+def test_substeps_keep_the_physical_step_time_at_every_swarm_size():
+    default = task.EnvConfig()
+    assert default.substeps == 8 and default.step_duration is None
+    for n, substeps in ((144, 8), (576, 16), (2304, 32)):
+        cfg = task.EnvConfig(n_particles=n)
+        assert cfg.substeps == substeps
+        assert cfg.step_seconds == pytest.approx(default.step_seconds, rel=1e-9)
+        assert abs(cfg.step_seconds - task.DEFAULT_STEP_DURATION) <= 0.5 * cfg.physics.dt
+        assert task.EnvConfig(**cfg.to_dict()) == cfg
+    assert task.EnvConfig(substeps=3).substeps == 3
+    slow = task.EnvConfig(step_duration=2 * task.DEFAULT_STEP_DURATION)
+    assert slow.substeps == 16 and slow.step_seconds == pytest.approx(2 * default.step_seconds)
+
+
+def test_larger_swarm_is_a_config_of_the_registered_env():
+    env = gym.make("SwarmHand-v0", n_particles=576, max_episode_steps=3)
+    obs, _ = env.reset(seed=0)
+    assert env.unwrapped.particles[0].shape == (576, 2) and obs.shape == env.observation_space.shape
+    for _ in range(3):
+        obs, reward, _, truncated, info = env.step(env.action_space.sample())
+    assert truncated and np.isfinite(obs).all() and 0.0 <= info["iou"] <= 1.0
+
+
+def test_oracle_reassigns_goals_at_its_configured_interval(monkeypatch):
+    from agents import oracle as oracle_module
+
+    with pytest.raises(ValueError, match="reassign_every"):
+        oracle_module.OracleConfig(reassign_every=0)
+    calls = []
+    real = oracle_module.assign_goals
+    monkeypatch.setattr(oracle_module, "assign_goals", lambda pos, sites: calls.append(1) or real(pos, sites))
+    env = SwarmHandEnv(**SMALL)
+    controller = oracle_module.OracleController(oracle_module.OracleConfig(reassign_every=3))
+    env.reset(seed=0)
+    for _ in range(7):
+        env.step(controller.act(env))
+    assert len(calls) == 3  # steps 0, 3 and 6
+    env.reset(seed=1)  # a new target: assigned afresh
+    controller.act(env)
+    assert len(calls) == 4

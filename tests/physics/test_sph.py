@@ -204,3 +204,104 @@ def test_optimised_kernels_match_plain_reference(no_slip):
     reference_step(ref_pos, ref_vel, field[0], *kernel_args(cfg, 30))
     assert np.allclose(pos[0], ref_pos, rtol=0, atol=1e-10)
     assert np.allclose(vel[0], ref_vel, rtol=0, atol=1e-8)
+
+
+def _clumped_positions(rng, n, width, height, h):
+    """Particles in clumps, some pressed against walls and into a corner."""
+    centres = rng.uniform(0.0, 1.0, (6, 2)) * [width, height]
+    centres[0] = [0.0, 0.0]
+    centres[1] = [width, 0.5 * height]
+    pos = centres[rng.integers(0, 6, n)] + rng.normal(0.0, 2.0 * h, (n, 2))
+    return np.clip(pos, 0.0, [width, height])
+
+
+def _list_buffers(n, cap):
+    return (np.empty(n + 1, dtype=np.int64), np.empty(cap, dtype=np.int32), np.empty(cap, dtype=np.int32),
+            np.empty(cap, dtype=np.int32))
+
+
+def test_verlet_list_holds_exactly_the_pairs_within_reach_in_index_order():
+    rng = np.random.default_rng(11)
+    width, height, h = 0.7, 0.5, 0.02
+    pos = _clumped_positions(rng, 300, width, height, h)
+    xs, ys = pos[:, 0].copy(), pos[:, 1].copy()
+    reach, margin = 2.3 * h, 2.15 * h
+    start, nbr, wall_i, wall_j = _list_buffers(300, 40_000)
+    count, nwall = sph.build_neighbour_list(xs, ys, width, height, reach, margin, start, nbr, wall_i, wall_j)
+    d2 = (xs[:, None] - xs[None]) ** 2 + (ys[:, None] - ys[None]) ** 2
+    i_all, j_all = np.nonzero(np.triu(d2 < reach * reach, k=1))
+    expected = list(zip(i_all.tolist(), j_all.tolist()))  # row-major: ascending i, then j
+    found = [(i, int(nbr[q])) for i in range(300) for q in range(start[i], start[i + 1])]
+    assert count == len(expected) == start[-1] and found == expected
+    flags = np.array([sph.wall_flags(x, y, width, height, margin) for x, y in pos])
+    near = [(i, j) for i, j in expected if flags[i] & flags[j]]
+    assert nwall == len(near) > 0
+    assert list(zip(wall_i[:nwall].tolist(), wall_j[:nwall].tolist())) == near
+    # a buffer too small is reported, not overrun
+    small = _list_buffers(300, 10)
+    assert sph.build_neighbour_list(xs, ys, width, height, reach, margin, *small)[0] == count
+
+
+def test_density_and_forces_do_not_depend_on_when_the_list_was_built():
+    rng = np.random.default_rng(5)
+    width, height, h = 0.6, 0.6, 0.025
+    table = sph.gaussian_table(sph.TABLE_INTERVALS)
+    now = _clumped_positions(rng, 200, width, height, h)
+    # an older state, each particle at most 0.14 h away: its list with a 0.3 h skin still
+    # holds every pair within 2h of now
+    angle = rng.uniform(0.0, 2.0 * np.pi, 200)
+    then = np.clip(now + 0.14 * h * np.stack([np.cos(angle), np.sin(angle)], 1), 0.0, width)
+    vel = rng.normal(0.0, 0.3, (200, 2))
+    results = []
+    for built_from, skin in ((now, 0.0), (then, 0.3)):
+        start, nbr, wall_i, wall_j = _list_buffers(200, 40_000)
+        _, nwall = sph.build_neighbour_list(built_from[:, 0].copy(), built_from[:, 1].copy(), width, height,
+                                            (2.0 + skin) * h, (2.0 + skin / 2) * h, start, nbr, wall_i, wall_j)
+        xs, ys = now[:, 0].copy(), now[:, 1].copy()
+        rho = np.empty(200)
+        pair_f = np.empty((3, 40_000))
+        pairs = sph.density_pass(xs, ys, h, table, start, nbr, rho, pair_f)
+        flags = np.array([sph.wall_flags(x, y, width, height, 2.0 * h) for x, y in now])
+        ghost_ts, ghost_f = np.empty(2 * 20_000, dtype=np.int32), np.empty((20_000, 5))
+        nghost = sph.image_pass(xs, ys, flags, width, height, h, True, table, wall_i, wall_j, nwall, rho,
+                                ghost_ts, ghost_f)
+        rho *= 1.0 / (np.pi * h * h)
+        pterm = 1e3 * (rho - rho.mean())
+        axs, ays = np.empty(200), np.empty(200)
+        sph.force_pass(vel[:, 0].copy(), vel[:, 1].copy(), rho, pterm, h, 1.0, 0.1, 0.2, 10.0, start, nbr, pair_f,
+                       nghost, ghost_ts, ghost_f, axs, ays)
+        results.append((pairs, nghost, rho, axs, ays))
+    (p0, g0, *arrays0), (p1, g1, *arrays1) = results
+    assert p0 == p1 and g0 == g1 > 0
+    for a, b in zip(arrays0, arrays1):
+        assert np.array_equal(a, b)
+    # and the density is the direct sum over all particles and their mirror images
+    d = np.hypot(now[:, None, 0] - now[None, :, 0], now[:, None, 1] - now[None, :, 1])
+    direct = np.sum(np.where(d < 2 * h, np.exp(-(d / h) ** 2) - sph.CUT, 0.0), axis=1)
+    images = 0.0
+    for mx in (None, 0.0, width):
+        for my in (None, 0.0, height):
+            if mx is None and my is None:
+                continue
+            gx = now[:, 0] if mx is None else 2.0 * mx - now[:, 0]
+            gy = now[:, 1] if my is None else 2.0 * my - now[:, 1]
+            dg = np.hypot(now[:, None, 0] - gx[None], now[:, None, 1] - gy[None])
+            images = images + np.sum(np.where(dg < 2 * h, np.exp(-(dg / h) ** 2) - sph.CUT, 0.0), axis=1)
+    # to the exp table's accuracy (< 1e-11 a term)
+    assert np.allclose(rho * np.pi * h * h, direct + images, rtol=0, atol=1e-9)
+
+
+def test_fast_swarm_rebuilds_the_list_within_a_call_and_stays_bitwise_reproducible():
+    # 3 m/s across 0.15 h per substep: the list is rebuilt every substep or two
+    cfg = PhysicsConfig(dx=0.04, drag=0.0, max_body_accel=0.0)
+    rng = np.random.default_rng(9)
+    pos = lattice_block(8, 8, cfg.dx, origin=(0.3, 0.3))[None].copy()
+    vel = np.ascontiguousarray(np.broadcast_to([3.0, -2.0], pos.shape) + rng.normal(0.0, 0.2, pos.shape))
+    field = np.zeros((1, 1, 1, 2))
+    p1, v1 = pos.copy(), vel.copy()
+    step_swarms(p1, v1, field, cfg, 40)
+    p2, v2 = pos.copy(), vel.copy()
+    for _ in range(40):
+        step_swarms(p2, v2, field, cfg, 1)
+    assert np.array_equal(p1, p2) and np.array_equal(v1, v2)
+    assert np.isfinite(p1).all() and (p1 >= 0).all() and (p1 <= 1.0).all()

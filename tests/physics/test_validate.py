@@ -53,3 +53,29 @@ def test_cli_prints_one_json_object_and_saves_png(tmp_path, capsys):
         assert key in result
     assert isinstance(result["T"], list) and isinstance(result["front"], list)
     assert png.stat().st_size > 1000 and png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_convergence_recovers_a_known_order_and_limit(monkeypatch):
+    # fronts Z_dx(T) = Z*(T) + 0.5 dx^1.5 T: order 1.5, limit Z*
+    t = np.linspace(0.0, 2.5, 51)
+    t_exp, z_exp = validate.load_experiment()
+    keep = (t_exp > 0) & (t_exp <= validate.T_MAX)
+
+    def fake(dx, t_max, samples_per_unit_t):
+        front = 1.0 + 0.4 * t + 0.5 * dx ** 1.5 * t
+        return {"T": t.tolist(), "front": front.tolist(), "particles": 1, "steps": 1, "seconds": 0.0,
+                "mean_rel_error": 0.0, "max_rel_error": 0.0, "T_experiment": t_exp[keep].tolist(),
+                "front_experiment": z_exp[keep].tolist(),
+                "front_at_experiment": np.interp(t_exp[keep], t, front).tolist()}
+
+    monkeypatch.setattr(validate, "dam_break", fake)
+    result = validate.convergence((0.4, 0.2, 0.1))
+    assert result["observed_order"][0] == pytest.approx(1.5, rel=1e-9)
+    limit = 1.0 + 0.4 * t_exp[keep]
+    assert np.allclose(result["extrapolated_front_at_experiment"], limit, atol=1e-6)
+    assert result["extrapolated_mean_rel_error"] == pytest.approx(np.mean(np.abs(limit - z_exp[keep]) / z_exp[keep]),
+                                                                  abs=1e-6)
+    with pytest.raises(ValueError, match="ratio"):
+        validate.convergence((0.4, 0.2, 0.05))
+    with pytest.raises(ValueError, match="decreasing"):
+        validate.convergence((0.1, 0.2))
