@@ -19,6 +19,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 from agents.config import TrainConfig, read_run_config
+from agents.throughput import EnvTimer
 from swarm_env.sb3 import SwarmHandSB3VecEnv
 from swarm_env.task import EnvConfig
 
@@ -29,7 +30,8 @@ _CHECKPOINT_PREFIX = "ppo"
 
 def make_vec_env(cfg: TrainConfig, *, num_envs: int | None = None, seed: int | None = None,
                  training: bool = True, stats: VecNormalize | None = None) -> VecNormalize:
-    """SwarmHandSB3VecEnv -> VecMonitor (episode IoU in ``info["episode"]["iou"]``) -> VecNormalize.
+    """SwarmHandSB3VecEnv -> EnvTimer (agents.throughput: the env's own time) -> VecMonitor
+    (episode IoU in ``info["episode"]["iou"]``) -> VecNormalize.
 
     num_envs, seed default to cfg's; training=False gives the eval flavour (statistics frozen,
     rewards left raw), whose statistics EvalCallback copies from the training env. stats:
@@ -38,7 +40,7 @@ def make_vec_env(cfg: TrainConfig, *, num_envs: int | None = None, seed: int | N
     n = cfg.num_envs if num_envs is None else num_envs
     venv = SwarmHandSB3VecEnv(num_envs=n, **cfg.env)
     venv.seed(cfg.seed if seed is None else seed)
-    venv = VecMonitor(venv, info_keywords=("iou",))
+    venv = VecMonitor(EnvTimer(venv), info_keywords=("iou",))
     if stats is None:
         return VecNormalize(venv, training=training, norm_obs=cfg.norm_obs,
                             norm_reward=cfg.norm_reward and training, clip_obs=cfg.clip_obs,

@@ -27,6 +27,7 @@ from agents.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
 from agents.dagger import dagger_warm_start
 from agents.ppo import (checkpoint_paths, latest_checkpoint, load_ppo_model, load_vecnormalize, make_ppo,
                         make_vec_env)
+from agents.throughput import ThroughputCallback, find_env_timer
 
 
 class _FinalIoU:
@@ -55,6 +56,8 @@ class IoUEvalCallback(EvalCallback):
         super().__init__(eval_env, **kwargs)
         self.eval_seed = eval_seed
         self.history: list[dict] = []
+        self.seconds = 0.0
+        """Wall seconds spent in the evaluations."""
         self._recorder = _FinalIoU()
 
     def _log_success_callback(self, locals_, globals_):
@@ -67,11 +70,13 @@ class IoUEvalCallback(EvalCallback):
     def _on_step(self) -> bool:
         due = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
         if due:
+            start = time.perf_counter()
             self.eval_env.seed(self.eval_seed)
             self._recorder = _FinalIoU()
         keep_going = super()._on_step()
         if due:
             self.history.append({"timesteps": int(self.num_timesteps), **self._recorder.summary()})
+            self.seconds += time.perf_counter() - start
         return keep_going
 
 
@@ -148,7 +153,8 @@ def train_ppo(cfg: TrainConfig, run_dir: Path, previous: dict | None) -> dict:
             dagger["wall_s"] = time.perf_counter() - start
             dagger["eval"] = final_evaluation(model, venv, eval_env, cfg)
             print(f"DAgger warm start: eval mean final IoU {dagger['eval']['mean_final_iou']:.3f}")
-    callbacks = [IoULogCallback()]
+    throughput = ThroughputCallback(find_env_timer(venv))
+    callbacks = [throughput, IoULogCallback()]
     if cfg.checkpoint_every:
         callbacks.append(CheckpointCallback(save_freq=max(cfg.checkpoint_every // cfg.num_envs, 1),
                                             save_path=str(checkpoint_dir), name_prefix="ppo",
@@ -173,6 +179,9 @@ def train_ppo(cfg: TrainConfig, run_dir: Path, previous: dict | None) -> dict:
     session = {"from_timesteps": start_steps, "to_timesteps": int(model.num_timesteps),
                "wall_s": wall, "steps_per_s": done / wall if wall > 0 else None,
                "interrupted": interrupted}
+    if remaining > 0 and throughput.wall_s > 0:
+        session["throughput"] = throughput.summary(evaluation_s=evaluator.seconds)
+        print(throughput_line(session["throughput"]))
     result = dict(previous or {})
     result["sessions"] = list(result.get("sessions", [])) + [session]
     result["timesteps"] = int(model.num_timesteps)
@@ -195,6 +204,13 @@ def train_ppo(cfg: TrainConfig, run_dir: Path, previous: dict | None) -> dict:
     print(f"PPO: {model.num_timesteps} steps, {done / wall:.0f} steps/s this session; final eval mean "
           f"IoU {result['final_eval']['mean_final_iou']:.3f} over {cfg.eval_episodes} episodes")
     return result
+
+
+def throughput_line(figures: dict) -> str:
+    """One printed line of ThroughputCallback.summary: both speeds and each part's share."""
+    share = ", ".join(f"{name} {100 * value:.0f} %" for name, value in figures["share"].items())
+    return (f"throughput: PPO as a whole {figures['ppo_env_steps_per_s']:.0f} env-steps/s, the env alone "
+            f"{figures['env_alone_env_steps_per_s']:.0f} env-steps/s; wall time: {share}")
 
 
 def _prepare_run(cfg: TrainConfig) -> tuple[TrainConfig, dict]:

@@ -74,6 +74,19 @@ def test_end_to_end_artefacts(trained):
     assert ppo["final_eval"]["mean_final_iou"] == ppo["eval_history"][-1]["mean_final_iou"]
 
 
+def test_throughput_splits_the_ppo_wall_time(trained):
+    _, metrics = trained
+    figures = metrics["ppo"]["sessions"][0]["throughput"]
+    assert figures["env_steps"] == 128  # 64 steps of 2 envs
+    parts = figures["seconds"]
+    assert all(v >= 0 for k, v in parts.items() if k != "other") and parts["evaluation"] > 0
+    assert sum(parts.values()) == pytest.approx(figures["wall_s"], rel=1e-9)
+    assert figures["ppo_env_steps_per_s"] == pytest.approx(figures["env_steps"] / figures["wall_s"])
+    # the env alone is faster than PPO as a whole, which also runs the policy and its updates
+    assert figures["env_alone_env_steps_per_s"] > figures["ppo_env_steps_per_s"]
+    assert sum(figures["share"].values()) == pytest.approx(1.0)
+
+
 def test_reload_gives_identical_actions(trained, tmp_path):
     cfg, run = copy_run(trained, tmp_path)
     first = rollout_actions(load_ppo_controller(run), cfg)
