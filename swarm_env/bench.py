@@ -294,8 +294,9 @@ def bench_scale(min_seconds=3.0, cases=((144, 64), (576, 16), (2304, 4))):
 
 def bench_step_split(min_seconds=1.0, warm_steps=60):
     """Section "step_split": where one default single-env step goes, in process CPU
-    microseconds: the SPH kernel (sph.step_swarm: substeps x (density, wall images, force)
-    plus the Verlet list builds and the integration, the rest), the observation/IoU raster
+    microseconds: the SPH kernel (sph.step_swarm_in with the env's kept workspace: substeps x
+    (density, wall images, force) plus the integration and any Verlet list rebuild, the
+    rest; one_list_build is the cost of a build, for reference), the observation/IoU raster
     (raster.summarise_batch) and the Python of SwarmHandEnv.step around them. The state is
     the one after warm_steps random steps; each part is timed alone on it."""
     import gymnasium as gym
@@ -353,11 +354,14 @@ def bench_step_split(min_seconds=1.0, warm_steps=60):
     field = np.ascontiguousarray(rng.uniform(-1.0, 1.0, (cfg.region_rows, cfg.region_cols, 2)) * cfg.max_force)
     args = solver.kernel_args(phys, cfg.substeps)
     work = [pos0.copy(), vel0.copy()]
+    workspace = sph.new_workspace(n)
 
     def kernel():
+        # as in the env: the Verlet list kept in the workspace, rebuilt only when particles
+        # have moved far enough
         work[0][:] = pos0
         work[1][:] = vel0
-        sph.step_swarm(work[0], work[1], field, *args)
+        sph.step_swarm_in(work[0], work[1], field, *args, workspace)
 
     summary = task.Summary(cfg, 1)
     mask = env.target.mask[None]

@@ -170,17 +170,18 @@ def _is_finite(pos, vel):
 
 
 @njit(cache=True)
-def step_and_summarise_batch(pos, vel, fields, physics, dx, h, width, height, max_speed, target_masks,
-                             density, out, iou, finite):
-    """One env step of B swarms: sph.step_swarm then summarise_swarm, swarm by swarm, serially.
+def step_and_summarise_batch(pos, vel, fields, physics, workspaces, dx, h, width, height, max_speed,
+                             target_masks, density, out, iou, finite):
+    """One env step of B swarms: sph.step_swarm_in then summarise_swarm, swarm by swarm, serially.
 
     physics: the tuple of sph.step_swarm's arguments after (pos, vel, field)
-    (swarm_env.physics.solver.kernel_args); fields: float64 (B, Gy, Gx, 2) [m/s^2];
+    (swarm_env.physics.solver.kernel_args); workspaces: sph.new_batch_workspace(B, N), whose
+    Verlet lists carry over to the next call; fields: float64 (B, Gy, Gx, 2) [m/s^2];
     finite: bool (B,), written: False where the state became non-finite (that swarm's
     summary is then not computed). dx ... iou as summarise_batch.
     """
     for b in range(pos.shape[0]):
-        sph.step_swarm(pos[b], vel[b], fields[b], *physics)
+        sph.step_swarm_in(pos[b], vel[b], fields[b], *physics, sph.swarm_workspace(workspaces, b))
         finite[b] = _is_finite(pos[b], vel[b])
         if finite[b]:
             iou[b] = summarise_swarm(pos[b], vel[b], dx, h, width, height, max_speed, target_masks[b],
@@ -188,12 +189,12 @@ def step_and_summarise_batch(pos, vel, fields, physics, dx, h, width, height, ma
 
 
 @njit(cache=True, parallel=True)
-def step_and_summarise_parallel(pos, vel, fields, physics, dx, h, width, height, max_speed, target_masks,
-                                density, out, iou, finite):
+def step_and_summarise_parallel(pos, vel, fields, physics, workspaces, dx, h, width, height, max_speed,
+                                target_masks, density, out, iou, finite):
     """step_and_summarise_batch with one thread per swarm, physics and summary in one parallel
     region; each swarm's arithmetic is unchanged, so results are bitwise equal to the serial version."""
     for b in prange(pos.shape[0]):
-        sph.step_swarm(pos[b], vel[b], fields[b], *physics)
+        sph.step_swarm_in(pos[b], vel[b], fields[b], *physics, sph.swarm_workspace(workspaces, b))
         finite[b] = _is_finite(pos[b], vel[b])
         if finite[b]:
             iou[b] = summarise_swarm(pos[b], vel[b], dx, h, width, height, max_speed, target_masks[b],

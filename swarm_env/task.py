@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from swarm_env import DEFAULT_MAX_EPISODE_STEPS
-from swarm_env.physics import PhysicsConfig, lattice_block
+from swarm_env.physics import PhysicsConfig, lattice_block, sph
 from swarm_env.physics.solver import kernel_args
 from swarm_env.raster import (SUMMARY_SIZE, step_and_summarise_batch, step_and_summarise_parallel,
                               summarise_batch, summarise_batch_parallel)
@@ -418,6 +418,7 @@ class Summary:
         self._step_kernel = step_and_summarise_batch if serial else step_and_summarise_parallel
         phys = cfg.physics
         self._physics = kernel_args(phys, cfg.substeps)
+        self._workspaces = sph.new_batch_workspace(batch, cfg.n_particles)
         self._scalars = (phys.dx, phys.h, phys.box_width, phys.box_height, cfg.max_speed)
 
     def __call__(self, pos, vel, target_masks, features, target_maps) -> tuple[np.ndarray, np.ndarray]:
@@ -431,8 +432,8 @@ class Summary:
         region for a batch)."""
         cfg = self.cfg
         fields = actions.reshape(-1, cfg.region_rows, cfg.region_cols, 2) * cfg.max_force
-        self._step_kernel(pos, vel, fields, self._physics, *self._scalars, target_masks, self.density,
-                          self.swarm, self.iou, self._finite)
+        self._step_kernel(pos, vel, fields, self._physics, self._workspaces, *self._scalars, target_masks,
+                          self.density, self.swarm, self.iou, self._finite)
         if not self._finite.all():
             raise FloatingPointError("SPH state became non-finite; the physics time step is too long "
                                      "for this configuration")

@@ -534,6 +534,28 @@ def swarm_density(pos, width, height, h, mass, no_slip):
 
 
 @njit(cache=True)
+def workspace_capacity(n):
+    """Candidate pairs and image entries a workspace of an N-particle swarm holds: sized for a
+    dense swarm (about 14 candidates per particle at rest), so no call needs to grow it."""
+    return 24 * n + 64, 4 * n + 16
+
+
+@njit(cache=True)
+def new_workspace(n):
+    """Scratch of step_swarm_in for one N-particle swarm, holding no neighbour list yet.
+
+    A tuple (meta, built, nbr_start, nbr, wall_i, wall_j, pair_f, ghost_ts, ghost_f): meta
+    int64 (3,) = (list valid, candidates, wall candidates); built float64 (2, N), the
+    positions the list was built from; then the buffers of build_neighbour_list,
+    density_pass and image_pass (capacities from workspace_capacity).
+    """
+    cap, gcap = workspace_capacity(n)
+    return (np.zeros(3, dtype=np.int64), np.empty((2, n)), np.empty(n + 1, dtype=np.int64),
+            np.empty(cap, dtype=np.int32), np.empty(cap, dtype=np.int32), np.empty(cap, dtype=np.int32),
+            np.empty((3, cap)), np.empty(2 * gcap, dtype=np.int32), np.empty((gcap, 5)))
+
+
+@njit(cache=True)
 def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
                c0, drag, dt, n_substeps, clip_negative, no_slip, gap, table):
     """Advance one swarm by n_substeps drift-kick-drift steps of dt (eqs. 3-5, see module doc).
@@ -546,13 +568,27 @@ def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, al
     pressure to 0; no_slip: no-slip (else free-slip) wall images; gap: rest distance of
     the first row from a wall, dx/2 [m] (wall_accel); table: gaussian_table(TABLE_INTERVALS).
     Returns the number of real pairs within 2h evaluated (summed over substeps).
+    step_swarm_in with a fresh workspace: the same bits.
+    """
+    return step_swarm_in(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
+                         c0, drag, dt, n_substeps, clip_negative, no_slip, gap, table, new_workspace(pos.shape[0]))
+
+
+@njit(cache=True)
+def step_swarm_in(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
+                  c0, drag, dt, n_substeps, clip_negative, no_slip, gap, table, workspace):
+    """step_swarm with its scratch and Verlet list in workspace (new_workspace), kept across calls.
 
     The Verlet list (build_neighbour_list, reach 2h + SKIN h) is rebuilt whenever a
-    particle has moved more than SKIN h / 2 since the last build, so it always holds every
-    pair within 2h; because its order depends only on particle indices and candidates
-    beyond 2h add exactly 0, the result does not depend on when it was built: 10 substeps
-    in one call and 4 + 6 in two give the same bits.
+    particle is more than SKIN h / 2 from where it stood at the list's build, so it always
+    holds every pair within 2h; a list left in the workspace by an earlier call is reused on
+    the same test, whatever happened to the particles in between. Because the list's order
+    depends only on particle indices and candidates beyond 2h add exactly 0, the result
+    does not depend on when, or whether, the list was rebuilt: 10 substeps in one call and
+    4 + 6 in two, with or without the workspace, give the same bits. A list that outgrows
+    the workspace is built in scratch of this call and not kept.
     """
+    meta, built, nbr_start, nbr, wall_i, wall_j, pair_f, ghost_ts, ghost_f = workspace
     n = pos.shape[0]
     support = SUPPORT_RADIUS * h
     skin = SKIN * h
@@ -563,35 +599,25 @@ def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, al
     ys = pos[:, 1].copy()
     vxs = vel[:, 0].copy()
     vys = vel[:, 1].copy()
-    x_built = np.empty(n)
-    y_built = np.empty(n)
     flags = np.empty(n, dtype=np.int64)
     rho = np.empty(n)
     pterm = np.empty(n)
     axs = np.empty(n)
     ays = np.empty(n)
-    nbr_start = np.empty(n + 1, dtype=np.int64)
-    # sized for a dense swarm's candidates (about 14 per particle at rest): no regrowth per call
-    cap = 24 * n + 64
-    nbr = np.empty(cap, dtype=np.int32)
-    wall_i = np.empty(cap, dtype=np.int32)
-    wall_j = np.empty(cap, dtype=np.int32)
-    pair_f = np.empty((3, cap))
-    ghost_f = np.empty((4 * n + 16, 5))
-    ghost_ts = np.empty(2 * ghost_f.shape[0], dtype=np.int32)
     half = 0.5 * dt
     total_pairs = 0
-    nwall = 0
-    built = False
+    valid = meta[0] == 1
+    nwall = meta[2]
+    kept = True
     for _ in range(n_substeps):
         for i in range(n):
             xs[i], vxs[i] = reflect_into_box(xs[i] + half * vxs[i], vxs[i], width)
             ys[i], vys[i] = reflect_into_box(ys[i] + half * vys[i], vys[i], height)
-        rebuild = not built
-        if built:
+        rebuild = not valid
+        if valid:
             for i in range(n):
-                dxi = xs[i] - x_built[i]
-                dyi = ys[i] - y_built[i]
+                dxi = xs[i] - built[0, i]
+                dyi = ys[i] - built[1, i]
                 if dxi * dxi + dyi * dyi > moved2:
                     rebuild = True
                     break
@@ -599,20 +625,22 @@ def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, al
             while True:
                 count, nwall = build_neighbour_list(xs, ys, width, height, reach, support + 0.5 * skin,
                                                     nbr_start, nbr, wall_i, wall_j)
-                if count <= cap:
+                if count <= nbr.shape[0]:
                     break
                 cap = count + count // 4
                 nbr = np.empty(cap, dtype=np.int32)
                 wall_i = np.empty(cap, dtype=np.int32)
                 wall_j = np.empty(cap, dtype=np.int32)
                 pair_f = np.empty((3, cap))
+                kept = False
             need = 3 * n + 6 * nwall
             if need > ghost_f.shape[0]:
                 ghost_f = np.empty((need + need // 4, 5))
                 ghost_ts = np.empty(2 * ghost_f.shape[0], dtype=np.int32)
-            x_built[:] = xs
-            y_built[:] = ys
-            built = True
+                kept = False
+            built[0, :] = xs
+            built[1, :] = ys
+            valid = True
         total_pairs += density_pass(xs, ys, h, table, nbr_start, nbr, rho, pair_f)
         for i in range(n):
             flags[i] = wall_flags(xs[i], ys[i], width, height, support)
@@ -636,7 +664,26 @@ def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, al
         pos[i, 1] = ys[i]
         vel[i, 0] = vxs[i]
         vel[i, 1] = vys[i]
+    meta[0] = 1 if (valid and kept) else 0
+    meta[2] = nwall
     return total_pairs
+
+
+@njit(cache=True)
+def new_batch_workspace(batch, n):
+    """new_workspace for each of B swarms, every array with a leading B axis (swarm_workspace)."""
+    cap, gcap = workspace_capacity(n)
+    return (np.zeros((batch, 3), dtype=np.int64), np.empty((batch, 2, n)),
+            np.empty((batch, n + 1), dtype=np.int64), np.empty((batch, cap), dtype=np.int32),
+            np.empty((batch, cap), dtype=np.int32), np.empty((batch, cap), dtype=np.int32),
+            np.empty((batch, 3, cap)), np.empty((batch, 2 * gcap), dtype=np.int32), np.empty((batch, gcap, 5)))
+
+
+@njit(cache=True)
+def swarm_workspace(workspaces, b):
+    """Swarm b's workspace (new_workspace's tuple) out of a batch's, whose arrays have a leading B axis."""
+    meta, built, nbr_start, nbr, wall_i, wall_j, pair_f, ghost_ts, ghost_f = workspaces
+    return (meta[b], built[b], nbr_start[b], nbr[b], wall_i[b], wall_j[b], pair_f[b], ghost_ts[b], ghost_f[b])
 
 
 @njit(cache=True, parallel=True)

@@ -305,3 +305,25 @@ def test_fast_swarm_rebuilds_the_list_within_a_call_and_stays_bitwise_reproducib
         step_swarms(p2, v2, field, cfg, 1)
     assert np.array_equal(p1, p2) and np.array_equal(v1, v2)
     assert np.isfinite(p1).all() and (p1 >= 0).all() and (p1 <= 1.0).all()
+
+
+def test_workspace_list_kept_across_calls_gives_the_same_bits():
+    from swarm_env.physics.solver import kernel_args
+
+    cfg = PhysicsConfig(dx=0.04)
+    rng = np.random.default_rng(13)
+    pos = lattice_block(9, 9, cfg.dx, origin=(0.2, 0.3))
+    vel = rng.normal(0.0, 0.3, pos.shape)
+    field = rng.uniform(-3.0, 3.0, (3, 3, 2))
+    args = kernel_args(cfg, 5)
+    workspace = sph.new_workspace(pos.shape[0])
+    fresh = (pos.copy(), vel.copy())
+    kept = (pos.copy(), vel.copy())
+    for call in range(12):
+        if call == 6:  # moved behind the workspace's back: the kept list must be rebuilt
+            for p, _ in (fresh, kept):
+                p[:] = np.clip(p + [0.3, -0.1], 0.0, 1.0)
+        sph.step_swarm(fresh[0], fresh[1], field, *args)
+        sph.step_swarm_in(kept[0], kept[1], field, *args, workspace)
+        assert workspace[0][0] == 1  # a valid list is left for the next call
+        assert np.array_equal(fresh[0], kept[0]) and np.array_equal(fresh[1], kept[1])
