@@ -170,22 +170,30 @@ def _is_finite(pos, vel):
 
 
 @njit(cache=True)
+def step_and_summarise_swarm(b, pos, vel, fields, physics, workspaces, dx, h, width, height, max_speed,
+                             target_masks, density, out, iou, finite):
+    """Swarm b of the batch: sph.step_swarm_in, then summarise_swarm unless the state became
+    non-finite (finite[b] False; a non-finite position must not index the rasters)."""
+    sph.step_swarm_in(pos[b], vel[b], fields[b], *physics, sph.swarm_workspace(workspaces, b))
+    finite[b] = _is_finite(pos[b], vel[b])
+    if finite[b]:
+        iou[b] = summarise_swarm(pos[b], vel[b], dx, h, width, height, max_speed, target_masks[b],
+                                 density[b], out[b])
+
+
+@njit(cache=True)
 def step_and_summarise_batch(pos, vel, fields, physics, workspaces, dx, h, width, height, max_speed,
                              target_masks, density, out, iou, finite):
-    """One env step of B swarms: sph.step_swarm_in then summarise_swarm, swarm by swarm, serially.
+    """One env step of B swarms, swarm by swarm, serially (step_and_summarise_swarm).
 
     physics: the tuple of sph.step_swarm's arguments after (pos, vel, field)
     (swarm_env.physics.solver.kernel_args); workspaces: sph.new_batch_workspace(B, N), whose
     Verlet lists carry over to the next call; fields: float64 (B, Gy, Gx, 2) [m/s^2];
-    finite: bool (B,), written: False where the state became non-finite (that swarm's
-    summary is then not computed). dx ... iou as summarise_batch.
+    finite: bool (B,), written; dx ... iou as summarise_batch.
     """
     for b in range(pos.shape[0]):
-        sph.step_swarm_in(pos[b], vel[b], fields[b], *physics, sph.swarm_workspace(workspaces, b))
-        finite[b] = _is_finite(pos[b], vel[b])
-        if finite[b]:
-            iou[b] = summarise_swarm(pos[b], vel[b], dx, h, width, height, max_speed, target_masks[b],
-                                     density[b], out[b])
+        step_and_summarise_swarm(b, pos, vel, fields, physics, workspaces, dx, h, width, height, max_speed,
+                                 target_masks, density, out, iou, finite)
 
 
 @njit(cache=True, parallel=True)
@@ -194,8 +202,5 @@ def step_and_summarise_parallel(pos, vel, fields, physics, workspaces, dx, h, wi
     """step_and_summarise_batch with one thread per swarm, physics and summary in one parallel
     region; each swarm's arithmetic is unchanged, so results are bitwise equal to the serial version."""
     for b in prange(pos.shape[0]):
-        sph.step_swarm_in(pos[b], vel[b], fields[b], *physics, sph.swarm_workspace(workspaces, b))
-        finite[b] = _is_finite(pos[b], vel[b])
-        if finite[b]:
-            iou[b] = summarise_swarm(pos[b], vel[b], dx, h, width, height, max_speed, target_masks[b],
-                                     density[b], out[b])
+        step_and_summarise_swarm(b, pos, vel, fields, physics, workspaces, dx, h, width, height, max_speed,
+                                 target_masks, density, out, iou, finite)
