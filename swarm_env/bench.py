@@ -15,6 +15,12 @@ Section "sph":
   seconds are wall-clock, cpu_seconds the process CPU time over all threads.
   PySPH 1.0b2 dam_break_2d anchor on this kind of machine: 1.7e6 particle-steps/s serially
   (3938 particles counting its 4 layers of wall particles; ours has none).
+
+Section "env": SwarmHand-v0 env-steps/s as a single env, as the native vector env and
+  gymnasium's SyncVectorEnv at 16 and 64 envs, against SB3's SubprocVecEnv over 16 single
+  envs (bench_env). Section "scale": the native vector env at 144, 576 and 2,304 particles
+  (64, 16 and 4 envs) with derived substeps, ns per particle-step (bench_scale). Section
+  "step_split": where a default single-env step's CPU time goes (bench_step_split).
 """
 
 import argparse
