@@ -342,9 +342,11 @@ def bench_step_split(min_seconds=1.0, warm_steps=60):
     candidates, nwall = build()
     pairs = sph.density_pass(xs, ys, h, table, nbr_start, nbr, rho, pair_f)
 
+    rho_scratch = rho.copy()
+
     def images():
         return sph.image_pass(xs, ys, flags, phys.box_width, phys.box_height, h, phys.no_slip, table,
-                              wall_i, wall_j, nwall, rho.copy(), ghost_ts, ghost_f)
+                              wall_i, wall_j, nwall, rho_scratch, ghost_ts, ghost_f)
 
     nghost = images()
     rho_full = rho.copy()
