@@ -298,6 +298,29 @@ def bench_scale(min_seconds=3.0, cases=((144, 64), (576, 16), (2304, 4))):
             rows[-1]["ns_per_particle_step"] / rows[0]["ns_per_particle_step"]}
 
 
+@njit(cache=True)
+def _density_passes(repeats, xs, ys, h, table, nbr_start, nbr, rho, pair_f):
+    # the passes of one env step in one call, as in the kernel: no Python dispatch per pass
+    for _ in range(repeats):
+        sph.density_pass(xs, ys, h, table, nbr_start, nbr, rho, pair_f)
+
+
+@njit(cache=True)
+def _image_passes(repeats, xs, ys, flags, width, height, h, no_slip, table, wall_i, wall_j, nwall, rho,
+                  ghost_ts, ghost_f):
+    for _ in range(repeats):
+        sph.image_pass(xs, ys, flags, width, height, h, no_slip, table, wall_i, wall_j, nwall, rho,
+                       ghost_ts, ghost_f)
+
+
+@njit(cache=True)
+def _force_passes(repeats, vxs, vys, rho, pterm, h, mass, alpha, beta, c0, nbr_start, nbr, pair_f,
+                  nghost, ghost_ts, ghost_f, axs, ays):
+    for _ in range(repeats):
+        sph.force_pass(vxs, vys, rho, pterm, h, mass, alpha, beta, c0, nbr_start, nbr, pair_f,
+                       nghost, ghost_ts, ghost_f, axs, ays)
+
+
 def bench_step_split(min_seconds=1.0, warm_steps=60):
     """Section "step_split": where one default single-env step goes, in process CPU
     microseconds: the SPH kernel (sph.step_swarm_in with the env's kept workspace: substeps x
@@ -345,10 +368,11 @@ def bench_step_split(min_seconds=1.0, warm_steps=60):
     rho_scratch = rho.copy()
 
     def images():
-        return sph.image_pass(xs, ys, flags, phys.box_width, phys.box_height, h, phys.no_slip, table,
-                              wall_i, wall_j, nwall, rho_scratch, ghost_ts, ghost_f)
+        _image_passes(cfg.substeps, xs, ys, flags, phys.box_width, phys.box_height, h, phys.no_slip, table,
+                      wall_i, wall_j, nwall, rho_scratch, ghost_ts, ghost_f)
 
-    nghost = images()
+    nghost = sph.image_pass(xs, ys, flags, phys.box_width, phys.box_height, h, phys.no_slip, table, wall_i,
+                            wall_j, nwall, rho.copy(), ghost_ts, ghost_f)
     rho_full = rho.copy()
     sph.image_pass(xs, ys, flags, phys.box_width, phys.box_height, h, phys.no_slip, table, wall_i, wall_j,
                    nwall, rho_full, ghost_ts, ghost_f)
@@ -383,10 +407,11 @@ def bench_step_split(min_seconds=1.0, warm_steps=60):
 
     cpu = {name: _time(fn, min_seconds)[1] for name, fn in {
         "build": build,
-        "density": lambda: sph.density_pass(xs, ys, h, table, nbr_start, nbr, rho, pair_f),
+        "density": lambda: _density_passes(cfg.substeps, xs, ys, h, table, nbr_start, nbr, rho, pair_f),
         "images": images,
-        "force": lambda: sph.force_pass(vxs, vys, rho_full, pterm, h, phys.mass, phys.alpha, phys.beta, phys.c0,
-                                        nbr_start, nbr, pair_f, nghost, ghost_ts, ghost_f, axs, ays),
+        "force": lambda: _force_passes(cfg.substeps, vxs, vys, rho_full, pterm, h, phys.mass, phys.alpha,
+                                       phys.beta, phys.c0, nbr_start, nbr, pair_f, nghost, ghost_ts, ghost_f,
+                                       axs, ays),
         "kernel": kernel,
         "observation": lambda: raster.summarise_batch(pos0[None], vel0[None], phys.dx, h, phys.box_width,
                                                       phys.box_height, cfg.max_speed, mask, summary.density,
@@ -395,9 +420,9 @@ def bench_step_split(min_seconds=1.0, warm_steps=60):
     }.items()}
     us = {k: 1e6 * v for k, v in cpu.items()}
     per_step = {
-        "density_pass": cfg.substeps * us["density"],
-        "wall_images": cfg.substeps * us["images"],
-        "force_pass": cfg.substeps * us["force"],
+        "density_pass": us["density"],
+        "wall_images": us["images"],
+        "force_pass": us["force"],
         "one_list_build": us["build"],
     }
     per_step["integration_and_list_builds"] = us["kernel"] - sum(v for k, v in per_step.items()

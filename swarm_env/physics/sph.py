@@ -42,8 +42,9 @@ versions: the dam break validation and the oracle's IoU are unchanged to 1e-5.)
 
 Integrator (per substep of length dt): drift-kick-drift leapfrog (symplectic, second order):
 x += dt/2 v; v += dt a(x, v); x += dt/2 v. It needs one force evaluation per step and
-carries no state between calls, so 10 substeps in one call and 5 + 5 in two calls give
-the same bits.
+carries no state between calls that the result depends on (a workspace may keep the
+Verlet list, which does not change the bits: step_swarm_in), so 10 substeps in one call
+and 5 + 5 in two calls give the same bits.
 
 Units: SI, 2D per unit depth: mass kg/m, density kg/m^3, pressure Pa. Arrays float64.
 """
