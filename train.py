@@ -30,7 +30,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from agents.config import ALGOS, TrainConfig
+from agents.config import ALGOS, BACKENDS, TrainConfig
 from agents.training import main
 
 
@@ -41,18 +41,39 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
     parser.add_argument("--algo", choices=ALGOS, default=defaults.algo)
     parser.add_argument("--timesteps", type=int, default=defaults.total_timesteps,
                         help="PPO budget in env steps (with --resume: the new total)")
-    parser.add_argument("--num-envs", type=int, default=defaults.num_envs)
+    parser.add_argument("--num-envs", type=int, default=None,
+                        help=f"parallel training envs, all runners together (default {defaults.num_envs}, "
+                             "or runners x --envs-per-runner)")
     parser.add_argument("--seed", type=int, default=defaults.seed)
     parser.add_argument("--out", default=defaults.out, help="folder of the run folders")
     parser.add_argument("--name", default=None, help="run folder name (default <algo>_seed<seed>)")
     parser.add_argument("--resume", action="store_true",
                         help="continue the run folder's PPO from its latest checkpoint")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    ray = parser.add_argument_group("Ray RLlib backend (pip install -e \".[ray]\")")
+    ray.add_argument("--backend", choices=BACKENDS, default=defaults.backend,
+                     help="PPO on stable-baselines3 in this process, or on Ray RLlib env runners "
+                          "(from reward only: no DAgger warm start)")
+    ray.add_argument("--ray-address", default=None,
+                     help="Ray cluster to join: auto, HOST:PORT of `ray start --head`, or ray://HOST:PORT "
+                          "(default: start a local cluster in this process)")
+    ray.add_argument("--num-env-runners", type=int, default=defaults.num_env_runners,
+                     help="env runner actors (0: sample in the driver)")
+    ray.add_argument("--envs-per-runner", type=int, default=None,
+                     help="envs in each runner's vector env (default: --num-envs split over the "
+                          "runners; given alone, --num-envs becomes runners x this)")
     args = parser.parse_args(argv)
+    num_envs = args.num_envs
+    if num_envs is None:
+        num_envs = (defaults.num_envs if args.envs_per_runner is None
+                    else max(args.num_env_runners, 1) * args.envs_per_runner)
+    rllib = {"dagger_rounds": 0} if args.backend == "rllib" else {}
     try:
-        return TrainConfig(algo=args.algo, total_timesteps=args.timesteps, num_envs=args.num_envs,
+        return TrainConfig(algo=args.algo, total_timesteps=args.timesteps, num_envs=num_envs,
                            seed=args.seed, out=args.out, name=args.name, resume=args.resume,
-                           progress_bar=not args.no_progress)
+                           progress_bar=not args.no_progress, backend=args.backend,
+                           ray_address=args.ray_address, num_env_runners=args.num_env_runners,
+                           envs_per_runner=args.envs_per_runner, **rllib)
     except ValueError as err:
         parser.error(str(err))
 

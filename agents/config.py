@@ -27,6 +27,8 @@ import numpy as np
 from swarm_env.task import EnvConfig
 
 ALGOS = ("mlp", "ppo", "all")
+BACKENDS = ("sb3", "rllib")
+"""Where PPO runs: stable-baselines3 in this process, or Ray RLlib (agents.rllib) on a Ray cluster."""
 ACTIVATIONS = ("tanh", "relu")
 """Hidden activations of the PPO networks (agents.ppo maps them to torch modules)."""
 # The eval env's seeds are offset from the training seed so its targets are held out
@@ -49,6 +51,18 @@ class TrainConfig:
     """Folder that holds the run folders."""
     algo: str = "all"
     """What to train: "mlp" (the paper's MLP), "ppo", or "all" (the MLP first, then PPO)."""
+    backend: str = "sb3"
+    """PPO's backend: "sb3" (stable-baselines3 in this process) or "rllib" (Ray RLlib's PPO,
+    sampled by env runners on a Ray cluster: agents.rllib). rllib trains from reward only
+    (dagger_rounds must be 0) and does not normalise observations (norm_obs must be False)."""
+    ray_address: str | None = None
+    """rllib: the Ray cluster to join ("auto", "<host>:<port>" of a head started with
+    ``ray start --head``, or "ray://<host>:<port>"); None starts a local one in this process."""
+    num_env_runners: int = 2
+    """rllib: env runner actors sampling in parallel (0: sample in the driver process)."""
+    envs_per_runner: int | None = None
+    """rllib: SwarmHand envs in each env runner's native vector env; None: num_envs split evenly
+    over the runners. num_envs is the total either way (= max(num_env_runners, 1) * envs_per_runner)."""
     seed: int = 0
     """Seeds the MLP's initialisation, PPO's torch/numpy state and the training envs (env i
     gets seed + i); the eval env gets seed + EVAL_SEED_OFFSET."""
@@ -133,12 +147,15 @@ class TrainConfig:
             raise ValueError(f"out must be a non-empty path, got {self.out!r}")
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {tuple(ACTIVATIONS)}, got {self.activation!r}")
         for name, low in (("seed", 0), ("total_timesteps", 1), ("num_envs", 1), ("n_steps", 2),
                           ("batch_size", 2), ("n_epochs", 1), ("checkpoint_every", 0),
                           ("eval_every", 0), ("eval_episodes", 1), ("torch_threads", 1),
-                          ("dagger_rounds", 0), ("dagger_episodes", 1), ("dagger_epochs", 1)):
+                          ("dagger_rounds", 0), ("dagger_episodes", 1), ("dagger_epochs", 1),
+                          ("num_env_runners", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
@@ -167,12 +184,42 @@ class TrainConfig:
         for name in ("resume", "norm_obs", "norm_reward", "progress_bar"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        self._check_rllib_options()
         if not isinstance(self.env, dict):
             raise ValueError(f"env must be a dict of EnvConfig options, got {type(self.env).__name__}")
         try:
             EnvConfig.from_kwargs(**self.env)
         except (TypeError, ValueError) as err:
             raise ValueError(f"env: {err}") from err
+
+    def _check_rllib_options(self) -> None:
+        if self.ray_address is not None and (not isinstance(self.ray_address, str) or not self.ray_address.strip()):
+            raise ValueError(f"ray_address must be None or a non-empty address, got {self.ray_address!r}")
+        value = self.envs_per_runner
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1):
+            raise ValueError(f"envs_per_runner must be None or an integer >= 1, got {value!r}")
+        if self.backend != "rllib":
+            given = [name for name in ("ray_address", "envs_per_runner") if getattr(self, name) is not None]
+            if given:
+                raise ValueError(f"{given} apply to backend 'rllib' only (backend is {self.backend!r})")
+            return
+        runners = max(self.num_env_runners, 1)
+        if value is None and self.num_envs % runners:
+            raise ValueError(f"num_envs ({self.num_envs}) must split evenly over num_env_runners "
+                             f"({self.num_env_runners}); or give envs_per_runner")
+        if value is not None and runners * value != self.num_envs:
+            raise ValueError(f"num_envs ({self.num_envs}) must equal max(num_env_runners, 1) * "
+                             f"envs_per_runner ({runners} * {value})")
+        if self.dagger_rounds:
+            raise ValueError("backend 'rllib' trains PPO from reward only: dagger_rounds must be 0, "
+                             f"got {self.dagger_rounds}")
+        if self.norm_obs:
+            raise ValueError("backend 'rllib' does not normalise observations: norm_obs must be False")
+
+    @property
+    def runner_envs(self) -> int:
+        """rllib: envs in each env runner's vector env."""
+        return self.num_envs // max(self.num_env_runners, 1)
 
     @property
     def run_name(self) -> str:

@@ -206,6 +206,13 @@ def build_controller(name: str, run: RunFolder, seed: int):
         from agents.mlp import PaperMLPController
 
         return PaperMLPController(load_paper_mlp(run))
+    if name == "ppo" and run.config["train"].get("backend") == "rllib":
+        try:
+            from agents.rllib import load_rllib_controller
+        except ModuleNotFoundError as err:
+            raise ValueError(f"{run.path} was trained on Ray RLlib; its policy needs the ray extra "
+                             f"({err}): pip install -e \".[ray]\"") from None
+        return load_rllib_controller(run.path)
     if name == "ppo":
         from agents.ppo import load_ppo_controller
 
@@ -377,6 +384,9 @@ def evaluate_run(cfg: EvalConfig) -> dict:
         results[controller.name] = evaluate_controller(env, controller, specs)
         seconds[controller.name] = time.perf_counter() - started
     summaries = {name: summarise(eps, env_cfg.preshapes, cfg.success_iou) for name, eps in results.items()}
+    for controller in controllers:  # what trained the learned controllers
+        for key in ("backend", "trained_from"):
+            summaries[controller.name][key] = getattr(controller, key, None)
     report = {
         "run": str(run.path),
         "eval_config": cfg.to_dict(),

@@ -122,6 +122,7 @@ class PPOController:
     """
 
     name = "ppo"
+    backend = "sb3"
 
     def __init__(self, model: PPO, stats: VecNormalize, env_config: EnvConfig):
         self.model = model

@@ -141,6 +141,9 @@ CONTROLLER_DESCRIPTIONS = {
 def _ppo_description(train: dict | None) -> str:
     if not train:
         return "PPO policy"
+    if train.get("backend") == "rllib":
+        return (f"PPO on Ray RLlib ({train.get('num_env_runners')} env runners, {train.get('num_envs')} envs "
+                f"in all), {train.get('total_timesteps')} env steps, from reward alone")
     dagger = train.get("dagger_rounds", 0)
     text = f"PPO, {train.get('total_timesteps')} env steps"
     if dagger:

@@ -30,7 +30,7 @@ from agents.ppo import (checkpoint_paths, latest_checkpoint, load_ppo_model, loa
 from agents.throughput import ThroughputCallback, find_env_timer
 
 
-class _FinalIoU:
+class FinalIoU:
     """evaluate_policy callback: collects (preshape, final IoU) of every finished episode."""
 
     def __init__(self):
@@ -58,7 +58,7 @@ class IoUEvalCallback(EvalCallback):
         self.history: list[dict] = []
         self.seconds = 0.0
         """Wall seconds spent in the evaluations."""
-        self._recorder = _FinalIoU()
+        self._recorder = FinalIoU()
 
     def _log_success_callback(self, locals_, globals_):
         super()._log_success_callback(locals_, globals_)
@@ -72,7 +72,7 @@ class IoUEvalCallback(EvalCallback):
         if due:
             start = time.perf_counter()
             self.eval_env.seed(self.eval_seed)
-            self._recorder = _FinalIoU()
+            self._recorder = FinalIoU()
         keep_going = super()._on_step()
         if due:
             self.history.append({"timesteps": int(self.num_timesteps), **self._recorder.summary()})
@@ -96,7 +96,7 @@ def final_evaluation(model, venv, eval_env, cfg: TrainConfig) -> dict:
     """Mean final IoU of the deterministic policy over cfg.eval_episodes held-out episodes."""
     sync_envs_normalization(venv, eval_env)
     eval_env.seed(cfg.seed + EVAL_SEED_OFFSET)
-    recorder = _FinalIoU()
+    recorder = FinalIoU()
     evaluate_policy(model, eval_env, n_eval_episodes=cfg.eval_episodes, deterministic=True,
                     callback=recorder)
     return recorder.summary()
@@ -225,7 +225,7 @@ def _prepare_run(cfg: TrainConfig) -> tuple[TrainConfig, dict]:
     if not run_dir.is_dir():
         raise FileNotFoundError(f"--resume: no run folder at {run_dir}")
     saved = read_run_config(run_dir)
-    keep = {"total_timesteps", "resume", "out", "name", "progress_bar"}
+    keep = {"total_timesteps", "resume", "out", "name", "progress_bar", "ray_address"}
     ignored = [f.name for f in fields(TrainConfig)
                if f.name not in keep and getattr(saved, f.name) != getattr(cfg, f.name)]
     if ignored:
@@ -233,11 +233,24 @@ def _prepare_run(cfg: TrainConfig) -> tuple[TrainConfig, dict]:
     metrics_path = run_dir / "metrics.json"
     previous = json.loads(metrics_path.read_text()) if metrics_path.is_file() else {}
     return replace(saved, total_timesteps=cfg.total_timesteps, resume=True, out=cfg.out,
-                   name=cfg.run_name, progress_bar=cfg.progress_bar), previous
+                   name=cfg.run_name, progress_bar=cfg.progress_bar, ray_address=cfg.ray_address), previous
+
+
+def _rllib_trainer(cfg: TrainConfig):
+    """agents.rllib.train_rllib_ppo once cfg.ray_address answers; ValueError naming the extra
+    when ray is not installed, or the address when nobody listens there."""
+    try:
+        from agents.rllib import check_ray_address, train_rllib_ppo
+    except ModuleNotFoundError as err:
+        raise ValueError(f"backend 'rllib' needs Ray RLlib ({err}): pip install -e \".[ray]\"") from None
+    check_ray_address(cfg.ray_address)
+    return train_rllib_ppo
 
 
 def main(cfg: TrainConfig) -> dict:
     """Run the training job described by cfg; returns (and writes) the run's metrics."""
+    if cfg.backend == "rllib" and cfg.algo != "mlp":
+        _rllib_trainer(cfg)  # fail before a run folder is made
     cfg, metrics = _prepare_run(cfg)
     run_dir = cfg.run_dir
     torch.set_num_threads(cfg.torch_threads)
@@ -249,7 +262,8 @@ def main(cfg: TrainConfig) -> dict:
     if cfg.algo in ("mlp", "all") and "mlp" not in metrics:
         metrics["mlp"] = train_mlp(cfg, run_dir)
     if cfg.algo in ("ppo", "all"):
-        metrics["ppo"] = train_ppo(cfg, run_dir, metrics.get("ppo"))
+        trainer = _rllib_trainer(cfg) if cfg.backend == "rllib" else train_ppo
+        metrics["ppo"] = trainer(cfg, run_dir, metrics.get("ppo"))
     metrics["wall_s"] = metrics.get("wall_s", 0.0) + time.perf_counter() - start
     (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
     return metrics
