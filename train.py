@@ -7,6 +7,14 @@ pipeline is agents.training.main; this file parses the flags into a TrainConfig 
     python train.py                      # the default job: MLP, then PPO with the default budget
     python train.py --algo ppo --timesteps 200000 --num-envs 16 --seed 1 --name try1
     python train.py --name try1 --resume --timesteps 400000   # continue try1 up to 400k steps
+    python train.py --algo ppo --backend rllib --num-env-runners 2 --envs-per-runner 8   # Ray RLlib
+    python train.py --algo ppo --backend rllib --ray-address HEAD_IP:6379 --num-env-runners 8
+
+``--backend rllib`` (``pip install -e ".[ray]"``) trains the same PPO (env, reward, observation,
+network, hyperparameters; from reward only) on Ray RLlib env runners, on a local cluster started
+in this process or the cluster at ``--ray-address``: see agents/rllib.py. Its run folder has
+``rllib/`` (the final RLlib Algorithm checkpoint) instead of ``ppo/``, checkpoints/ holds
+``rllib_<steps>_steps/`` folders, and tb/ has ``rllib_1``.
 
 Run folder ``<out>/<name>/`` (default ``runs/all_seed0``):
     config.json         {"train": TrainConfig fields, "env": EnvConfig fields}

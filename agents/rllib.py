@@ -54,6 +54,7 @@ from ray.rllib.utils.metrics import ENV_RUNNER_RESULTS, LEARNER_RESULTS, NUM_ENV
 from ray.tune.registry import register_env
 
 from agents.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
+from agents.ppo import PPOController
 from agents.training import FinalIoU
 from swarm_env.env import SwarmHandEnv
 from swarm_env.task import EnvConfig
@@ -260,26 +261,35 @@ def evaluate_module(module: RLModule, cfg: TrainConfig) -> dict:
     return recorder.summary()
 
 
-class RLlibPPOController:
+class _MeanActionPolicy:
+    """An RLModule behind SB3's ``predict`` as PPOController calls it (the mean action)."""
+
+    def __init__(self, module: RLModule):
+        self.module = module
+        self.observation_space = module.observation_space
+
+    def predict(self, obs: np.ndarray, deterministic: bool = True):
+        assert deterministic, "eval controllers act with the mean action"
+        return mean_actions(self.module, obs), None
+
+
+class _RawObservations:
+    """PPOController's observation normaliser for RLlib policies, which observe raw (norm_obs is
+    refused on the rllib backend)."""
+
+    @staticmethod
+    def normalize_obs(obs: np.ndarray) -> np.ndarray:
+        return obs
+
+
+class RLlibPPOController(PPOController):
     """A trained RLlib PPO policy as an eval controller: ``act(env) -> mean action``."""
 
-    name = "ppo"
     backend = BACKEND
     trained_from = "reward"
 
     def __init__(self, module: RLModule, env_config: EnvConfig):
-        self.module = module
-        self.env_config = env_config
-        if module.observation_space.shape != (env_config.observation_dim,):
-            raise ValueError(f"the RLlib module observes {module.observation_space.shape}, its env "
-                             f"config {env_config.observation_dim} entries")
-
-    def act(self, env) -> np.ndarray:
-        obs = env.unwrapped.observation()
-        if obs.shape != self.module.observation_space.shape:
-            raise ValueError(f"this RLlib policy was trained on {self.module.observation_space.shape[0]}-entry "
-                             f"observations, the env gives {obs.shape[0]}; use the run's env config")
-        return mean_actions(self.module, obs[None])[0]
+        super().__init__(_MeanActionPolicy(module), _RawObservations(), env_config)
 
 
 def load_module(checkpoint: Path) -> RLModule:

@@ -1,6 +1,7 @@
 """The training pipeline behind ``train.py``: ``main(cfg)`` trains the paper's MLP and PPO into
 a run folder (layout in train.py's docstring), with checkpoints, resume, TensorBoard and
-held-out evaluation.
+held-out evaluation. PPO runs on stable-baselines3 here, or, with ``cfg.backend == "rllib"``, on
+Ray RLlib (agents.rllib, imported only then).
 
 An existing run folder is never overwritten: a fresh run into one raises FileExistsError.
 Ctrl-C during PPO saves a checkpoint (model + VecNormalize) and returns; ``resume`` continues

@@ -23,7 +23,7 @@ from swarm_env.vision.preshapes import PRESHAPES, render_preshape
 TINY = {"n_particles": 36, "max_episode_steps": 16}
 BASIC = ("zero", "random", "oracle")
 SUMMARY_KEYS = {"mean_iou", "std_iou", "success_rate", "n_episodes", "per_class", "per_class_std",
-                "per_class_success_rate", "per_class_episodes", "final_iou"}
+                "per_class_success_rate", "per_class_episodes", "final_iou", "backend", "trained_from"}
 
 
 def make_run(path: Path, env=TINY) -> Path:
@@ -166,6 +166,8 @@ def test_all_controllers_from_a_full_run(full_run, tmp_path):
     result = eval_script.main(EvalConfig(run=str(full_run), episodes=1, out=str(tmp_path / "out"),
                                          video=False))
     assert list(result["controllers"]) == list(CONTROLLERS) and result["skipped"] == {}
+    assert {n: c["backend"] for n, c in result["controllers"].items()} == \
+        {"zero": None, "random": None, "mlp": None, "ppo": "sb3", "oracle": None}
     table = result["mlp_paper_table"]
     assert table["kinds"] == list(PRESHAPES) and len(table["output"]) == 5
     md = (tmp_path / "out" / "report.md").read_text()

@@ -256,7 +256,7 @@ def test_restore_and_evaluate(local_run, tmp_path):
     obs = np.random.default_rng(1).uniform(-1, 1, (3, cfg.env_config.observation_dim)).astype(np.float32)
     np.testing.assert_array_equal(mean_actions(load_module(checkpoint_path(run / "checkpoints", first_steps)), obs),
                                   mean_actions(before, obs))
-    after = load_rllib_controller(run).module
+    after = load_rllib_controller(run).model.module
     assert not all(torch.equal(a, b) for a, b in zip(before.parameters(), after.parameters()))
 
     report = eval_cli.main(eval_cli.parse_args(["--run", str(run), "--controllers", "zero,ppo",
