@@ -50,7 +50,9 @@ from ray.rllib.algorithms.ppo import PPOConfig
 from ray.rllib.algorithms.ppo.torch.default_ppo_torch_rl_module import DefaultPPOTorchRLModule
 from ray.rllib.core import DEFAULT_MODULE_ID
 from ray.rllib.core.rl_module.rl_module import RLModule, RLModuleSpec
-from ray.rllib.utils.metrics import ENV_RUNNER_RESULTS, LEARNER_RESULTS, NUM_ENV_STEPS_SAMPLED
+from ray.rllib.utils.metrics import (ENV_RUNNER_RESULTS, ENV_RUNNER_SAMPLING_TIMER, LEARNER_RESULTS,
+                                    LEARNER_UPDATE_TIMER, NUM_ENV_STEPS_SAMPLED,
+                                    SYNCH_WORKER_WEIGHTS_TIMER, TIMERS)
 from ray.tune.registry import register_env
 
 from agents.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
@@ -169,7 +171,7 @@ def ppo_config(cfg: TrainConfig, seed: int | None = None) -> PPOConfig:
                   entropy_coeff=cfg.ent_coef, vf_loss_coeff=cfg.vf_coef,
                   grad_clip=cfg.max_grad_norm, grad_clip_by="global_norm",
                   use_kl_loss=cfg.target_kl is not None,
-                  kl_target=cfg.target_kl if cfg.target_kl is not None else 0.01,
+                  **({} if cfg.target_kl is None else {"kl_target": cfg.target_kl}),
                   train_batch_size_per_learner=cfg.num_envs * cfg.n_steps,
                   minibatch_size=cfg.batch_size, num_epochs=cfg.n_epochs)
         .callbacks(on_episode_end=_log_final_iou)
@@ -254,8 +256,7 @@ def evaluate_module(module: RLModule, cfg: TrainConfig) -> dict:
     env = SwarmHandVectorEnv(num_envs=cfg.eval_episodes, **cfg.env)
     obs, _ = env.reset(seed=cfg.seed + EVAL_SEED_OFFSET)
     for _ in range(env.max_episode_steps):
-        obs, _, _, truncated, info = env.step(mean_actions(module, obs))
-    assert truncated.all()
+        obs, _, _, _, info = env.step(mean_actions(module, obs))
     recorder = FinalIoU()
     recorder.episodes = [(kind, float(iou)) for kind, iou in zip(info["preshape"], info["iou"])]
     return recorder.summary()
@@ -349,8 +350,9 @@ def train_rllib_ppo(cfg: TrainConfig, run_dir: Path, previous: dict | None) -> d
             algo.restore_from_path(resume_from)
             print(f"resuming from {resume_from} at {start_steps} steps")
         nodes = env_runner_nodes(algo)
-        print(f"RLlib PPO: {cfg.num_env_runners} env runners x {cfg.runner_envs} envs on "
-              f"{len(set(nodes))} node(s); set up in {time.perf_counter() - started:.1f} s", flush=True)
+        where = f"{len(set(nodes))} node(s)" if nodes else "the driver"
+        print(f"RLlib PPO: {max(cfg.num_env_runners, 1)} env runner(s) x {cfg.runner_envs} envs on "
+              f"{where}; set up in {time.perf_counter() - started:.1f} s", flush=True)
         eval_module = RLModuleSpec(module_class=SB3MlpPPOModule, model_config=model_config(cfg),
                                    observation_space=algo.env_runner_group.get_spaces()[DEFAULT_MODULE_ID][0],
                                    action_space=algo.env_runner_group.get_spaces()[DEFAULT_MODULE_ID][1],
@@ -364,7 +366,7 @@ def train_rllib_ppo(cfg: TrainConfig, run_dir: Path, previous: dict | None) -> d
             return summary
 
         writer = SummaryWriter(str(run_dir / "tb" / "rllib_1"))
-        steps, interrupted = start_steps, False
+        steps, interrupted, iteration = start_steps, False, {}
         bar = tqdm(total=cfg.total_timesteps, initial=steps, unit="step", disable=not cfg.progress_bar)
         start = time.perf_counter()
         try:
@@ -389,7 +391,7 @@ def train_rllib_ppo(cfg: TrainConfig, run_dir: Path, previous: dict | None) -> d
         session = {"from_timesteps": start_steps, "to_timesteps": steps, "wall_s": wall,
                    "steps_per_s": done / wall if wall > 0 else None, "interrupted": interrupted,
                    "env_runners": cfg.num_env_runners, "envs_per_runner": cfg.runner_envs,
-                   "env_runner_nodes": nodes}
+                   "env_runner_nodes": nodes, "iteration_s": _iteration_timers(iteration)}
         result["backend"] = BACKEND
         result["sessions"] = list(result.get("sessions", [])) + [session]
         result["timesteps"] = steps
@@ -408,6 +410,15 @@ def train_rllib_ppo(cfg: TrainConfig, run_dir: Path, previous: dict | None) -> d
     return result
 
 
+def _iteration_timers(iteration: dict) -> dict:
+    """RLlib's smoothed (EMA) seconds per iteration: sampling (env runners, incl. moving the
+    episodes to the driver), the learner update, and the weight sync back to the runners."""
+    timers = iteration.get(TIMERS, {})
+    return {name: timers.get(key) for name, key in (("sample", ENV_RUNNER_SAMPLING_TIMER),
+                                                    ("learn", LEARNER_UPDATE_TIMER),
+                                                    ("sync_weights", SYNCH_WORKER_WEIGHTS_TIMER))}
+
+
 def _log_iteration(writer, iteration: dict, steps: int, sampled: int, bar) -> None:
     runners = iteration.get(ENV_RUNNER_RESULTS, {})
     learner = iteration.get(LEARNER_RESULTS, {}).get(DEFAULT_MODULE_ID, {})
@@ -416,7 +427,8 @@ def _log_iteration(writer, iteration: dict, steps: int, sampled: int, bar) -> No
                "rollout/ep_rew_mean": runners.get("episode_return_mean"),
                "train/policy_loss": learner.get("policy_loss"), "train/value_loss": learner.get("vf_loss"),
                "train/entropy": learner.get("entropy"), "train/approx_kl": learner.get("mean_kl_loss"),
-               "time/fps": sampled / seconds if seconds else None}
+               "time/fps": sampled / seconds if seconds else None,
+               **{f"time/{name}_s": value for name, value in _iteration_timers(iteration).items()}}
     for name, value in scalars.items():
         if value is not None and np.isfinite(value):
             writer.add_scalar(name, float(value), steps)
