@@ -5,6 +5,7 @@ cluster to a checkpoint that is restored and evaluated, and a run on a two-node 
 Every Ray cluster here is small (1-2 CPUs per node, 100-200 MB object store, no dashboard) and
 shut down by the test or fixture that started it."""
 
+import ast
 import importlib.util
 import json
 import shutil
@@ -79,6 +80,17 @@ def test_unknown_backend_is_refused_within_seconds(tmp_path):
     assert proc.returncode == 2 and "invalid choice: 'spark'" in proc.stderr
     assert time.monotonic() - started < 30
     assert not list(tmp_path.iterdir())
+
+
+def test_only_the_rllib_module_imports_ray():
+    importers = []
+    for path in [ROOT / "train.py", ROOT / "eval.py", *ROOT.glob("swarm_env/**/*.py"), *ROOT.glob("agents/**/*.py")]:
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            if any(n == "ray" or n.startswith("ray.") for n in names):
+                importers.append(path.relative_to(ROOT).as_posix())
+    assert sorted(set(importers)) == ["agents/rllib.py"]
 
 
 @pytest.mark.skipif(HAS_RAY, reason="checks the message shown where ray is not installed")
