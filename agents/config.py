@@ -74,7 +74,8 @@ class TrainConfig:
     Short by default: PPO fine-tuning has not improved on the DAgger warm start here (500k
     steps at learning_rate 3e-5 took the held-out IoU from 0.776 to 0.711)."""
     num_envs: int = 16
-    """Parallel training envs (one batched SPH kernel call steps them all)."""
+    """Parallel training envs (one batched SPH kernel call steps them all; rllib: all env runners
+    together, each stepping its share in one call)."""
     n_steps: int = 128
     """Steps per env per rollout; a rollout is num_envs * n_steps transitions."""
     batch_size: int = 512
