@@ -432,10 +432,8 @@ def image_controller(cfg: EvalConfig, run: RunFolder | None):
     if name == "dagger" and not read_run_config(run.path).dagger_rounds:
         raise ValueError(f"controller 'dagger' is not available in {run.path}: it trained without "
                          "DAgger (dagger_rounds is 0 in its config.json); use --controller ppo")
-    from agents.ppo import load_ppo_controller
-
     try:
-        controller = load_ppo_controller(run.path)
+        controller = build_controller("ppo", run, cfg.seed)  # SB3 or RLlib, as the run trained
     except FileNotFoundError as err:
         raise ValueError(f"controller {name!r} is not available in {run.path}: {err}") from None
     return controller, env_cfg, f"{name} policy of {run.path}"

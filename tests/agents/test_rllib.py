@@ -278,6 +278,16 @@ def test_restore_and_evaluate(local_run, tmp_path):
     assert report["controllers"]["zero"]["backend"] is None
     assert ppo_report["n_episodes"] == 5
     assert "PPO on Ray RLlib" in (Path(report["out"]) / "report.md").read_text()
+    # The photo pipeline runs the RLlib policy too.
+    import cv2
+
+    from swarm_env.vision import render_preshape
+
+    photo = tmp_path / "hand.png"
+    assert cv2.imwrite(str(photo), render_preshape("line_curve", 0.5, size=256, canonical=True))
+    image = eval_cli.main(eval_cli.parse_args(["--image", str(photo), "--run", str(run), "--controller", "ppo",
+                                               "--no-video", "--out", str(tmp_path / "image")]))
+    assert image["controller"] == "ppo" and 0.0 <= image["final_iou"] <= 1.0
 
 
 @pytest.mark.ray
