@@ -129,12 +129,6 @@ def reference_step_parallel(pos, vel, field, width, height, h, mass, rho0, b_con
                        beta, c0, drag, dt, n_substeps, clip_negative, no_slip, gap)
 
 
-def kernel_args(cfg, n_substeps):
-    """The scalar arguments of reference_step after (pos, vel, field), in order: those of
-    sph.step_swarm without its exp table."""
-    return solver.kernel_args(cfg, n_substeps)[:-1]
-
-
 def _time(fn, min_seconds):
     """(wall, process CPU) seconds per call; CPU time shows what a shared machine took away."""
     fn()  # compile / warm caches
@@ -165,9 +159,9 @@ def _case(pos, vel, field, cfg, n_substeps, min_seconds):
         ref_state[0][:] = pos
         ref_state[1][:] = vel
         if pos.shape[0] == 1:
-            reference_step(ref_state[0][0], ref_state[1][0], field[0], *kernel_args(cfg, n_substeps))
+            reference_step(ref_state[0][0], ref_state[1][0], field[0], *solver.kernel_args(cfg, n_substeps))
         else:
-            reference_step_parallel(ref_state[0], ref_state[1], field, *kernel_args(cfg, n_substeps))
+            reference_step_parallel(ref_state[0], ref_state[1], field, *solver.kernel_args(cfg, n_substeps))
 
     ref, ref_cpu = _time(run_ref, min_seconds)
     particle_steps = pos.shape[0] * pos.shape[1] * n_substeps
@@ -299,17 +293,17 @@ def bench_scale(min_seconds=3.0, cases=((144, 64), (576, 16), (2304, 4))):
 
 
 @njit(cache=True)
-def _density_passes(repeats, xs, ys, h, table, nbr_start, nbr, rho, pair_f):
+def _density_passes(repeats, xs, ys, h, nbr_start, nbr, rho, pair_f):
     # the passes of one env step in one call, as in the kernel: no Python dispatch per pass
     for _ in range(repeats):
-        sph.density_pass(xs, ys, h, table, nbr_start, nbr, rho, pair_f)
+        sph.density_pass(xs, ys, h, nbr_start, nbr, rho, pair_f)
 
 
 @njit(cache=True)
-def _image_passes(repeats, xs, ys, flags, width, height, h, no_slip, table, wall_i, wall_j, nwall, rho,
+def _image_passes(repeats, xs, ys, flags, width, height, h, no_slip, wall_i, wall_j, nwall, rho,
                   ghost_ts, ghost_f):
     for _ in range(repeats):
-        sph.image_pass(xs, ys, flags, width, height, h, no_slip, table, wall_i, wall_j, nwall, rho,
+        sph.image_pass(xs, ys, flags, width, height, h, no_slip, wall_i, wall_j, nwall, rho,
                        ghost_ts, ghost_f)
 
 
@@ -343,7 +337,6 @@ def bench_step_split(min_seconds=1.0, warm_steps=60):
     pos0, vel0 = env.particles
     n = pos0.shape[0]
     h = phys.h
-    table = solver.kernel_args(phys, 1)[-1]
     xs = pos0[:, 0].copy()
     ys = pos0[:, 1].copy()
     support = sph.SUPPORT_RADIUS * h
@@ -352,7 +345,7 @@ def bench_step_split(min_seconds=1.0, warm_steps=60):
     nbr = np.empty(cap, dtype=np.int32)
     wall_i = np.empty(cap, dtype=np.int32)
     wall_j = np.empty(cap, dtype=np.int32)
-    pair_f = np.empty((3, cap))
+    pair_f = np.empty((sph.PAIR_ROWS, cap))
     rho = np.empty(n)
     flags = np.array([sph.wall_flags(x, y, phys.box_width, phys.box_height, support) for x, y in pos0])
     ghost_f = np.empty((3 * n + 6 * cap, 5))
@@ -363,18 +356,18 @@ def bench_step_split(min_seconds=1.0, warm_steps=60):
                                         support + 0.5 * sph.SKIN * h, nbr_start, nbr, wall_i, wall_j)
 
     candidates, nwall = build()
-    pairs = sph.density_pass(xs, ys, h, table, nbr_start, nbr, rho, pair_f)
+    pairs = sph.density_pass(xs, ys, h, nbr_start, nbr, rho, pair_f)
 
     rho_scratch = rho.copy()
 
     def images():
-        _image_passes(cfg.substeps, xs, ys, flags, phys.box_width, phys.box_height, h, phys.no_slip, table,
+        _image_passes(cfg.substeps, xs, ys, flags, phys.box_width, phys.box_height, h, phys.no_slip,
                       wall_i, wall_j, nwall, rho_scratch, ghost_ts, ghost_f)
 
-    nghost = sph.image_pass(xs, ys, flags, phys.box_width, phys.box_height, h, phys.no_slip, table, wall_i,
+    nghost = sph.image_pass(xs, ys, flags, phys.box_width, phys.box_height, h, phys.no_slip, wall_i,
                             wall_j, nwall, rho.copy(), ghost_ts, ghost_f)
     rho_full = rho.copy()
-    sph.image_pass(xs, ys, flags, phys.box_width, phys.box_height, h, phys.no_slip, table, wall_i, wall_j,
+    sph.image_pass(xs, ys, flags, phys.box_width, phys.box_height, h, phys.no_slip, wall_i, wall_j,
                    nwall, rho_full, ghost_ts, ghost_f)
     rho_full *= phys.mass / (math.pi * h * h)
     pterm = np.array([sph.tait_pressure(r, phys.rho0, phys.pressure_constant, phys.gamma, True) / (r * r)
@@ -407,7 +400,7 @@ def bench_step_split(min_seconds=1.0, warm_steps=60):
 
     cpu = {name: _time(fn, min_seconds)[1] for name, fn in {
         "build": build,
-        "density": lambda: _density_passes(cfg.substeps, xs, ys, h, table, nbr_start, nbr, rho, pair_f),
+        "density": lambda: _density_passes(cfg.substeps, xs, ys, h, nbr_start, nbr, rho, pair_f),
         "images": images,
         "force": lambda: _force_passes(cfg.substeps, vxs, vys, rho_full, pterm, h, phys.mass, phys.alpha,
                                        phys.beta, phys.c0, nbr_start, nbr, pair_f, nghost, ghost_ts, ghost_f,

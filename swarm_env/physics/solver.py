@@ -10,7 +10,7 @@ The equations are in swarm_env.physics.sph (module docstring).
 """
 
 from dataclasses import dataclass, fields
-from functools import cached_property, lru_cache
+from functools import cached_property
 import math
 import os
 
@@ -136,19 +136,11 @@ class PhysicsConfig:
         return min(limits)
 
 
-@lru_cache(maxsize=1)
-def _gaussian_table():
-    # the same for every configuration: built once per process, not once per swarm and call
-    table = sph.gaussian_table(sph.TABLE_INTERVALS)
-    table.flags.writeable = False
-    return table
-
-
 def kernel_args(cfg, n_substeps):
     """The arguments of sph.step_swarm after (pos, vel, field), in order, for cfg and n_substeps."""
     return (cfg.box_width, cfg.box_height, cfg.h, cfg.mass, cfg.rho0, cfg.pressure_constant,
             cfg.gamma, cfg.alpha, cfg.beta, cfg.c0, cfg.drag, cfg.dt, int(n_substeps),
-            bool(cfg.clip_negative_pressure), bool(cfg.no_slip), 0.5 * cfg.dx, _gaussian_table())
+            bool(cfg.clip_negative_pressure), bool(cfg.no_slip), 0.5 * cfg.dx)
 
 
 def lattice_block(nx, ny, dx, origin=(0.0, 0.0)):

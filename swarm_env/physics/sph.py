@@ -33,12 +33,16 @@ it always holds every pair within 2h (most env steps build it once). Particles k
 own order in structure-of-arrays form; each pair is visited once (i < j, ascending j), the
 density pass records its separation and exp(-R^2) for the force pass, and per-particle
 terms (p/rho^2) are computed once per particle. Candidates beyond 2h are evaluated
-branch-free and add exactly 0. exp(-R^2) comes from a cubic Hermite table (gaussian_table,
-absolute error < 1e-11), cheaper than libm's exp. Nothing is reordered across particles or
-swarms, and there is no fastmath: a swarm gives the same bits alone or in any batch, and,
-because the list's order depends on particle indices only, whenever the list was built.
-(The pair order, and with it the last bits, differ from the cell-ordered list of earlier
-versions: the dam break validation and the oracle's IoU are unchanged to 1e-5.)
+branch-free and add exactly 0. exp(-R^2) is a polynomial in plain arithmetic (gaussian,
+relative error < 3e-13), evaluated for all candidates of the density pass in one flat loop
+that LLVM vectorises, between a gather of the separations and a scatter of the sums.
+Nothing is reordered across particles or swarms, and there is no fastmath (a vector lane
+does the same IEEE operations as scalar code): a swarm gives the same bits alone or in any
+batch, and, because the list's order depends on particle indices only, whenever the list
+was built. (The pair order, and with it the last bits, differ from the cell-ordered list of
+earlier versions: the dam break validation and the oracle's IoU are unchanged to 1e-5. The
+polynomial replaced a cubic Hermite table of error 1e-11, which moved the last bits again:
+see the note at gaussian.)
 
 Integrator (per substep of length dt): drift-kick-drift leapfrog (symplectic, second order):
 x += dt/2 v; v += dt a(x, v); x += dt/2 v. It needs one force evaluation per step and
@@ -54,7 +58,6 @@ from numba import njit, prange
 
 SUPPORT_RADIUS = 2.0  # K of eq. 3: the kernel support is r < K h
 CUT = np.exp(-SUPPORT_RADIUS ** 2)  # exp(-R^2) at the cut
-TABLE_INTERVALS = 512  # of the exp(-R^2) table: error < 1e-11 (gaussian_table)
 # Verlet skin over h: the neighbour list holds the pairs within (2 + SKIN) h and is rebuilt
 # once a particle has moved SKIN h / 2 since its build
 SKIN = 0.3
@@ -86,36 +89,44 @@ def density_kernel_w(r, h):
     return np.where(q2 < SUPPORT_RADIUS * SUPPORT_RADIUS, np.exp(-q2) - CUT, 0.0) / (np.pi * h * h)
 
 
-@njit(cache=True)
-def gaussian_table(n_intervals):
-    """Cubic Hermite table of exp(-s) on s = (r/h)^2 in [0, K^2): float64 (n_intervals + 1, 4).
+# exp(-u) = sum_k (-u)^k / k!, k <= GAUSSIAN_DEGREE, on u = s / 2^GAUSSIAN_SQUARINGS in [0, 1/4]
+GAUSSIAN_DEGREE = 10
+GAUSSIAN_SQUARINGS = 4
+# rows of the per-candidate scratch of density_pass and force_pass (pair_f): rx, ry,
+# exp(-R^2) and W_s = exp(-R^2) - e^-4 (each 0 beyond 2h)
+PAIR_ROWS = 4
 
-    Row k holds c0..c3 with exp(-(k + t) d) = c0 + t (c1 + t (c2 + t c3)), d = K^2 / n,
-    0 <= t < 1, matching value and slope at both ends: error below d^4 / 384 (1e-11 for
-    n = 512), cheaper than a libm exp in the pair loop. The extra row keeps an index at
-    s = K^2 - 0 in range.
+
+@njit(cache=True)
+def gaussian(s):
+    """exp(-s) for 0 <= s <= K^2 = 4 in plain arithmetic: relative error below 3e-13.
+
+    exp(-s) = exp(-u)^16, u = s / 16 in [0, 1/4], with exp(-u) its Taylor polynomial of
+    degree 10 (truncation u^11 / 11! < 6e-15) by Horner; the four squarings multiply the
+    relative error by 16. No table and no libm call: a loop of these has no gather and no
+    call, so LLVM vectorises it, and the same operations in the same order give the same
+    bits in a vector lane as in scalar code (no fastmath, no contraction). It replaced a
+    cubic Hermite table (error 1e-11, a gather per pair that kept the loop scalar); results
+    differ from that version in the last bits, the validations are unchanged (dam break
+    front error, the oracle's per-class IoU: see the commit that introduced it).
     """
-    d = SUPPORT_RADIUS * SUPPORT_RADIUS / n_intervals
-    table = np.empty((n_intervals + 1, 4))
-    for k in range(n_intervals + 1):
-        f0 = np.exp(-k * d)
-        f1 = np.exp(-(k + 1) * d)
-        d0 = -f0 * d
-        d1 = -f1 * d
-        table[k, 0] = f0
-        table[k, 1] = d0
-        table[k, 2] = 3.0 * (f1 - f0) - 2.0 * d0 - d1
-        table[k, 3] = 2.0 * (f0 - f1) + d0 + d1
-    return table
-
-
-@njit(cache=True)
-def gaussian_from_table(table, s):
-    """exp(-s) for 0 <= s < K^2 from gaussian_table's coefficients (see there)."""
-    u = s * ((table.shape[0] - 1) / (SUPPORT_RADIUS * SUPPORT_RADIUS))
-    k = int(u)
-    t = u - k
-    return table[k, 0] + t * (table[k, 1] + t * (table[k, 2] + t * table[k, 3]))
+    u = s * (1.0 / 2.0 ** GAUSSIAN_SQUARINGS)
+    p = 1.0 / 3628800.0  # 1 / 10!
+    p = 1.0 / 362880.0 - u * p
+    p = 1.0 / 40320.0 - u * p
+    p = 1.0 / 5040.0 - u * p
+    p = 1.0 / 720.0 - u * p
+    p = 1.0 / 120.0 - u * p
+    p = 1.0 / 24.0 - u * p
+    p = 1.0 / 6.0 - u * p
+    p = 0.5 - u * p
+    p = 1.0 - u * p
+    p = 1.0 - u * p
+    p *= p
+    p *= p
+    p *= p
+    p *= p
+    return p
 
 
 @njit(cache=True)
@@ -335,47 +346,58 @@ def _image_velocity_signs(mx, my, no_slip):
 
 
 @njit(cache=True)
-def density_pass(xs, ys, h, table, nbr_start, nbr, rho, pair_f):
+def density_pass(xs, ys, h, nbr_start, nbr, rho, pair_f):
     """Real particles' share of the summation density, rho_a = sum_b m W_s,ab (b = a included).
 
     Over the Verlet list of build_neighbour_list (each pair once, i < j), every candidate
-    tried, branch-free: a candidate beyond 2h adds exactly 0. Writes rho (N,) in units of
-    m / (pi h^2) (density_pass's caller scales) and pair_f (3, capacity): rx, ry
-    (r = x_i - x_j [m]) and exp(-R^2) from table (0 beyond 2h) per candidate, for the force
-    pass. Returns the number of pairs within 2h.
+    tried, branch-free: a candidate beyond 2h adds exactly 0. Three loops, so that the
+    arithmetic vectorises: a gather of r = x_i - x_j [m] per candidate into pair_f rows
+    0-1; exp(-R^2) and W_s (gaussian; 0 beyond 2h) over the flat rows into rows 2-3, a
+    loop with no gather and no shared store, which LLVM vectorises; and the scatter of W_s,
+    i's own sum in ascending j and each rho[j] in ascending i. pair_f: float64 (PAIR_ROWS,
+    capacity), rows 0-2 kept for force_pass. Writes rho (N,) in units of m / (pi h^2) (the
+    caller scales). Returns the number of pairs within 2h.
     """
     n = xs.shape[0]
+    count = nbr_start[n]
     support2 = (SUPPORT_RADIUS * h) ** 2
     inv_h2 = 1.0 / (h * h)
     top = SUPPORT_RADIUS * SUPPORT_RADIUS
-    for i in range(n):
-        rho[i] = 1.0 - CUT
-    active = 0
+    rxs = pair_f[0]
+    rys = pair_f[1]
+    ws = pair_f[2]
+    dws = pair_f[3]
     for i in range(n):
         xi = xs[i]
         yi = ys[i]
-        rho_i = 0.0
         for q in range(nbr_start[i], nbr_start[i + 1]):
             j = nbr[q]
-            rx = xi - xs[j]
-            ry = yi - ys[j]
-            r2 = rx * rx + ry * ry
-            inside = r2 < support2
-            w = gaussian_from_table(table, min(r2 * inv_h2, top))
-            w = w if inside else 0.0
-            dw = w - CUT if inside else 0.0
+            rxs[q] = xi - xs[j]
+            rys[q] = yi - ys[j]
+    active = 0
+    for q in range(count):
+        rx = rxs[q]
+        ry = rys[q]
+        r2 = rx * rx + ry * ry
+        inside = r2 < support2
+        w = gaussian(min(r2 * inv_h2, top))
+        ws[q] = w if inside else 0.0
+        dws[q] = w - CUT if inside else 0.0
+        active += inside
+    for i in range(n):
+        rho[i] = 1.0 - CUT
+    for i in range(n):
+        rho_i = 0.0
+        for q in range(nbr_start[i], nbr_start[i + 1]):
+            dw = dws[q]
             rho_i += dw
-            rho[j] += dw
-            pair_f[0, q] = rx
-            pair_f[1, q] = ry
-            pair_f[2, q] = w
-            active += inside
+            rho[nbr[q]] += dw
         rho[i] += rho_i
     return active
 
 
 @njit(cache=True)
-def image_pass(xs, ys, flags, width, height, h, no_slip, table, wall_i, wall_j, nwall, rho,
+def image_pass(xs, ys, flags, width, height, h, no_slip, wall_i, wall_j, nwall, rho,
                ghost_ts, ghost_f):
     """Wall images' share of the density, rho_a += sum_b' W_s(|x_a - x_b'|), and their entries.
 
@@ -417,7 +439,7 @@ def image_pass(xs, ys, flags, width, height, h, no_slip, table, wall_i, wall_j, 
                 r2 = gxr * gxr + gyr * gyr
                 if r2 >= support2:
                     continue
-                w = gaussian_from_table(table, r2 * inv_h2)
+                w = gaussian(r2 * inv_h2)
                 sx, sy = _image_velocity_signs(mx, my, no_slip)
                 rho[i] += w - CUT
                 ghost_ts[2 * nghost] = i
@@ -443,7 +465,7 @@ def image_pass(xs, ys, flags, width, height, h, no_slip, table, wall_i, wall_j, 
     return nghost
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def force_pass(vxs, vys, rho, pterm, h, mass, alpha, beta, c0, nbr_start, nbr, pair_f,
                nghost, ghost_ts, ghost_f, axs, ays):
     """Pressure and viscous acceleration of eq. 4 over the candidates of density_pass.
@@ -452,7 +474,9 @@ def force_pass(vxs, vys, rho, pterm, h, mass, alpha, beta, c0, nbr_start, nbr, p
     -sum_b m (...) grad_a W_ab). vxs, vys, rho (N,) velocities [m/s] and densities;
     pterm (N,) = p/rho^2 per particle (hoisted out of the pair loop). Writes axs, ays (N,)
     [m/s^2]; real pairs act antisymmetrically, image entries on their target only. A
-    candidate beyond 2h has W = 0 in pair_f and adds exactly 0.
+    candidate beyond 2h has W = 0 in pair_f and adds exactly 0. numpy's error model: the
+    divisors are r^2 + eps > 0 and rho > 0, so the ZeroDivisionError test Python semantics
+    put before every division is dropped (the results are the same).
     """
     n = vxs.shape[0]
     eps = 0.01 * h * h
@@ -512,24 +536,24 @@ def swarm_density(pos, width, height, h, mass, no_slip):
     xs = pos[:, 0].copy()
     ys = pos[:, 1].copy()
     support = SUPPORT_RADIUS * h
-    table = gaussian_table(TABLE_INTERVALS)
     nbr_start = np.empty(n + 1, dtype=np.int64)
     cap = 32 * n + 64
     while True:
         nbr = np.empty(cap, dtype=np.int32)
         wall_i = np.empty(cap, dtype=np.int32)
         wall_j = np.empty(cap, dtype=np.int32)
-        count, nwall = build_neighbour_list(xs, ys, width, height, support, support, nbr_start, nbr, wall_i, wall_j)
+        count, nwall = build_neighbour_list(xs, ys, width, height, support, support, nbr_start, nbr,
+                                            wall_i, wall_j)
         if count <= cap:
             break
         cap = count
     rho = np.empty(n)
-    density_pass(xs, ys, h, table, nbr_start, nbr, rho, np.empty((3, cap)))
+    density_pass(xs, ys, h, nbr_start, nbr, rho, np.empty((PAIR_ROWS, cap)))
     flags = np.empty(n, dtype=np.int64)
     for i in range(n):
         flags[i] = wall_flags(xs[i], ys[i], width, height, support)
     need = 3 * n + 6 * nwall
-    image_pass(xs, ys, flags, width, height, h, no_slip, table, wall_i, wall_j, nwall, rho,
+    image_pass(xs, ys, flags, width, height, h, no_slip, wall_i, wall_j, nwall, rho,
                np.empty(2 * need, dtype=np.int32), np.empty((need, 5)))
     return rho * (mass / (np.pi * h * h))
 
@@ -553,12 +577,12 @@ def new_workspace(n):
     cap, gcap = workspace_capacity(n)
     return (np.zeros(3, dtype=np.int64), np.empty((2, n)), np.empty(n + 1, dtype=np.int64),
             np.empty(cap, dtype=np.int32), np.empty(cap, dtype=np.int32), np.empty(cap, dtype=np.int32),
-            np.empty((3, cap)), np.empty(2 * gcap, dtype=np.int32), np.empty((gcap, 5)))
+            np.empty((PAIR_ROWS, cap)), np.empty(2 * gcap, dtype=np.int32), np.empty((gcap, 5)))
 
 
 @njit(cache=True)
 def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
-               c0, drag, dt, n_substeps, clip_negative, no_slip, gap, table):
+               c0, drag, dt, n_substeps, clip_negative, no_slip, gap):
     """Advance one swarm by n_substeps drift-kick-drift steps of dt (eqs. 3-5, see module doc).
 
     pos, vel: float64 (N, 2) positions [m] in [0, width] x [0, height] and velocities
@@ -567,17 +591,17 @@ def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, al
     width, height [m]; h [m]; mass [kg/m]; rho0 [kg/m^3]; b_const = B [Pa]; gamma;
     alpha, beta (viscosity); c0 [m/s]; drag [1/s]; dt [s]; clip_negative: clip negative
     pressure to 0; no_slip: no-slip (else free-slip) wall images; gap: rest distance of
-    the first row from a wall, dx/2 [m] (wall_accel); table: gaussian_table(TABLE_INTERVALS).
+    the first row from a wall, dx/2 [m] (wall_accel).
     Returns the number of real pairs within 2h evaluated (summed over substeps).
     step_swarm_in with a fresh workspace: the same bits.
     """
     return step_swarm_in(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
-                         c0, drag, dt, n_substeps, clip_negative, no_slip, gap, table, new_workspace(pos.shape[0]))
+                         c0, drag, dt, n_substeps, clip_negative, no_slip, gap, new_workspace(pos.shape[0]))
 
 
 @njit(cache=True)
 def step_swarm_in(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
-                  c0, drag, dt, n_substeps, clip_negative, no_slip, gap, table, workspace):
+                  c0, drag, dt, n_substeps, clip_negative, no_slip, gap, workspace):
     """step_swarm with its scratch and Verlet list in workspace (new_workspace), kept across calls.
 
     The Verlet list (build_neighbour_list, reach 2h + SKIN h) is rebuilt whenever a
@@ -632,7 +656,7 @@ def step_swarm_in(pos, vel, field, width, height, h, mass, rho0, b_const, gamma,
                 nbr = np.empty(cap, dtype=np.int32)
                 wall_i = np.empty(cap, dtype=np.int32)
                 wall_j = np.empty(cap, dtype=np.int32)
-                pair_f = np.empty((3, cap))
+                pair_f = np.empty((PAIR_ROWS, cap))
                 kept = False
             need = 3 * n + 6 * nwall
             if need > ghost_f.shape[0]:
@@ -642,10 +666,10 @@ def step_swarm_in(pos, vel, field, width, height, h, mass, rho0, b_const, gamma,
             built[0, :] = xs
             built[1, :] = ys
             valid = True
-        total_pairs += density_pass(xs, ys, h, table, nbr_start, nbr, rho, pair_f)
+        total_pairs += density_pass(xs, ys, h, nbr_start, nbr, rho, pair_f)
         for i in range(n):
             flags[i] = wall_flags(xs[i], ys[i], width, height, support)
-        nghost = image_pass(xs, ys, flags, width, height, h, no_slip, table, wall_i, wall_j, nwall, rho,
+        nghost = image_pass(xs, ys, flags, width, height, h, no_slip, wall_i, wall_j, nwall, rho,
                             ghost_ts, ghost_f)
         for k in range(n):
             rho[k] *= w_scale
@@ -677,7 +701,7 @@ def new_batch_workspace(batch, n):
     return (np.zeros((batch, 3), dtype=np.int64), np.empty((batch, 2, n)),
             np.empty((batch, n + 1), dtype=np.int64), np.empty((batch, cap), dtype=np.int32),
             np.empty((batch, cap), dtype=np.int32), np.empty((batch, cap), dtype=np.int32),
-            np.empty((batch, 3, cap)), np.empty((batch, 2 * gcap), dtype=np.int32), np.empty((batch, gcap, 5)))
+            np.empty((batch, PAIR_ROWS, cap)), np.empty((batch, 2 * gcap), dtype=np.int32), np.empty((batch, gcap, 5)))
 
 
 @njit(cache=True)
@@ -689,7 +713,7 @@ def swarm_workspace(workspaces, b):
 
 @njit(cache=True, parallel=True)
 def step_swarms_parallel(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha,
-                         beta, c0, drag, dt, n_substeps, clip_negative, no_slip, gap, table):
+                         beta, c0, drag, dt, n_substeps, clip_negative, no_slip, gap):
     """Advance B independent swarms, one thread per swarm (prange), each as step_swarm.
 
     pos, vel: float64 (B, N, 2) [m], [m/s], in place; field: float64 (B, Gy, Gx, 2)
@@ -700,5 +724,5 @@ def step_swarms_parallel(pos, vel, field, width, height, h, mass, rho0, b_const,
     pairs = np.zeros(nb, dtype=np.int64)
     for b in prange(nb):
         pairs[b] = step_swarm(pos[b], vel[b], field[b], width, height, h, mass, rho0, b_const,
-                              gamma, alpha, beta, c0, drag, dt, n_substeps, clip_negative, no_slip, gap, table)
+                              gamma, alpha, beta, c0, drag, dt, n_substeps, clip_negative, no_slip, gap)
     return pairs.sum()

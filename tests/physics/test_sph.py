@@ -31,6 +31,24 @@ def test_kernel_integrates_to_truncated_gaussian_mass():
     assert sph.kernel_w(beyond, h)[0] == 0.0 and sph.density_kernel_w(beyond, h)[0] == 0.0
 
 
+def test_gaussian_matches_exp_to_3e13_and_gives_the_same_bits_in_vector_and_scalar_code():
+    s = np.linspace(0.0, 4.0, 100_001)
+    exact = np.exp(-s)
+    values = np.array([sph.gaussian(x) for x in s])  # one scalar call each
+    assert np.max(np.abs(values / exact - 1.0)) < 3e-13
+    assert sph.gaussian(0.0) == 1.0
+    # a whole list at once, as density_pass runs it (vectorised): bit for bit the scalar
+    # values. Particle 0 at the origin, its candidates at distances sqrt(s) along x, h = 1.
+    xs = np.concatenate([[0.0], np.sqrt(s[1:])])
+    m = xs.shape[0] - 1
+    start = np.concatenate([[0], np.full(m + 1, m)]).astype(np.int64)
+    pair_f = np.empty((sph.PAIR_ROWS, m))
+    sph.density_pass(xs, np.zeros(m + 1), 1.0, start, np.arange(1, m + 1, dtype=np.int32), np.empty(m + 1), pair_f)
+    r2 = xs[1:] * xs[1:]
+    expected = [sph.gaussian(min(x, 4.0)) if x < 4.0 else 0.0 for x in r2]
+    assert np.array_equal(pair_f[2], expected)
+
+
 def test_rest_density_is_the_lattice_sum():
     cfg = PhysicsConfig(dx=0.03)
     h, dx = cfg.h, cfg.dx
@@ -191,7 +209,8 @@ def test_bad_arrays_raise_value_error():
 
 @pytest.mark.parametrize("no_slip", [True, False])
 def test_optimised_kernels_match_plain_reference(no_slip):
-    from swarm_env.bench import kernel_args, reference_step
+    from swarm_env.bench import reference_step
+    from swarm_env.physics.solver import kernel_args
 
     cfg = PhysicsConfig(box_width=0.5, box_height=0.4, dx=0.04, no_slip=no_slip, beta=0.3)
     rng = np.random.default_rng(7)
@@ -245,7 +264,6 @@ def test_verlet_list_holds_exactly_the_pairs_within_reach_in_index_order():
 def test_density_and_forces_do_not_depend_on_when_the_list_was_built():
     rng = np.random.default_rng(5)
     width, height, h = 0.6, 0.6, 0.025
-    table = sph.gaussian_table(sph.TABLE_INTERVALS)
     now = _clumped_positions(rng, 200, width, height, h)
     # an older state, each particle at most 0.14 h away: its list with a 0.3 h skin still
     # holds every pair within 2h of now
@@ -256,14 +274,15 @@ def test_density_and_forces_do_not_depend_on_when_the_list_was_built():
     for built_from, skin in ((now, 0.0), (then, 0.3)):
         start, nbr, wall_i, wall_j = _list_buffers(200, 40_000)
         _, nwall = sph.build_neighbour_list(built_from[:, 0].copy(), built_from[:, 1].copy(), width, height,
-                                            (2.0 + skin) * h, (2.0 + skin / 2) * h, start, nbr, wall_i, wall_j)
+                                            (2.0 + skin) * h, (2.0 + skin / 2) * h, start, nbr,
+                                            wall_i, wall_j)
         xs, ys = now[:, 0].copy(), now[:, 1].copy()
         rho = np.empty(200)
-        pair_f = np.empty((3, 40_000))
-        pairs = sph.density_pass(xs, ys, h, table, start, nbr, rho, pair_f)
+        pair_f = np.empty((sph.PAIR_ROWS, 40_000))
+        pairs = sph.density_pass(xs, ys, h, start, nbr, rho, pair_f)
         flags = np.array([sph.wall_flags(x, y, width, height, 2.0 * h) for x, y in now])
         ghost_ts, ghost_f = np.empty(2 * 20_000, dtype=np.int32), np.empty((20_000, 5))
-        nghost = sph.image_pass(xs, ys, flags, width, height, h, True, table, wall_i, wall_j, nwall, rho,
+        nghost = sph.image_pass(xs, ys, flags, width, height, h, True, wall_i, wall_j, nwall, rho,
                                 ghost_ts, ghost_f)
         rho *= 1.0 / (np.pi * h * h)
         pterm = 1e3 * (rho - rho.mean())
@@ -287,8 +306,8 @@ def test_density_and_forces_do_not_depend_on_when_the_list_was_built():
             gy = now[:, 1] if my is None else 2.0 * my - now[:, 1]
             dg = np.hypot(now[:, None, 0] - gx[None], now[:, None, 1] - gy[None])
             images = images + np.sum(np.where(dg < 2 * h, np.exp(-(dg / h) ** 2) - sph.CUT, 0.0), axis=1)
-    # to the exp table's accuracy (< 1e-11 a term)
-    assert np.allclose(rho * np.pi * h * h, direct + images, rtol=0, atol=1e-9)
+    # to the accuracy of sph.gaussian (< 3e-13 a term)
+    assert np.allclose(rho * np.pi * h * h, direct + images, rtol=0, atol=1e-11)
 
 
 def test_fast_swarm_rebuilds_the_list_within_a_call_and_stays_bitwise_reproducible():
