@@ -1,14 +1,18 @@
 """Evaluate SwarmHand controllers on a seeded held-out set, or run the paper's pipeline on a photo.
 
-    python eval.py --run runs/<name> [--controllers zero,random,mlp,ppo,oracle] [--episodes N]
-                   [--seed S] [--out DIR] [--no-video]
+    python eval.py --run runs/<name> [runs/<other> ...] [--controllers zero,random,mlp,ppo,dagger,oracle]
+                   [--episodes N] [--seed S] [--out DIR] [--no-video]
     python eval.py --image hand.jpg [--controller mlp|oracle|ppo|dagger] [--run runs/<name>] [--out DIR]
 
 The first writes report.json, report.md, formations.png, iou_curves.png and a video per class
-for the best controller into DIR (default <run>/report; an existing folder gets a "-2", "-3", ...
-sibling instead). The second makes the photo's own segmented hand the swarm's target and runs
-the chosen controller on it (mlp, the default, is the paper's path: the MLP's class of the
-photo's features -> that class's force pattern; ppo and dagger need --run); it writes
+for the best controller into DIR (default <first run>/report; an existing folder gets a "-2",
+"-3", ... sibling instead). With several run folders (same env options), each learned controller
+(mlp, ppo, dagger) comes from the first run that has it: ``--run runs/all_seed0 runs/dagger_seed0``
+reports the paper MLP, reward-only PPO and the DAgger imitation side by side. Every controller's
+entry says what it learned from (``trained_from``: reward, oracle, paper or none). The second
+makes the photo's own segmented hand the swarm's target and runs the chosen controller on it
+(mlp, the default, is the paper's path: the MLP's class of the photo's features -> that class's
+force pattern; ppo and dagger need --run, the run folder that holds that policy); it writes
 side_by_side.png (photo | vision stages | target | final formation), the feature debug picture,
 the final formation, the video and image_report.json with the final IoU against the photo's
 silhouette. The run folder itself is only read. See agents/evaluation.py
@@ -27,7 +31,8 @@ from agents.evaluation import CONTROLLERS, IMAGE_CONTROLLERS, EvalConfig, evalua
 def parse_args(argv: list[str] | None = None) -> EvalConfig:
     defaults = {f.name: f.default for f in dataclasses.fields(EvalConfig)}
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--run", help="run folder written by train.py")
+    parser.add_argument("--run", nargs="+", help="run folder(s) written by train.py; a learned "
+                        "controller comes from the first that has it")
     parser.add_argument("--controllers",
                         help=f"comma-separated, from {','.join(CONTROLLERS)} (default: all the run has)")
     parser.add_argument("--episodes", type=int, default=defaults["episodes"], help="held-out episodes per class")
@@ -42,8 +47,8 @@ def parse_args(argv: list[str] | None = None) -> EvalConfig:
                              "MLP class -> force pattern; ppo and dagger need --run)")
     args = parser.parse_args(argv)
     try:
-        return EvalConfig(run=args.run, controllers=args.controllers, episodes=args.episodes,
-                          apertures=args.apertures, seed=args.seed, out=args.out, video=args.video,
+        return EvalConfig(run=tuple(args.run) if args.run else None, controllers=args.controllers,
+                          episodes=args.episodes, apertures=args.apertures, seed=args.seed, out=args.out, video=args.video,
                           image=args.image, controller=args.controller)
     except ValueError as err:
         parser.error(str(err))

@@ -1,29 +1,36 @@
-"""Train the paper's MLP and PPO on SwarmHand-v0 into a run folder.
+"""Train the paper's MLP, PPO from reward alone, or DAgger imitation of the oracle on SwarmHand-v0.
 
-PPO starts from a DAgger warm start on the oracle (TrainConfig.dagger_*; dagger_rounds=0 for
-PPO from scratch, which the default budget does not get far with: see agents/config.py). The
+``--algo all`` (the default) trains the paper's MLP, then PPO from the reward alone (no oracle,
+no demonstrations; TrainConfig's defaults are the tuned hyperparameters, agents/config.py).
+``--algo dagger`` trains the imitation baseline: a policy fitted by DAgger to the privileged
+oracle's actions, reported as ``dagger`` (trained from the oracle), never as ``ppo``. The
 pipeline is agents.training.main; this file parses the flags into a TrainConfig and calls it.
 
     python train.py                      # the default job: MLP, then PPO with the default budget
+    python train.py --algo dagger        # the DAgger baseline into runs/dagger_seed0
     python train.py --algo ppo --timesteps 200000 --num-envs 16 --seed 1 --name try1
     python train.py --name try1 --resume --timesteps 400000   # continue try1 up to 400k steps
+    python eval.py --run runs/all_seed0 runs/dagger_seed0      # both in one report
     python train.py --algo ppo --backend rllib --num-env-runners 2 --envs-per-runner 8   # Ray RLlib
     python train.py --algo ppo --backend rllib --ray-address HEAD_IP:6379 --num-env-runners 8
 
-``--backend rllib`` (``pip install -e ".[ray]"``) trains the same PPO (env, reward, observation,
-network, hyperparameters; from reward only) on Ray RLlib env runners, on a local cluster started
-in this process or the cluster at ``--ray-address``: see agents/rllib.py. Its run folder has
-``rllib/`` (the final RLlib Algorithm checkpoint) instead of ``ppo/``, checkpoints/ holds
-``rllib_<steps>_steps/`` folders, and tb/ has ``rllib_1``.
+``--backend rllib`` (``pip install -e ".[ray]"``) trains PPO from reward only (env, reward,
+observation, network, hyperparameters as sb3's, but on the raw region entries: no force modes)
+on Ray RLlib env runners, on a local cluster started in this process or the cluster at
+``--ray-address``: see agents/rllib.py. Its run folder has ``rllib/`` (the final RLlib
+Algorithm checkpoint) instead of ``ppo/``, checkpoints/ holds ``rllib_<steps>_steps/`` folders,
+and tb/ has ``rllib_1``.
 
-Run folder ``<out>/<name>/`` (default ``runs/all_seed0``):
+Run folder ``<out>/<name>/`` (default ``runs/<algo>_seed<seed>``):
     config.json         {"train": TrainConfig fields, "env": EnvConfig fields}
     mlp.pt, mlp_table.json   the paper's MLP and its test table (algo mlp / all)
     ppo/model.zip, ppo/vecnormalize.pkl   the final PPO policy and its observation statistics
+    dagger/model.zip, dagger/vecnormalize.pkl   the DAgger policy (algo dagger)
     checkpoints/        ppo_<steps>_steps.zip + ppo_vecnormalize_<steps>_steps.pkl
     eval/evaluations.npz   EvalCallback's returns per evaluation
     tb/                 TensorBoard logs (eval/mean_final_iou, rollout/ep_final_iou_mean, ...)
-    metrics.json        steps done, wall time, speed, final eval IoU (overall and per class)
+    metrics.json        steps done, wall time, speed, final eval IoU (overall and per class),
+                        eval_history (held-out IoU against env steps and wall time)
 
 An existing run folder is never overwritten: a fresh run into one raises FileExistsError.
 Ctrl-C during PPO saves a checkpoint (model + VecNormalize) and returns; ``--resume`` continues
@@ -46,7 +53,9 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
     defaults = TrainConfig()
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--algo", choices=ALGOS, default=defaults.algo)
+    parser.add_argument("--algo", choices=ALGOS, default=defaults.algo,
+                        help="mlp, ppo (from reward alone), dagger (imitation of the oracle), "
+                             "all (mlp then ppo)")
     parser.add_argument("--timesteps", type=int, default=defaults.total_timesteps,
                         help="PPO budget in env steps (with --resume: the new total)")
     parser.add_argument("--num-envs", type=int, default=None,
@@ -75,13 +84,12 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
     if num_envs is None:
         num_envs = (defaults.num_envs if args.envs_per_runner is None
                     else max(args.num_env_runners, 1) * args.envs_per_runner)
-    rllib = {"dagger_rounds": 0} if args.backend == "rllib" else {}
     try:
         return TrainConfig(algo=args.algo, total_timesteps=args.timesteps, num_envs=num_envs,
                            seed=args.seed, out=args.out, name=args.name, resume=args.resume,
                            progress_bar=not args.no_progress, backend=args.backend,
                            ray_address=args.ray_address, num_env_runners=args.num_env_runners,
-                           envs_per_runner=args.envs_per_runner, **rllib)
+                           envs_per_runner=args.envs_per_runner)
     except ValueError as err:
         parser.error(str(err))
 

@@ -1,6 +1,7 @@
 """The controllers that learn nothing: the floor of the benchmark.
 
-A controller has a ``name`` and ``act(env) -> action`` (float32 (action_dim,) in [-1, 1]).
+A controller has a ``name``, a ``trained_from`` (what it learned from: "none", "paper", "oracle"
+or "reward") and ``act(env) -> action`` (float32 (action_dim,) in [-1, 1]).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ class ZeroController:
     """No force anywhere: the swarm stays a settling block (the floor of the benchmark)."""
 
     name = "zero"
+    trained_from = "none"
 
     def act(self, env) -> np.ndarray:
         return np.zeros(env.unwrapped.config.action_dim, np.float32)
@@ -21,6 +23,7 @@ class RandomController:
     """Uniform random region forces in [-1, 1], drawn from its own seeded Generator."""
 
     name = "random"
+    trained_from = "none"
 
     def __init__(self, rng: np.random.Generator):
         self.rng = rng

@@ -4,14 +4,25 @@
 folder holds ``config.json`` = {"train": TrainConfig fields, "env": EnvConfig fields}, which
 ``read_run_config`` reads back.
 
-Why the DAgger warm start (measured on this 2-core machine, seed 0, held-out eval env of 20-25
-episodes): PPO from scratch (16 envs, lr 3e-4, gamma 0.98, log std -1, no observation
-normalisation) went from 0.14 (zero action) to 0.21 mean final IoU in 100k steps, with gamma
-0.95, 32 envs or log std -1.6 no better; VecNormalize on the observations gave the same IoU
-at 25k steps with an approx KL of 0.3-1 per update (0.08 without). The oracle-labelled
-DAgger warm start reaches 0.757 after 8 rounds and 0.811 after the default 24 (about 10
-minutes); PPO fine-tuning at lr 1e-5..3e-4 then held or lowered that IoU in every run
-(default: 0.811 -> 0.782 over 200k steps).
+The defaults are SwarmHand-v0's tuned hyperparameters (this project's only env id, so they
+live here, in one place, as rl-zoo3 keeps one entry per env id). PPO ("ppo") learns from the
+reward alone; the DAgger baseline ("dagger") imitates the privileged oracle and is trained
+and reported separately.
+
+What the PPO defaults rest on (seed 0, 16 envs, n_steps 128, batch 512, 5 epochs, lr 3e-4,
+gamma 0.98, target_kl 0.02, reward VecNormalize; mean final IoU of the deterministic policy
+on train.py's held-out eval env, 25 episodes, at 300k env steps; env-steps/s of the whole
+training loop, evaluations included, on the shared 2-core machine, +-30 %):
+
+| variant | IoU at 0 / 100k / 300k steps | env-steps/s |
+|---|---|---|
+| raw 128 region entries, log std -1 (the old from-scratch setting) | 0.171 / 0.218 / 0.231 | 747 |
+| action_modes 4 (32 force-mode coefficients) | 0.171 / 0.256 / 0.311 | 584 |
+| action_modes 4 + env reward_shaping 2.0 | 0.171 / 0.316 / 0.339 | 523 |
+
+(the speeds differ by the machine's load, not by the variant: the mode map is one 32 x 128
+matrix product per step). Each row is ``agents.training.main(TrainConfig(algo="ppo",
+total_timesteps=300_000, eval_every=50_000, checkpoint_every=0, <the row's fields>))``.
 """
 
 from __future__ import annotations
@@ -19,15 +30,19 @@ from __future__ import annotations
 import json
 import math
 import re
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 
 from swarm_env.task import EnvConfig
 
-ALGOS = ("mlp", "ppo", "all")
+ALGOS = ("mlp", "ppo", "dagger", "all")
+"""What train.py can train: the paper MLP, PPO from reward alone, DAgger imitation of the
+oracle, or "all" (the MLP, then PPO)."""
 BACKENDS = ("sb3", "rllib")
+DEFAULT_ACTION_MODES = 4
+"""TrainConfig.action_modes on backend "sb3" (agents/config.py's notes)."""
 """Where PPO runs: stable-baselines3 in this process, or Ray RLlib (agents.rllib) on a Ray cluster."""
 ACTIVATIONS = ("tanh", "relu")
 """Hidden activations of the PPO networks (agents.ppo maps them to torch modules)."""
@@ -50,11 +65,15 @@ class TrainConfig:
     out: str = "runs"
     """Folder that holds the run folders."""
     algo: str = "all"
-    """What to train: "mlp" (the paper's MLP), "ppo", or "all" (the MLP first, then PPO)."""
+    """What to train: "mlp" (the paper's MLP), "ppo" (PPO from reward alone), "dagger" (DAgger
+    imitation of the oracle: a policy of the same architecture fitted to the oracle's actions),
+    or "all" (the MLP first, then PPO). "dagger" is kept out of "all": it learns from the
+    privileged oracle, not from reward."""
     backend: str = "sb3"
     """PPO's backend: "sb3" (stable-baselines3 in this process) or "rllib" (Ray RLlib's PPO,
-    sampled by env runners on a Ray cluster: agents.rllib). rllib trains from reward only
-    (dagger_rounds must be 0) and does not normalise observations (norm_obs must be False)."""
+    sampled by env runners on a Ray cluster: agents.rllib). rllib trains PPO from reward only
+    (algo "dagger" is sb3's), on the raw region entries (action_modes 0, no gSDE) and does not
+    normalise observations (norm_obs must be False)."""
     ray_address: str | None = None
     """rllib: the Ray cluster to join ("auto", "<host>:<port>" of a head started with
     ``ray start --head``, or "ray://<host>:<port>"); None starts a local one in this process."""
@@ -68,11 +87,9 @@ class TrainConfig:
     gets seed + i); the eval env gets seed + EVAL_SEED_OFFSET."""
     resume: bool = False
     """Continue the run folder's PPO from its latest checkpoint (its saved config is used;
-    only total_timesteps is taken from this config)."""
-    total_timesteps: int = 200_000
-    """PPO's budget in env steps (with resume: the total, counting the steps already done).
-    Short by default: PPO fine-tuning has not improved on the DAgger warm start here (500k
-    steps at learning_rate 3e-5 took the held-out IoU from 0.776 to 0.711)."""
+    only total_timesteps is taken from this config). PPO only: DAgger has no checkpoints."""
+    total_timesteps: int = 500_000
+    """PPO's budget in env steps (with resume: the total, counting the steps already done)."""
     num_envs: int = 16
     """Parallel training envs (one batched SPH kernel call steps them all; rllib: all env runners
     together, each stepping its share in one call)."""
@@ -82,10 +99,8 @@ class TrainConfig:
     """Minibatch size of each gradient step."""
     n_epochs: int = 5
     """Passes over each rollout."""
-    learning_rate: float = 1e-5
-    """Adam step size (constant); small, so PPO refines the warm-started policy rather than
-    overwriting it (3e-4 and 1e-4 lost IoU within 50k steps after the warm start, 3e-5 within
-    500k). From scratch 3e-4 is the usual choice."""
+    learning_rate: float = 3e-4
+    """Adam step size (constant)."""
     gamma: float = 0.98
     """Discount: an effective horizon of about 50 of the 200 steps of an episode."""
     gae_lambda: float = 0.95
@@ -104,10 +119,18 @@ class TrainConfig:
     """Hidden layers of the policy and (separately) of the value network."""
     activation: str = "tanh"
     """Hidden activation: "tanh" or "relu"."""
-    log_std_init: float = -2.0
-    """Initial log std of the Gaussian policy (std 0.14 of the [-1, 1] force range per entry:
-    enough to explore around the warm-started mean without wrecking its formations; from
-    scratch -1, std 0.37, is the better start)."""
+    log_std_init: float = -1.0
+    """Initial log std of the Gaussian policy (std 0.37 of the [-1, 1] action range per entry)."""
+    action_modes: int | None = None
+    """None: 4 on backend "sb3", 0 on "rllib" (resolved at construction). PPO acts with the coefficients of the action_modes x action_modes smoothest force fields
+    per force component (agents.actions.force_modes: 2 * 4^2 = 32 actions instead of the env's
+    128 region entries); 0: on the raw region entries. A closed-loop controller restricted to
+    4 x 4 modes still reaches 0.84 mean final IoU (3 x 3: 0.50, 6 x 6: 0.92, raw: 0.93)."""
+    use_sde: bool = False
+    """Generalised state-dependent exploration (SB3's gSDE) instead of independent Gaussian
+    noise per step."""
+    sde_sample_freq: int = -1
+    """With use_sde: resample the exploration matrix every this many steps (-1: per rollout)."""
     norm_obs: bool = False
     """VecNormalize observations (running mean/std). Off: the observation is already in
     [-1, 1], and standardising the rarely occupied grid cells blows them up to the clip."""
@@ -116,10 +139,12 @@ class TrainConfig:
     clip_obs: float = 10.0
     """Clip of the normalised observations."""
     dagger_rounds: int = 24
-    """Rounds of the DAgger warm start before PPO (0: PPO from scratch; see the module notes).
-    Round 0 follows the oracle (agents.oracle), later rounds the current policy; every visited
-    observation is labelled with the oracle's action and the policy mean is fitted to all
-    labels so far."""
+    """Rounds of DAgger (algo "dagger"). Round 0 follows the oracle (agents.oracle), later
+    rounds the current policy; every visited observation is labelled with the oracle's action
+    and the policy mean (net_arch, activation; on the raw region entries, the oracle's action
+    space, whatever action_modes says) is fitted to all labels so far. 8 rounds reached 0.757
+    held-out mean final IoU, 24 rounds 0.811 (about 10 minutes); PPO fine-tuning of that
+    policy then held or lowered it (0.811 -> 0.782 over 200k steps), so it is not done."""
     dagger_episodes: int = 20
     """Episodes per DAgger round (seeded from seed + DAGGER_SEED_OFFSET)."""
     dagger_epochs: int = 20
@@ -129,7 +154,7 @@ class TrainConfig:
     checkpoint_every: int = 100_000
     """Save model + VecNormalize to checkpoints/ every this many env steps (0: only at the
     end and on Ctrl-C)."""
-    eval_every: int = 100_000
+    eval_every: int = 50_000
     """Evaluate the deterministic policy every this many env steps (0: only at the end)."""
     eval_episodes: int = 25
     """Episodes of each evaluation (run in parallel on as many eval envs)."""
@@ -137,8 +162,11 @@ class TrainConfig:
     """torch.set_num_threads during training: the env kernel uses the other core."""
     progress_bar: bool = True
     """Show SB3's progress bar (tqdm + rich)."""
-    env: dict = field(default_factory=dict)
-    """SwarmHand-v0 options (EnvConfig fields); {} is the benchmark's default env."""
+    env: dict = field(default_factory=lambda: {"reward_shaping": 2.0})
+    """SwarmHand-v0 options (EnvConfig fields); {} is the benchmark's default env. The default
+    adds the distance shaping term to the reward (EnvConfig.reward_shaping): PPO still learns
+    from the reward alone, a denser one (see the table above); the IoU the reports score is
+    the same."""
 
     def __post_init__(self):
         if self.name is not None and (not isinstance(self.name, str) or not self.name
@@ -148,6 +176,8 @@ class TrainConfig:
             raise ValueError(f"out must be a non-empty path, got {self.out!r}")
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
+        if self.action_modes is None:
+            object.__setattr__(self, "action_modes", 0 if self.backend == "rllib" else DEFAULT_ACTION_MODES)
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.activation not in ACTIVATIONS:
@@ -182,16 +212,26 @@ class TrainConfig:
         if not arch or any(isinstance(w, bool) or not isinstance(w, (int, np.integer)) or w < 1 for w in arch):
             raise ValueError(f"net_arch must be a non-empty sequence of integers >= 1, got {self.net_arch!r}")
         object.__setattr__(self, "net_arch", tuple(int(w) for w in arch))
-        for name in ("resume", "norm_obs", "norm_reward", "progress_bar"):
+        if isinstance(self.sde_sample_freq, bool) or not isinstance(self.sde_sample_freq, (int, np.integer)) \
+                or self.sde_sample_freq == 0 or self.sde_sample_freq < -1:
+            raise ValueError(f"sde_sample_freq must be -1 or an integer >= 1, got {self.sde_sample_freq!r}")
+        if self.algo == "dagger" and self.dagger_rounds < 1:
+            raise ValueError(f"dagger_rounds must be >= 1 for algo 'dagger', got {self.dagger_rounds}")
+        if self.resume and self.algo in ("mlp", "dagger"):
+            raise ValueError(f"resume continues PPO from a checkpoint; algo {self.algo!r} has none")
+        for name in ("resume", "norm_obs", "norm_reward", "progress_bar", "use_sde"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
         self._check_rllib_options()
         if not isinstance(self.env, dict):
             raise ValueError(f"env must be a dict of EnvConfig options, got {type(self.env).__name__}")
         try:
-            EnvConfig.from_kwargs(**self.env)
+            env = EnvConfig.from_kwargs(**self.env)
         except (TypeError, ValueError) as err:
             raise ValueError(f"env: {err}") from err
+        if self.action_modes > min(env.region_grid):
+            raise ValueError(f"action_modes must be <= the env's smaller region grid side "
+                             f"{min(env.region_grid)}, got {self.action_modes}")
 
     def _check_rllib_options(self) -> None:
         if self.ray_address is not None and (not isinstance(self.ray_address, str) or not self.ray_address.strip()):
@@ -211,9 +251,11 @@ class TrainConfig:
         if value is not None and runners * value != self.num_envs:
             raise ValueError(f"num_envs ({self.num_envs}) must equal max(num_env_runners, 1) * "
                              f"envs_per_runner ({runners} * {value})")
-        if self.dagger_rounds:
-            raise ValueError("backend 'rllib' trains PPO from reward only: dagger_rounds must be 0, "
-                             f"got {self.dagger_rounds}")
+        if self.algo == "dagger":
+            raise ValueError("backend 'rllib' trains PPO from reward only; train algo 'dagger' on backend 'sb3'")
+        if self.action_modes or self.use_sde:
+            raise ValueError("backend 'rllib' acts on the raw region entries with Gaussian noise: "
+                             f"action_modes must be 0 and use_sde False, got {self.action_modes}, {self.use_sde}")
         if self.norm_obs:
             raise ValueError("backend 'rllib' does not normalise observations: norm_obs must be False")
 
@@ -233,6 +275,15 @@ class TrainConfig:
     @property
     def env_config(self) -> EnvConfig:
         return EnvConfig.from_kwargs(**self.env)
+
+    def policy_config(self, algo: str) -> "TrainConfig":
+        """The config the policy of ``algo`` ("ppo" or "dagger") is built with: DAgger's acts on
+        the raw region entries, the oracle's labels, with plain Gaussian noise."""
+        if algo == "dagger":
+            return replace(self, action_modes=0, use_sde=False)
+        if algo == "ppo":
+            return self
+        raise ValueError(f"no policy for algo {algo!r}; choose 'ppo' or 'dagger'")
 
     def to_dict(self) -> dict:
         return asdict(self)

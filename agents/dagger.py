@@ -1,9 +1,10 @@
-"""DAgger imitation of the privileged oracle (agents.oracle), as a warm start of a PPO policy.
+"""DAgger imitation of the privileged oracle (agents.oracle): the ``dagger`` controller.
 
 Round 0 follows the oracle, later rounds the current policy; every visited observation is
 labelled with the oracle's action and the policy's mean is fitted to all labels so far. The
 policy then imitates a controller that sees the target and the particles: what it learned is
-the oracle's, not the reward's (see agents.config for the measurements behind it).
+the oracle's, not the reward's, and reports say so (``trained_from: "oracle"``). The policy is
+an SB3 PPO model's, so that it is saved, loaded and evaluated as PPO's is.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from agents.oracle import OracleController
 from swarm_env.env import SwarmHandEnv
 
 
-def dagger_warm_start(model: PPO, venv: VecNormalize, cfg: TrainConfig) -> dict:
+def dagger_imitation(model: PPO, venv: VecNormalize, cfg: TrainConfig) -> dict:
     """Fit the policy mean of ``model`` to the oracle by DAgger (cfg.dagger_*), in place.
 
     Episodes run on a single SwarmHandEnv of cfg's env config; observations are normalised as

@@ -30,14 +30,20 @@ from swarm_env import task
 from swarm_env.env import SwarmHandEnv
 from swarm_env.vision.features import FEATURE_NAMES, analyse
 
-CONTROLLERS = ("zero", "random", "mlp", "ppo", "oracle")
+CONTROLLERS = ("zero", "random", "mlp", "ppo", "dagger", "oracle")
 """Controller names eval knows, in report order."""
 IMAGE_CONTROLLERS = ("mlp", "oracle", "ppo", "dagger")
 """Controllers of the --image episode: mlp (the paper's path, the default), oracle, and the
-run's learned policies ppo and dagger (PPO warm-started by DAgger on the oracle)."""
+run's learned policies ppo (from reward alone) and dagger (imitation of the oracle)."""
+LEARNED = ("mlp", "ppo", "dagger")
+"""The controllers loaded from a run folder."""
+TRAINED_FROM = ("reward", "oracle", "paper", "none")
+"""What a controller learned from (``trained_from`` in report.json): the env's reward (ppo), the
+privileged oracle's actions (dagger), the paper's training set (mlp), nothing (zero, random,
+and the oracle itself)."""
 
 MLP_FILE = "mlp.pt"
-"""The paper MLP in a run folder (agents.mlp.PaperMLP.save); PPO is found by agents.ppo."""
+"""The paper MLP in a run folder (agents.mlp.PaperMLP.save); PPO and DAgger policies are found by agents.ppo."""
 RUN_CONFIG = "config.json"
 REPORT_DIR = "report"
 """Default output folder inside the run (train.py's EvalCallback already writes <run>/eval)."""
@@ -52,9 +58,12 @@ class EvalConfig:
     (``run`` optional: its mlp.pt and env options are used when given).
     """
 
-    run: str | None = None
-    """Run folder written by train.py (config.json with the env options under "env",
-    mlp.pt, ppo/model.zip, ppo/vecnormalize.pkl). Never modified."""
+    run: str | tuple[str, ...] | None = None
+    """Run folder written by train.py (config.json with the env options under "env", mlp.pt,
+    ppo/, dagger/), or several (a sequence) whose controllers join one report: each learned
+    controller comes from the first run listed that has it (e.g. ``("runs/all_seed0",
+    "runs/dagger_seed0")`` for mlp and ppo from the first, dagger from the second); all must
+    have the same env options. Never modified."""
     controllers: tuple[str, ...] | None = None
     """Controllers to evaluate, from CONTROLLERS (a comma-separated string is accepted).
     None: all of CONTROLLERS, skipping (with a printed note) those whose artefacts the run
@@ -82,7 +91,16 @@ class EvalConfig:
     """An episode succeeds when its final IoU is at least this."""
 
     def __post_init__(self):
-        for name in ("run", "out", "image"):
+        if self.run is not None and not isinstance(self.run, (str, Path)):
+            runs = tuple(self.run)
+            if not runs:
+                raise ValueError("run must name at least one run folder")
+            if any(not isinstance(r, (str, Path)) or not str(r) for r in runs):
+                raise ValueError(f"run must be non-empty paths, got {self.run!r}")
+            if len(set(map(str, runs))) != len(runs):
+                raise ValueError(f"run lists a run folder twice: {[str(r) for r in runs]}")
+            object.__setattr__(self, "run", str(runs[0]) if len(runs) == 1 else tuple(map(str, runs)))
+        for name in ("out", "image") if isinstance(self.run, tuple) else ("run", "out", "image"):
             value = getattr(self, name)
             if value is not None:
                 if not isinstance(value, (str, Path)) or not str(value):
@@ -134,11 +152,20 @@ class EvalConfig:
                 raise ValueError(f"controller {self.controller!r} needs run: the run folder it was trained in")
             if self.controllers is not None:
                 raise ValueError("controllers do not apply with image: the photo pipeline runs the paper MLP")
+            if isinstance(self.run, tuple):
+                raise ValueError("the photo pipeline takes one run folder (its paper MLP), got several")
             path = Path(self.image)
             if not path.is_file():
                 raise ValueError(f"image {self.image!r} does not exist or is not a file")
             if not cv2.haveImageReader(str(path)):
                 raise ValueError(f"image {self.image!r} is not an image file OpenCV can read")
+
+    @property
+    def runs(self) -> tuple[str, ...]:
+        """The run folders, in order (one or more; none in image mode without a run)."""
+        if self.run is None:
+            return ()
+        return self.run if isinstance(self.run, tuple) else (self.run,)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -189,6 +216,18 @@ def load_paper_mlp(run: RunFolder):
     return PaperMLP.load(run.path / MLP_FILE)
 
 
+def load_runs(paths) -> list[RunFolder]:
+    """load_run of each path; they must share the env options (the held-out set is one)."""
+    runs = [load_run(p) for p in paths]
+    for other in runs[1:]:
+        if other.env_config != runs[0].env_config:
+            changed = sorted(k for k, v in other.env_config.to_dict().items()
+                             if runs[0].env_config.to_dict()[k] != v)
+            raise ValueError(f"run folders {str(runs[0].path)!r} and {str(other.path)!r} have different "
+                             f"env options ({changed}); controllers in one report meet the same env")
+    return runs
+
+
 def build_controller(name: str, run: RunFolder, seed: int):
     """The controller called ``name``, loaded from the run where it is learned.
 
@@ -213,34 +252,47 @@ def build_controller(name: str, run: RunFolder, seed: int):
             raise ValueError(f"{run.path} was trained on Ray RLlib; its policy needs the ray extra "
                              f"({err}): pip install -e \".[ray]\"") from None
         return load_rllib_controller(run.path)
-    if name == "ppo":
-        from agents.ppo import load_ppo_controller
+    if name in ("ppo", "dagger"):
+        from agents.ppo import load_policy_controller
 
-        return load_ppo_controller(run.path)
+        return load_policy_controller(run.path, name)
     raise ValueError(f"unknown controller {name!r}; choose from {list(CONTROLLERS)}")
 
 
-def select_controllers(cfg: EvalConfig, run: RunFolder) -> tuple[list, dict[str, str]]:
-    """Build the controllers to evaluate; returns them and {name: why skipped}.
+def select_controllers(cfg: EvalConfig, runs: list[RunFolder]) -> tuple[list, dict[str, str]]:
+    """Build the controllers to evaluate; returns them and {name: why skipped}. Each controller
+    gets ``run``: the run folder it was loaded from (None for those not learned).
 
-    Explicitly requested controllers must have their artefacts (ValueError otherwise); from
-    the default list, those whose artefacts are missing are skipped with a printed note."""
+    A learned controller comes from the first run that has it. Explicitly requested
+    controllers must have their artefacts (ValueError otherwise); from the default list, those
+    whose artefacts are missing are skipped with a printed note."""
     explicit = cfg.controllers is not None
     names = cfg.controllers if explicit else CONTROLLERS
     controllers, skipped = [], {}
     for name in names:
-        try:
-            controller = build_controller(name, run, cfg.seed)
-        except FileNotFoundError as err:
+        controller, missing = None, []
+        for run in runs if name in LEARNED else runs[:1]:
+            try:
+                controller = build_controller(name, run, cfg.seed)
+            except FileNotFoundError as err:
+                missing.append(str(err))
+                continue
+            controller.run = str(run.path) if name in LEARNED else None
+            break
+        if controller is None:
+            why = "; ".join(missing)
             if explicit:
-                raise ValueError(f"controller {name!r} cannot be evaluated: {err}") from None
-            print(f"note: skipping controller {name!r}: {err}", flush=True)
-            skipped[name] = str(err)
+                raise ValueError(f"controller {name!r} cannot be evaluated: {why}") from None
+            print(f"note: skipping controller {name!r}: {why}", flush=True)
+            skipped[name] = why
             continue
         trained_on = getattr(controller, "env_config", None)
-        if trained_on is not None and trained_on != run.env_config:
+        if trained_on is not None and trained_on != runs[0].env_config:
             raise ValueError(f"controller {name!r} was trained on another env config than the "
-                             f"\"env\" of {run.path / RUN_CONFIG}")
+                             f"\"env\" of {Path(controller.run) / RUN_CONFIG}")
+        if controller.trained_from not in TRAINED_FROM:
+            raise ValueError(f"controller {name!r} says it learned from {controller.trained_from!r}, "
+                             f"not one of {TRAINED_FROM}")
         controllers.append(controller)
     if not controllers:
         raise ValueError("no controller left to evaluate")
@@ -365,14 +417,18 @@ def evaluate_run(cfg: EvalConfig) -> dict:
 
     Everything is loaded and validated before the output folder is created. Returns the
     report (as written to report.json) with "out" added."""
-    run = load_run(cfg.run)
-    controllers, skipped = select_controllers(cfg, run)
+    runs = load_runs(cfg.runs)
+    run = runs[0]
+    controllers, skipped = select_controllers(cfg, runs)
     env_cfg = run.env_config
     table = None
-    if (run.path / MLP_FILE).is_file():
+    # The table of the evaluated MLP, else of the first run that has one.
+    mlp_run = next((c.run for c in controllers if c.name == "mlp"), None)
+    with_mlp = [r for r in runs if str(r.path) == mlp_run] or [r for r in runs if (r.path / MLP_FILE).is_file()]
+    if with_mlp:
         from agents.mlp import paper_table
 
-        table = paper_table(load_paper_mlp(run))
+        table = paper_table(load_paper_mlp(with_mlp[0]))
     out = reporting.fresh_dir(cfg.out if cfg.out is not None else run.path / REPORT_DIR)
     print(f"evaluating {[c.name for c in controllers]} on {cfg.episodes} episodes x "
           f"{len(env_cfg.preshapes)} classes -> {out}", flush=True)
@@ -383,12 +439,13 @@ def evaluate_run(cfg: EvalConfig) -> dict:
         started = time.perf_counter()
         results[controller.name] = evaluate_controller(env, controller, specs)
         seconds[controller.name] = time.perf_counter() - started
-    summaries = {name: summarise(eps, env_cfg.preshapes, cfg.success_iou) for name, eps in results.items()}
-    for controller in controllers:  # what trained the learned controllers
-        for key in ("backend", "trained_from"):
-            summaries[controller.name][key] = getattr(controller, key, None)
+    # What trained each controller, where it came from, and on which backend (the learned ones).
+    summaries = {c.name: {**summarise(results[c.name], env_cfg.preshapes, cfg.success_iou),
+                          "trained_from": c.trained_from, "run": c.run, "backend": getattr(c, "backend", None)}
+                 for c in controllers}
     report = {
         "run": str(run.path),
+        "runs": {str(r.path): r.config.get("train") for r in runs},
         "eval_config": cfg.to_dict(),
         "env_config": env_cfg.to_dict(),
         "train_config": run.config.get("train"),
@@ -409,8 +466,8 @@ def image_controller(cfg: EvalConfig, run: RunFolder | None):
     """The controller of the image episode, its env config and its source (what it is).
 
     mlp is the run's mlp.pt, or train_paper_mlp(seed=0) without a run; oracle needs nothing;
-    ppo is the run's PPO policy, dagger the same policy for a run that trained with DAgger
-    (dagger_rounds > 0). Missing artefacts raise ValueError naming them."""
+    ppo and dagger are the run's policies (agents.ppo.load_policy_controller: ppo/, dagger/).
+    Missing artefacts raise ValueError naming them."""
     env_cfg = run.env_config if run is not None else task.EnvConfig()
     name = cfg.controller
     if name == "mlp":
@@ -427,13 +484,8 @@ def image_controller(cfg: EvalConfig, run: RunFolder | None):
         from agents.oracle import OracleController
 
         return OracleController(), env_cfg, "oracle (privileged: reads the target mask)"
-    from agents.config import read_run_config
-
-    if name == "dagger" and not read_run_config(run.path).dagger_rounds:
-        raise ValueError(f"controller 'dagger' is not available in {run.path}: it trained without "
-                         "DAgger (dagger_rounds is 0 in its config.json); use --controller ppo")
     try:
-        controller = build_controller("ppo", run, cfg.seed)  # SB3 or RLlib, as the run trained
+        controller = build_controller(name, run, cfg.seed)  # SB3 or RLlib, as the run trained
     except FileNotFoundError as err:
         raise ValueError(f"controller {name!r} is not available in {run.path}: {err}") from None
     return controller, env_cfg, f"{name} policy of {run.path}"

@@ -571,6 +571,7 @@ class PaperMLPController:
     """
 
     name = "mlp"
+    trained_from = "paper"
 
     def __init__(self, model: PaperMLP):
         self.model = model

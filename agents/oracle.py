@@ -103,6 +103,7 @@ class OracleController:
     """Controller interface used by eval: ``act(env) -> action`` for a single SwarmHandEnv."""
 
     name = "oracle"
+    trained_from = "none"
 
     def __init__(self, oracle: OracleConfig = OracleConfig()):
         self.oracle = oracle

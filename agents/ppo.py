@@ -1,14 +1,17 @@
-"""PPO on SwarmHand-v0 (stable-baselines3): vector env, model, checkpoints, and the trained controller.
+"""PPO on SwarmHand-v0 (stable-baselines3): vector env, model, checkpoints, and the trained controllers.
 
-``agents.training`` trains with these pieces; ``load_ppo_controller(run_dir)`` gives eval the
-trained policy as a controller. A run folder (see ``train.py``) holds ``config.json``,
-``ppo/model.zip`` and ``ppo/vecnormalize.pkl`` (and ``checkpoints/``); the controller
-normalises observations with the saved VecNormalize statistics, frozen, and acts with the
-policy's mean action.
+``agents.training`` trains with these pieces; ``load_policy_controller(run_dir, algo)`` gives
+eval a trained policy as a controller. A run folder (see ``train.py``) holds ``config.json``
+and, per policy, ``<algo>/model.zip`` and ``<algo>/vecnormalize.pkl``: ``ppo/`` (PPO from
+reward alone, with ``checkpoints/``) and ``dagger/`` (the DAgger imitation of the oracle, an
+SB3 PPO model of the same kind). The controller normalises observations with the saved
+VecNormalize statistics, frozen, and acts with the policy's mean action (mapped to region
+forces when the policy acts with force modes, agents.actions).
 """
 
 from __future__ import annotations
 
+import json
 import pickle
 import re
 from pathlib import Path
@@ -18,6 +21,7 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
+from agents.actions import ModeActionVecEnv, force_modes, region_forces
 from agents.config import TrainConfig, read_run_config
 from agents.throughput import EnvTimer
 from swarm_env.sb3 import SwarmHandSB3VecEnv
@@ -30,8 +34,8 @@ _CHECKPOINT_PREFIX = "ppo"
 
 def make_vec_env(cfg: TrainConfig, *, num_envs: int | None = None, seed: int | None = None,
                  training: bool = True, stats: VecNormalize | None = None) -> VecNormalize:
-    """SwarmHandSB3VecEnv -> EnvTimer (agents.throughput: the env's own time) -> VecMonitor
-    (episode IoU in ``info["episode"]["iou"]``) -> VecNormalize.
+    """SwarmHandSB3VecEnv -> EnvTimer (agents.throughput: the env's own time) [-> ModeActionVecEnv
+    when cfg.action_modes] -> VecMonitor (episode IoU in ``info["episode"]["iou"]``) -> VecNormalize.
 
     num_envs, seed default to cfg's; training=False gives the eval flavour (statistics frozen,
     rewards left raw), whose statistics EvalCallback copies from the training env. stats:
@@ -40,7 +44,10 @@ def make_vec_env(cfg: TrainConfig, *, num_envs: int | None = None, seed: int | N
     n = cfg.num_envs if num_envs is None else num_envs
     venv = SwarmHandSB3VecEnv(num_envs=n, **cfg.env)
     venv.seed(cfg.seed if seed is None else seed)
-    venv = VecMonitor(EnvTimer(venv), info_keywords=("iou",))
+    venv = EnvTimer(venv)
+    if cfg.action_modes:
+        venv = ModeActionVecEnv(venv, *cfg.env_config.region_grid, cfg.action_modes)
+    venv = VecMonitor(venv, info_keywords=("iou",))
     if stats is None:
         return VecNormalize(venv, training=training, norm_obs=cfg.norm_obs,
                             norm_reward=cfg.norm_reward and training, clip_obs=cfg.clip_obs,
@@ -58,6 +65,7 @@ def make_ppo(cfg: TrainConfig, venv: VecNormalize, tensorboard_log: str | None =
                n_epochs=cfg.n_epochs, learning_rate=cfg.learning_rate, gamma=cfg.gamma,
                gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, target_kl=cfg.target_kl,
                ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm,
+               use_sde=cfg.use_sde, sde_sample_freq=cfg.sde_sample_freq,
                policy_kwargs=dict(net_arch=dict(pi=arch, vf=arch),
                                   activation_fn=ACTIVATION_MODULES[cfg.activation],
                                   log_std_init=cfg.log_std_init),
@@ -115,47 +123,90 @@ def load_ppo_model(path, env=None) -> PPO:
         raise ValueError(f"corrupt PPO model {path}: {err}") from err
 
 
-class PPOController:
-    """A trained PPO policy as an eval controller: ``act(env) -> action`` (deterministic).
+POLICY_ALGOS = ("ppo", "dagger")
+"""The algos whose policy a run folder keeps in ``<algo>/``."""
+TRAINED_FROM = {"ppo": "reward", "dagger": "oracle"}
+"""What each policy learned from (agents.evaluation reports it as ``trained_from``)."""
 
-    ``env_config`` is the EnvConfig the policy was trained on; eval should run it there.
+
+class PolicyController:
+    """A trained SB3 policy as an eval controller: ``act(env) -> action`` (deterministic).
+
+    ``name`` is the algo ("ppo", "dagger"); ``trained_from`` what it learned from;
+    ``env_config`` the EnvConfig it was trained on, where eval should run it; ``basis`` the
+    force-mode basis its actions are coefficients of (None: raw region entries).
     """
 
-    name = "ppo"
     backend = "sb3"
 
-    def __init__(self, model: PPO, stats: VecNormalize, env_config: EnvConfig):
+    def __init__(self, name: str, model: PPO, stats: VecNormalize, env_config: EnvConfig,
+                 basis: np.ndarray | None, trained_from: str):
+        self.name = name
         self.model = model
         self.stats = stats
         self.env_config = env_config
+        self.basis = basis
+        self.trained_from = trained_from
         if model.observation_space.shape != (env_config.observation_dim,):
             raise ValueError(f"the model observes {model.observation_space.shape}, its env config "
                              f"{env_config.observation_dim} entries")
+        actions = env_config.action_dim if basis is None else basis.shape[1]
+        if model.action_space.shape != (actions,):
+            raise ValueError(f"the {name} model acts with {model.action_space.shape[0]} entries, its run "
+                             f"config implies {actions} (action_modes)")
 
     def act(self, env) -> np.ndarray:
         obs = env.unwrapped.observation()
         if obs.shape != self.model.observation_space.shape:
-            raise ValueError(f"this PPO policy was trained on {self.model.observation_space.shape[0]}-entry "
-                             f"observations, the env gives {obs.shape[0]}; use the run's env config")
+            raise ValueError(f"this {self.name} policy was trained on {self.model.observation_space.shape[0]}-"
+                             f"entry observations, the env gives {obs.shape[0]}; use the run's env config")
         action, _ = self.model.predict(self.stats.normalize_obs(obs[None]), deterministic=True)
+        if self.basis is not None:
+            return region_forces(action[0], self.basis)
         return action[0].astype(np.float32)
 
 
-def load_ppo_controller(run_dir) -> PPOController:
-    """The PPO policy of a train.py run folder: ``ppo/model.zip`` + ``ppo/vecnormalize.pkl``,
-    or, for a run stopped before the end, its latest checkpoint.
+def policy_paths(run_dir, algo: str) -> tuple[Path, Path]:
+    """(model .zip, VecNormalize .pkl) of the final ``algo`` policy in a run folder."""
+    return Path(run_dir) / algo / "model.zip", Path(run_dir) / algo / "vecnormalize.pkl"
+
+
+def load_policy_controller(run_dir, algo: str = "ppo") -> PolicyController:
+    """The ``algo`` policy ("ppo" or "dagger") of a train.py run folder: ``<algo>/model.zip`` +
+    ``<algo>/vecnormalize.pkl``, or, for a PPO run stopped before the end, its latest checkpoint.
 
     A missing folder or file raises FileNotFoundError, a corrupt one ValueError, naming the path.
     """
+    if algo not in POLICY_ALGOS:
+        raise ValueError(f"no policy for algo {algo!r}; choose from {POLICY_ALGOS}")
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise FileNotFoundError(f"no run folder at {run_dir}")
-    cfg = read_run_config(run_dir)
-    model_path, stats_path = run_dir / "ppo" / "model.zip", run_dir / "ppo" / "vecnormalize.pkl"
-    if not model_path.exists():
-        latest = latest_checkpoint(run_dir / "checkpoints")
-        if latest is None:
-            raise FileNotFoundError(f"no PPO model at {model_path} and no checkpoint in "
-                                    f"{run_dir / 'checkpoints'} (was PPO trained in this run?)")
-        _, model_path, stats_path = latest
-    return PPOController(load_ppo_model(model_path), load_vecnormalize(stats_path), cfg.env_config)
+    cfg = read_run_config(run_dir).policy_config(algo)
+    model_path, stats_path = policy_paths(run_dir, algo)
+    trained_from = TRAINED_FROM[algo]
+    if algo == "dagger" and not model_path.exists():
+        raise FileNotFoundError(f"no dagger policy at {model_path} (train one with "
+                                f"`python train.py --algo dagger`)")
+    if algo == "ppo":
+        if not model_path.exists():
+            latest = latest_checkpoint(run_dir / "checkpoints")
+            if latest is None:
+                raise FileNotFoundError(f"no PPO model at {model_path} and no checkpoint in "
+                                        f"{run_dir / 'checkpoints'} (was PPO trained in this run?)")
+            _, model_path, stats_path = latest
+        if _warm_started_by_dagger(run_dir):
+            trained_from = "oracle"
+    basis = force_modes(*cfg.env_config.region_grid, cfg.action_modes) if cfg.action_modes else None
+    return PolicyController(algo, load_ppo_model(model_path), load_vecnormalize(stats_path), cfg.env_config,
+                            basis, trained_from)
+
+
+def _warm_started_by_dagger(run_dir: Path) -> bool:
+    """Whether the run's PPO started from a DAgger warm start (run folders written before PPO
+    and DAgger were separated record it under metrics.json's "ppo": "dagger")."""
+    path = run_dir / "metrics.json"
+    try:
+        return "dagger" in json.loads(path.read_text()).get("ppo", {})
+    except (OSError, ValueError, AttributeError):
+        return False

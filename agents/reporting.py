@@ -138,27 +138,44 @@ CONTROLLER_DESCRIPTIONS = {
 }
 
 
-def _ppo_description(train: dict | None) -> str:
+TRAINED_FROM_TEXT = {"reward": "the env's reward alone", "oracle": "imitation of the privileged oracle",
+                     "paper": "the paper's training set", "none": "nothing (not learned)"}
+
+
+def _policy_description(name: str, train: dict | None, trained_from: str) -> str:
+    """What the run's ppo or dagger policy is, from the run's TrainConfig fields."""
     if not train:
-        return "PPO policy"
+        return f"{name} policy"
+    if name == "ppo" and trained_from == "oracle":
+        return (f"PPO warm-started by DAgger imitation of the oracle ({train.get('dagger_rounds')} rounds; "
+                "a run from before PPO and DAgger were separated): it learned mostly from the oracle")
+    if name == "dagger":
+        return (f"DAgger imitation of the privileged oracle ({train.get('dagger_rounds')} rounds of "
+                f"{train.get('dagger_episodes')} episodes, each visited observation labelled with the "
+                "oracle's action): an imitation baseline, not reinforcement learning")
     if train.get("backend") == "rllib":
-        return (f"PPO on Ray RLlib ({train.get('num_env_runners')} env runners, {train.get('num_envs')} envs "
-                f"in all), {train.get('total_timesteps')} env steps, from reward alone")
-    dagger = train.get("dagger_rounds", 0)
-    text = f"PPO, {train.get('total_timesteps')} env steps"
-    if dagger:
-        text += (f", warm-started by DAgger imitation of the oracle ({dagger} rounds of "
-                 f"{train.get('dagger_episodes')} episodes): the policy learns mostly from the "
-                 "privileged oracle, not from reward alone")
+        text = (f"PPO on Ray RLlib from the reward alone ({train.get('num_env_runners')} env runners, "
+                f"{train.get('num_envs')} envs in all), {train.get('total_timesteps')} env steps, "
+                "actions: the raw region forces")
     else:
-        text += ", from scratch"
+        modes = train.get("action_modes", 0)
+        text = (f"PPO from the reward alone, {train.get('total_timesteps')} env steps, "
+                f"{train.get('num_envs')} envs, " + (f"actions: {modes} x {modes} force modes per component"
+                                                      if modes else "actions: the raw region forces"))
+    if train.get("use_sde"):
+        text += ", gSDE exploration"
+    env = train.get("env") or {}
+    if env.get("target_in_obs") or env.get("randomize_pose"):
+        text += "; the policy observes the target map (env option)"
+    if env.get("reward_shaping"):
+        text += f"; reward with the distance shaping term (weight {env['reward_shaping']})"
     return text
 
 
 def report_markdown(report: dict) -> str:
     kinds = report["held_out"]["kinds"]
     ev, env = report["eval_config"], report["env_config"]
-    out = [f"# SwarmHand evaluation: {report['run']}", "",
+    out = [f"# SwarmHand evaluation: {', '.join(report['runs'])}", "",
            f"Held-out set: {report['held_out']['n_episodes']} episodes per controller "
            f"({ev['episodes']} per class, apertures {list(ev['apertures'])}, reset seeds "
            f"{ev['seed']}..{ev['seed'] + report['held_out']['n_episodes'] - 1}); every controller "
@@ -169,17 +186,21 @@ def report_markdown(report: dict) -> str:
            f"## Final IoU (mean ± std over episodes; success rate = share with IoU ≥ {ev['success_iou']})", ""]
     rows = []
     for name, s in report["controllers"].items():
-        cells = [f"{s['mean_iou']:.3f} ± {s['std_iou']:.3f} ({100 * s['success_rate']:.0f}%)"]
+        cells = [s["trained_from"], f"{s['mean_iou']:.3f} ± {s['std_iou']:.3f} ({100 * s['success_rate']:.0f}%)"]
         cells += [f"{s['per_class'][k]:.3f} ± {s['per_class_std'][k]:.3f} "
                   f"({100 * s['per_class_success_rate'][k]:.0f}%)" for k in kinds]
         rows.append([f"**{name}**" if name == report["best_controller"] else name] + cells)
-    out += [_md_table(["controller", "all"] + kinds, rows), ""]
+    out += [_md_table(["controller", "trained from", "all"] + kinds, rows), ""]
     if report["skipped"]:
         out += ["Skipped: " + "; ".join(f"{n} ({why})" for n, why in report["skipped"].items()), ""]
-    out += ["Controllers:", ""]
-    for name in report["controllers"]:
-        text = _ppo_description(report.get("train_config")) if name == "ppo" else CONTROLLER_DESCRIPTIONS[name]
-        out.append(f"- **{name}**: {text}.")
+    out += ["Controllers (trained from: reward = PPO on the env's reward alone; oracle = imitation of "
+            "the privileged oracle; paper = the paper's training set; none = not learned):", ""]
+    for name, s in report["controllers"].items():
+        if name in ("ppo", "dagger"):
+            text = f"{_policy_description(name, report['runs'].get(s['run']), s['trained_from'])} (from {s['run']})"
+        else:
+            text = CONTROLLER_DESCRIPTIONS[name]
+        out.append(f"- **{name}** (trained from {TRAINED_FROM_TEXT[s['trained_from']]}): {text}.")
     out += ["", "## The paper MLP's test table (paper: Tilki et al., Y)", ""]
     table = report["mlp_paper_table"]
     if table is None:

@@ -56,7 +56,7 @@ from ray.rllib.utils.metrics import (ENV_RUNNER_RESULTS, ENV_RUNNER_SAMPLING_TIM
 from ray.tune.registry import register_env
 
 from agents.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
-from agents.ppo import PPOController
+from agents.ppo import PolicyController
 from agents.training import FinalIoU
 from swarm_env.env import SwarmHandEnv
 from swarm_env.task import EnvConfig
@@ -263,11 +263,12 @@ def evaluate_module(module: RLModule, cfg: TrainConfig) -> dict:
 
 
 class _MeanActionPolicy:
-    """An RLModule behind SB3's ``predict`` as PPOController calls it (the mean action)."""
+    """An RLModule behind SB3's ``predict`` as PolicyController calls it (the mean action)."""
 
     def __init__(self, module: RLModule):
         self.module = module
         self.observation_space = module.observation_space
+        self.action_space = module.action_space
 
     def predict(self, obs: np.ndarray, deterministic: bool = True):
         assert deterministic, "eval controllers act with the mean action"
@@ -275,7 +276,7 @@ class _MeanActionPolicy:
 
 
 class _RawObservations:
-    """PPOController's observation normaliser for RLlib policies, which observe raw (norm_obs is
+    """PolicyController's observation normaliser for RLlib policies, which observe raw (norm_obs is
     refused on the rllib backend)."""
 
     @staticmethod
@@ -283,14 +284,14 @@ class _RawObservations:
         return obs
 
 
-class RLlibPPOController(PPOController):
-    """A trained RLlib PPO policy as an eval controller: ``act(env) -> mean action``."""
+class RLlibPPOController(PolicyController):
+    """A trained RLlib PPO policy as an eval controller: ``act(env) -> mean action`` (on the
+    raw region entries, from reward alone)."""
 
     backend = BACKEND
-    trained_from = "reward"
 
     def __init__(self, module: RLModule, env_config: EnvConfig):
-        super().__init__(_MeanActionPolicy(module), _RawObservations(), env_config)
+        super().__init__("ppo", _MeanActionPolicy(module), _RawObservations(), env_config, None, "reward")
 
 
 def load_module(checkpoint: Path) -> RLModule:

@@ -1,7 +1,9 @@
-"""The training pipeline behind ``train.py``: ``main(cfg)`` trains the paper's MLP and PPO into
-a run folder (layout in train.py's docstring), with checkpoints, resume, TensorBoard and
-held-out evaluation. PPO runs on stable-baselines3 here, or, with ``cfg.backend == "rllib"``, on
-Ray RLlib (agents.rllib, imported only then).
+"""The training pipeline behind ``train.py``: ``main(cfg)`` trains the paper's MLP, PPO from
+reward alone, or the DAgger imitation of the oracle into a run folder (layout in train.py's
+docstring), with checkpoints, resume, TensorBoard and held-out evaluation against env steps
+and wall time (metrics.json's ``eval_history``, drawn by ``python -m agents.curves``). PPO runs
+on stable-baselines3 here, or, with ``cfg.backend == "rllib"``, on Ray RLlib (agents.rllib,
+imported only then).
 
 An existing run folder is never overwritten: a fresh run into one raises FileExistsError.
 Ctrl-C during PPO saves a checkpoint (model + VecNormalize) and returns; ``resume`` continues
@@ -25,9 +27,9 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import sync_envs_normalization
 
 from agents.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
-from agents.dagger import dagger_warm_start
+from agents.dagger import dagger_imitation
 from agents.ppo import (checkpoint_paths, latest_checkpoint, load_ppo_model, load_vecnormalize, make_ppo,
-                        make_vec_env)
+                        make_vec_env, policy_paths)
 from agents.throughput import ThroughputCallback, find_env_timer
 
 
@@ -51,11 +53,15 @@ class FinalIoU:
 
 class IoUEvalCallback(EvalCallback):
     """SB3's EvalCallback that re-seeds its env before each evaluation (the same held-out
-    targets every time) and logs the mean final IoU as ``eval/mean_final_iou``."""
+    targets every time), logs the mean final IoU as ``eval/mean_final_iou`` and keeps each
+    evaluation's summary with the env steps and the training wall time (seconds since
+    ``wall_start`` plus ``wall_offset``, the earlier sessions' time) in ``history``."""
 
-    def __init__(self, eval_env, eval_seed: int, **kwargs):
+    def __init__(self, eval_env, eval_seed: int, wall_start: float, wall_offset: float = 0.0, **kwargs):
         super().__init__(eval_env, **kwargs)
         self.eval_seed = eval_seed
+        self.wall_start = wall_start
+        self.wall_offset = wall_offset
         self.history: list[dict] = []
         self.seconds = 0.0
         """Wall seconds spent in the evaluations."""
@@ -76,7 +82,9 @@ class IoUEvalCallback(EvalCallback):
             self._recorder = FinalIoU()
         keep_going = super()._on_step()
         if due:
-            self.history.append({"timesteps": int(self.num_timesteps), **self._recorder.summary()})
+            self.history.append({"timesteps": int(self.num_timesteps),
+                                 "wall_s": self.wall_offset + time.perf_counter() - self.wall_start,
+                                 **self._recorder.summary()})
             self.seconds += time.perf_counter() - start
         return keep_going
 
@@ -103,6 +111,14 @@ def final_evaluation(model, venv, eval_env, cfg: TrainConfig) -> dict:
     return recorder.summary()
 
 
+def save_policy(model, venv, run_dir: Path, algo: str) -> None:
+    """The final policy and its VecNormalize statistics into run_dir/<algo>/ (agents.ppo.policy_paths)."""
+    model_path, stats_path = policy_paths(run_dir, algo)
+    model_path.parent.mkdir(exist_ok=True)
+    model.save(model_path)
+    venv.save(str(stats_path))
+
+
 def save_checkpoint(model, venv, checkpoint_dir: Path) -> Path:
     model_path, stats_path = checkpoint_paths(checkpoint_dir, model.num_timesteps)
     checkpoint_dir.mkdir(parents=True, exist_ok=True)
@@ -127,13 +143,37 @@ def train_mlp(cfg: TrainConfig, run_dir: Path) -> dict:
             "all_within_0.25": table["all_within_0.25"]}
 
 
+def train_dagger(cfg: TrainConfig, run_dir: Path) -> dict:
+    """DAgger imitation of the oracle (cfg.dagger_*) into run_dir/dagger/; returns its metrics
+    entry (rounds, wall time, the held-out final evaluation)."""
+    cfg = cfg.policy_config("dagger")
+    venv = make_vec_env(cfg)
+    eval_env = make_vec_env(cfg, num_envs=cfg.eval_episodes, seed=cfg.seed + EVAL_SEED_OFFSET, training=False)
+    model = make_ppo(cfg, venv)
+    start = time.perf_counter()
+    result = dagger_imitation(model, venv, cfg)
+    result["wall_s"] = time.perf_counter() - start
+    save_policy(model, venv, run_dir, "dagger")
+    result["final_eval"] = final_evaluation(model, venv, eval_env, cfg)
+    venv.close()
+    eval_env.close()
+    print(f"DAgger: {cfg.dagger_rounds} rounds in {result['wall_s']:.0f} s; final eval mean IoU "
+          f"{result['final_eval']['mean_final_iou']:.3f} over {cfg.eval_episodes} episodes")
+    return result
+
+
 def train_ppo(cfg: TrainConfig, run_dir: Path, previous: dict | None) -> dict:
-    """Train (or, with cfg.resume, continue) PPO; returns its metrics entry."""
+    """Train (or, with cfg.resume, continue) PPO from reward alone; returns its metrics entry.
+
+    A fresh run evaluates the initial policy first (eval_history's entry at 0 steps)."""
     checkpoint_dir = run_dir / "checkpoints"
     start_steps = 0
-    dagger = None
+    result = dict(previous or {})
+    sessions = list(result.get("sessions", []))
+    history = list(result.get("eval_history", []))
     eval_env = make_vec_env(cfg, num_envs=cfg.eval_episodes, seed=cfg.seed + EVAL_SEED_OFFSET,
                             training=False)
+    start = time.perf_counter()
     if cfg.resume:
         latest = latest_checkpoint(checkpoint_dir)
         if latest is None:
@@ -148,26 +188,21 @@ def train_ppo(cfg: TrainConfig, run_dir: Path, previous: dict | None) -> dict:
     else:
         venv = make_vec_env(cfg)
         model = make_ppo(cfg, venv, tensorboard_log=str(run_dir / "tb"))
-        if cfg.dagger_rounds:
-            start = time.perf_counter()
-            dagger = dagger_warm_start(model, venv, cfg)
-            dagger["wall_s"] = time.perf_counter() - start
-            dagger["eval"] = final_evaluation(model, venv, eval_env, cfg)
-            print(f"DAgger warm start: eval mean final IoU {dagger['eval']['mean_final_iou']:.3f}")
+        history.append({"timesteps": 0, "wall_s": 0.0, **final_evaluation(model, venv, eval_env, cfg)})
     throughput = ThroughputCallback(find_env_timer(venv))
     callbacks = [throughput, IoULogCallback()]
     if cfg.checkpoint_every:
         callbacks.append(CheckpointCallback(save_freq=max(cfg.checkpoint_every // cfg.num_envs, 1),
                                             save_path=str(checkpoint_dir), name_prefix="ppo",
                                             save_vecnormalize=True))
-    evaluator = IoUEvalCallback(eval_env, cfg.seed + EVAL_SEED_OFFSET,
+    wall_before = sum(s["wall_s"] for s in sessions)
+    evaluator = IoUEvalCallback(eval_env, cfg.seed + EVAL_SEED_OFFSET, start, wall_before,
                                 n_eval_episodes=cfg.eval_episodes,
                                 eval_freq=max(cfg.eval_every // cfg.num_envs, 1) if cfg.eval_every else 0,
                                 log_path=str(run_dir / "eval"), deterministic=True, verbose=0)
     callbacks.append(evaluator)
     remaining = cfg.total_timesteps - model.num_timesteps
     interrupted = False
-    start = time.perf_counter()
     if remaining > 0:
         try:
             model.learn(remaining, callback=callbacks, tb_log_name="ppo",
@@ -183,27 +218,21 @@ def train_ppo(cfg: TrainConfig, run_dir: Path, previous: dict | None) -> dict:
     if remaining > 0 and throughput.wall_s > 0:
         session["throughput"] = throughput.summary(evaluation_s=evaluator.seconds)
         print(throughput_line(session["throughput"]))
-    result = dict(previous or {})
-    result["sessions"] = list(result.get("sessions", [])) + [session]
-    result["timesteps"] = int(model.num_timesteps)
-    result["eval_history"] = list(result.get("eval_history", [])) + evaluator.history
-    result["interrupted"] = interrupted
-    if dagger is not None:
-        result["dagger"] = dagger
+    result.update(sessions=sessions + [session], timesteps=int(model.num_timesteps),
+                  eval_history=history + evaluator.history, interrupted=interrupted)
     if interrupted:
         print(f"\ninterrupted at {model.num_timesteps} steps: checkpoint saved to {path}; "
               f"continue with --resume")
         venv.close()
         eval_env.close()
         return result
-    (run_dir / "ppo").mkdir(exist_ok=True)
-    model.save(run_dir / "ppo" / "model.zip")
-    venv.save(str(run_dir / "ppo" / "vecnormalize.pkl"))
+    save_policy(model, venv, run_dir, "ppo")
     result["final_eval"] = final_evaluation(model, venv, eval_env, cfg)
     venv.close()
     eval_env.close()
-    print(f"PPO: {model.num_timesteps} steps, {done / wall:.0f} steps/s this session; final eval mean "
-          f"IoU {result['final_eval']['mean_final_iou']:.3f} over {cfg.eval_episodes} episodes")
+    print(f"PPO: {model.num_timesteps} steps, {done / wall:.0f} steps/s this session (evaluations "
+          f"included); final eval mean IoU {result['final_eval']['mean_final_iou']:.3f} over "
+          f"{cfg.eval_episodes} episodes")
     return result
 
 
@@ -265,6 +294,8 @@ def main(cfg: TrainConfig) -> dict:
     if cfg.algo in ("ppo", "all"):
         trainer = _rllib_trainer(cfg) if cfg.backend == "rllib" else train_ppo
         metrics["ppo"] = trainer(cfg, run_dir, metrics.get("ppo"))
+    if cfg.algo == "dagger":
+        metrics["dagger"] = train_dagger(cfg, run_dir)
     metrics["wall_s"] = metrics.get("wall_s", 0.0) + time.perf_counter() - start
     (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
     return metrics

@@ -42,8 +42,10 @@ class SwarmHandEnv(gym.Env):
     ## Rewards
     A sum of named terms, each in ``info`` every step as ``reward_<name>``:
     ``overlap = reward_overlap * IoU`` (IoU of the swarm's density raster, threshold half the
-    rest density, with the target raster), ``progress = reward_progress * (IoU_t - IoU_{t-1})``
-    and ``force = -reward_force * mean(action^2)``. ``info["iou"]`` holds the IoU.
+    rest density, with the target raster), ``progress = reward_progress * (IoU_t - IoU_{t-1})``,
+    ``force = -reward_force * mean(action^2)`` and ``shaping = reward_shaping * (Phi_t -
+    Phi_{t-1})`` with Phi minus the particles' mean distance to the target in rest spacings
+    (``reward_shaping`` is 0 by default). ``info["iou"]`` holds the IoU.
 
     ## Starting State
     A square block of ``n_particles`` at rest spacing, at rest, centred on the box centre
@@ -88,6 +90,7 @@ class SwarmHandEnv(gym.Env):
         self._vel = np.zeros((1, cfg.n_particles, 2))
         self._action = np.zeros((1, cfg.action_dim))
         self._iou = np.zeros(1)
+        self._phi = np.zeros(1)
         self._elapsed_steps = 0
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -98,17 +101,19 @@ class SwarmHandEnv(gym.Env):
         self._action[:] = 0.0
         self._elapsed_steps = 0
         obs, self._iou = self._observe()
+        self._phi = self._potential()
         return obs[0], self._info({name: np.zeros(1) for name in task.REWARD_TERMS})
 
     def step(self, action):
         if self.target is None:
             raise RuntimeError("call reset() before step()")
         self._action = task.check_actions(action, self.config, 1)
-        previous = self._iou
+        previous, previous_phi = self._iou, self._phi
         t = self.target
         obs, self._iou = self._summary.step(self._pos, self._vel, self._action, t.mask[None], t.features[None],
                                             t.target_map[None])
-        terms = task.reward_terms(self._iou, previous, self._action, self.config)
+        self._phi = self._potential()
+        terms = task.reward_terms(self._iou, previous, self._phi, previous_phi, self._action, self.config)
         reward = float(sum(terms.values())[0])
         self._elapsed_steps += 1
         truncated = self._elapsed_steps >= self.config.max_episode_steps
@@ -139,6 +144,9 @@ class SwarmHandEnv(gym.Env):
     def _observe(self):
         t = self.target
         return self._summary(self._pos, self._vel, t.mask[None], t.features[None], t.target_map[None])
+
+    def _potential(self):
+        return task.potential(self._pos, self.target.distance[None], self.config)
 
     def _info(self, terms):
         info = {"iou": float(self._iou[0]), "preshape": self.target.kind,

@@ -95,6 +95,10 @@ class EnvConfig:
     """Weight of the IoU improvement term (weight * (IoU_t - IoU_{t-1}))."""
     reward_force: float = 0.01
     """Weight of the force penalty (-weight * mean squared action)."""
+    reward_shaping: float = 0.0
+    """Weight of the distance shaping term, weight * (Phi_t - Phi_{t-1}) with the potential
+    Phi = -(mean distance of the particles to the nearest target cell, in rest spacings);
+    0, the benchmark's default, leaves the reward as the three terms above."""
 
     def __post_init__(self):
         if self.substeps is not None and self.step_duration is not None:
@@ -112,7 +116,7 @@ class EnvConfig:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
         reals = ("fluid_area_fraction", "box_size", "max_force", "drag", "sound_speed_factor",
                  "start_offset", "iou_cells_per_dx", "reward_overlap", "reward_progress",
-                 "reward_force")
+                 "reward_force", "reward_shaping")
         for name in reals:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
@@ -125,7 +129,7 @@ class EnvConfig:
             raise ValueError(f"fluid_area_fraction must be in (0, 0.5], got {self.fluid_area_fraction!r}")
         if not 0 <= self.start_offset <= 0.25:
             raise ValueError(f"start_offset must be in [0, 0.25], got {self.start_offset!r}")
-        for name in ("reward_overlap", "reward_progress", "reward_force"):
+        for name in ("reward_overlap", "reward_progress", "reward_force", "reward_shaping"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         grid = tuple(self.region_grid)
@@ -238,7 +242,9 @@ class Target:
     the pipeline's segmentation, forearm removed, at its working size);
     features: float32 (6,); mask: bool (iou_cells, iou_cells), row 0 at the bottom; target_map:
     float32 (obs_grid^2,) covered share of each observation cell; transform: (s, uc, vc, x0, y0)
-    mapping image pixel (u, v) to the box: x = x0 + s (u - uc), y = y0 - s (v - vc).
+    mapping image pixel (u, v) to the box: x = x0 + s (u - uc), y = y0 - s (v - vc);
+    distance: float32 (iou_cells, iou_cells) distance of each raster cell's centre to the
+    nearest target cell's centre, in rest spacings (0 on the target).
     """
 
     kind: str
@@ -249,6 +255,7 @@ class Target:
     mask: np.ndarray
     target_map: np.ndarray
     transform: tuple[float, float, float, float, float]
+    distance: np.ndarray
 
 
 IMAGE_KIND = "image"
@@ -302,7 +309,26 @@ def draw_target(cfg: EnvConfig, rng: np.random.Generator, options: dict | None =
     features = extract_features(image)
     transform, mask = _placement(mask_img, cfg, rng)
     target_map = rasterise_target(mask_img, transform, cfg.box_size, cfg.obs_grid)
-    return Target(kind, aperture, image, mask_img, features, mask, target_map.astype(np.float32).ravel(), transform)
+    return Target(kind, aperture, image, mask_img, features, mask, target_map.astype(np.float32).ravel(),
+                  transform, distance_to_mask(mask, cfg))
+
+
+def distance_to_mask(mask: np.ndarray, cfg: EnvConfig) -> np.ndarray:
+    """Euclidean distance of every raster cell's centre to the nearest True cell's centre, in
+    rest spacings: float32 (cells, cells), 0 on the mask (exact distance transform)."""
+    outside = np.ascontiguousarray(~mask, dtype=np.uint8)
+    cells = cv2.distanceTransform(outside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return (cells * (cfg.box_size / mask.shape[0] / cfg.dx)).astype(np.float32)
+
+
+def potential(pos: np.ndarray, distance_maps: np.ndarray, cfg: EnvConfig) -> np.ndarray:
+    """The shaping potential Phi = -(mean over particles of the distance of the particle's raster
+    cell to the target, Target.distance), float64 (B,). pos: float64 (B, N, 2) [m];
+    distance_maps: (B, cells, cells), row 0 at the bottom."""
+    cells = distance_maps.shape[1]
+    index = np.clip((pos * (cells / cfg.box_size)).astype(np.int64), 0, cells - 1)
+    batch = np.arange(pos.shape[0])[:, None]
+    return -distance_maps[batch, index[..., 1], index[..., 0]].mean(axis=1, dtype=np.float64)
 
 
 def image_target(image, cfg: EnvConfig, rng: np.random.Generator) -> Target:
@@ -320,7 +346,7 @@ def image_target(image, cfg: EnvConfig, rng: np.random.Generator) -> Target:
     target_map = rasterise_target(silhouette, transform, cfg.box_size, cfg.obs_grid)
     shown = image if isinstance(image, np.ndarray) else info["image"]
     return Target(IMAGE_KIND, float(features[FEATURE_NAMES.index("aperture")]), shown, silhouette,
-                  features, mask, target_map.astype(np.float32).ravel(), transform)
+                  features, mask, target_map.astype(np.float32).ravel(), transform, distance_to_mask(mask, cfg))
 
 
 def _placement(mask_img, cfg, rng):
@@ -456,18 +482,23 @@ def observation_bounds(cfg: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
     return low, high
 
 
-REWARD_TERMS = ("overlap", "progress", "force")
+REWARD_TERMS = ("overlap", "progress", "force", "shaping")
 
 
-def reward_terms(iou: np.ndarray, previous_iou: np.ndarray, actions: np.ndarray,
-                 cfg: EnvConfig) -> dict[str, np.ndarray]:
+def reward_terms(iou: np.ndarray, previous_iou: np.ndarray, phi: np.ndarray, previous_phi: np.ndarray,
+                 actions: np.ndarray, cfg: EnvConfig) -> dict[str, np.ndarray]:
     """The named reward terms (each float64 (B,)); the reward is their sum.
 
     overlap = w_overlap IoU_t; progress = w_progress (IoU_t - IoU_{t-1});
-    force = -w_force mean(a^2) over the clipped action.
+    force = -w_force mean(a^2) over the clipped action; shaping = w_shaping (Phi_t - Phi_{t-1})
+    with Phi the distance potential (``potential``). Shaping, like progress, is a difference of
+    potentials without the discount factor: it telescopes to Phi_T - Phi_0 over an episode and
+    pays nothing for standing still (gamma Phi_t - Phi_{t-1} with Phi <= 0 and gamma < 1
+    would pay (1 - gamma) |Phi| per step for staying far from the target).
     """
     return {
         "overlap": cfg.reward_overlap * iou,
         "progress": cfg.reward_progress * (iou - previous_iou),
         "force": -cfg.reward_force * np.mean(actions ** 2, axis=1),
+        "shaping": cfg.reward_shaping * (phi - previous_phi),
     }

@@ -72,7 +72,9 @@ class SwarmHandVectorEnv(VectorEnv):
         self._masks = np.zeros((n, cfg.iou_cells, cfg.iou_cells), dtype=bool)
         self._features = np.zeros((n, 6), dtype=np.float32)
         self._target_maps = np.zeros((n, cfg.obs_grid ** 2), dtype=np.float32)
+        self._distance_maps = np.zeros((n, cfg.iou_cells, cfg.iou_cells), dtype=np.float32)
         self._iou = np.zeros(n)
+        self._phi = np.zeros(n)
         self._steps = np.zeros(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=bool)
         self._started = False
@@ -101,6 +103,7 @@ class SwarmHandVectorEnv(VectorEnv):
             self._reset_one(i, options)
         self._started = True
         obs, self._iou = self._observe()
+        self._phi = task.potential(self._pos, self._distance_maps, self.config)
         return obs, self._infos({name: np.zeros(n) for name in task.REWARD_TERMS})
 
     def step(self, actions):
@@ -109,14 +112,15 @@ class SwarmHandVectorEnv(VectorEnv):
         self._actions = task.check_actions(actions, self.config, self.num_envs)
         restarting = self._autoreset.copy()
         self._actions[restarting] = 0.0
-        previous = self._iou
+        previous, previous_phi = self._iou, self._phi
         obs, self._iou = self._summary.step(self._pos, self._vel, self._actions, self._masks, self._features,
                                             self._target_maps)
         if restarting.any():
             for i in np.flatnonzero(restarting):
                 self._reset_one(i, {})
             obs, self._iou = self._observe()
-        terms = task.reward_terms(self._iou, previous, self._actions, self.config)
+        self._phi = task.potential(self._pos, self._distance_maps, self.config)
+        terms = task.reward_terms(self._iou, previous, self._phi, previous_phi, self._actions, self.config)
         rewards = sum(terms.values())
         self._steps[~restarting] += 1
         truncated = self._steps >= self.max_episode_steps
@@ -152,6 +156,7 @@ class SwarmHandVectorEnv(VectorEnv):
         self._masks[i] = target.mask
         self._features[i] = target.features
         self._target_maps[i] = target.target_map
+        self._distance_maps[i] = target.distance
         self._steps[i] = 0
         self._autoreset[i] = False
 
@@ -169,6 +174,7 @@ class SwarmHandVectorEnv(VectorEnv):
         fresh, fresh_iou = self._observe()
         obs[done] = fresh[done]
         self._iou[done] = fresh_iou[done]
+        self._phi[done] = task.potential(self._pos[done], self._distance_maps[done], self.config)
         infos = self._infos({name: np.where(done, 0.0, infos[f"reward_{name}"]) for name in task.REWARD_TERMS})
         infos["final_obs"], infos["_final_obs"] = final_obs, done.copy()
         infos["final_info"], infos["_final_info"] = final_info, done.copy()

@@ -111,12 +111,13 @@ def test_same_seed_and_actions_give_identical_results():
     assert not np.array_equal(a[-1][0], c[-1][0])
 
 
-def test_vector_env_i_equals_single_env_seeded_s_plus_i_across_autoreset():
+@pytest.mark.parametrize("options", [SMALL, {**SMALL, "reward_shaping": 2.0}], ids=["default", "shaping"])
+def test_vector_env_i_equals_single_env_seeded_s_plus_i_across_autoreset(options):
     n, seed, steps = 3, 11, 30  # 30 steps cross two autoresets at 12 steps per episode
     actions = np.random.default_rng(2).uniform(-1.2, 1.2, (steps, n, 128)).astype(np.float32)
-    venv = SwarmHandVectorEnv(n, **SMALL)
+    venv = SwarmHandVectorEnv(n, **options)
     obs, infos = venv.reset(seed=seed)
-    singles = [gym.make("SwarmHand-v0", **SMALL) for _ in range(n)]
+    singles = [gym.make("SwarmHand-v0", **options) for _ in range(n)]
     single_obs = [env.reset(seed=seed + i)[0] for i, env in enumerate(singles)]
     autoreset = np.zeros(n, bool)
     for t in range(steps):
@@ -131,8 +132,58 @@ def test_vector_env_i_equals_single_env_seeded_s_plus_i_across_autoreset():
             single_obs[i], reward, term, trunc, info = env.step(actions[t, i])
             assert rewards[i] == reward and truncated[i] == trunc and terminated[i] == term
             assert infos["iou"][i] == info["iou"]
+            assert infos["reward_shaping"][i] == info["reward_shaping"]
         autoreset = terminated | truncated
     assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+
+
+def test_same_step_autoreset_keeps_the_shaping_potential_of_the_new_episode():
+    n, seed, steps = 2, 4, 26
+    options = {**SMALL, "reward_shaping": 2.0}
+    actions = np.random.default_rng(5).uniform(-1, 1, (steps, n, 128)).astype(np.float32)
+    venv = SwarmHandVectorEnv(n, autoreset_mode="same_step", **options)
+    venv.reset(seed=seed)
+    singles = [SwarmHandEnv(**options) for _ in range(n)]
+    for i, env in enumerate(singles):
+        env.reset(seed=seed + i)
+    for t in range(steps):
+        _, rewards, _, truncated, infos = venv.step(actions[t])
+        for i, env in enumerate(singles):
+            _, reward, _, trunc, info = env.step(actions[t, i])
+            assert rewards[i] == reward and infos["reward_shaping"][i] == info["reward_shaping"]
+            if trunc:
+                env.reset()
+
+
+def test_shaping_term_is_the_difference_of_the_distance_potential():
+    env = SwarmHandEnv(**SMALL, reward_shaping=2.0)
+    env.reset(seed=0)
+    target, cfg = env.target, env.config
+    assert target.distance.shape == target.mask.shape
+    assert np.all(target.distance[target.mask] == 0) and np.all(target.distance[~target.mask] > 0)
+    # A cell just below the target is one cell width away, in rest spacings.
+    below = np.zeros_like(target.mask)
+    below[:-1] = target.mask[1:]
+    edge = below & ~target.mask
+    assert edge.any()
+    np.testing.assert_allclose(target.distance[edge], cfg.box_size / target.mask.shape[0] / cfg.dx, rtol=1e-3)
+
+    def phi():
+        return task.potential(env.particles[0][None], target.distance[None], cfg)[0]
+
+    before = phi()
+    assert before < 0  # the starting block is not on the target
+    for _ in range(3):
+        _, reward, _, _, info = env.step(np.full(128, 0.5, np.float32))
+        after = phi()
+        assert info["reward_shaping"] == pytest.approx(2.0 * (after - before), abs=1e-12)
+        before = after
+    # Particles on target cells have potential 0.
+    sites = goal_sites(target, cfg)[: cfg.n_particles]
+    assert task.potential(sites[None], target.distance[None], cfg)[0] == 0.0
+    plain = SwarmHandEnv(**SMALL)
+    plain.reset(seed=0)
+    assert plain.step(np.full(128, 0.5, np.float32))[4]["reward_shaping"] == 0.0
 
 
 def test_make_vec_gives_the_native_vector_env():

@@ -23,7 +23,9 @@ from swarm_env.vision.preshapes import PRESHAPES, render_preshape
 TINY = {"n_particles": 36, "max_episode_steps": 16}
 BASIC = ("zero", "random", "oracle")
 SUMMARY_KEYS = {"mean_iou", "std_iou", "success_rate", "n_episodes", "per_class", "per_class_std",
-                "per_class_success_rate", "per_class_episodes", "final_iou", "backend", "trained_from"}
+                "per_class_success_rate", "per_class_episodes", "final_iou", "backend", "trained_from", "run"}
+TRAINED_FROM = {"zero": "none", "random": "none", "mlp": "paper", "ppo": "reward", "dagger": "oracle",
+                "oracle": "none"}
 
 
 def make_run(path: Path, env=TINY) -> Path:
@@ -56,18 +58,24 @@ def basic(tmp_path_factory):
     return run, before, cfg, eval_script.main(cfg)
 
 
-@pytest.fixture(scope="module")
-def full_run(tmp_path_factory):
-    """A tiny run with every artefact: a trained paper MLP and an (untrained) PPO policy."""
-    run = make_run(tmp_path_factory.mktemp("runs") / "full")
-    train_paper_mlp(seed=0).save(run / "mlp.pt")
-    cfg = TrainConfig(env=dict(TINY), num_envs=2, n_steps=16, batch_size=32)
+def add_policy(run: Path, algo: str) -> Path:
+    """An untrained policy of algo ("ppo": force-mode actions, "dagger": raw) saved as train.py does."""
+    cfg = TrainConfig(env=dict(TINY), num_envs=2, n_steps=16, batch_size=32).policy_config(algo)
     venv = make_vec_env(cfg)
-    (run / "ppo").mkdir()
-    make_ppo(cfg, venv).save(run / "ppo" / "model.zip")
-    venv.save(str(run / "ppo" / "vecnormalize.pkl"))
+    (run / algo).mkdir()
+    make_ppo(cfg, venv).save(run / algo / "model.zip")
+    venv.save(str(run / algo / "vecnormalize.pkl"))
     venv.close()
     return run
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    """A tiny run with every artefact: a trained paper MLP and (untrained) PPO and DAgger policies."""
+    run = make_run(tmp_path_factory.mktemp("runs") / "full")
+    train_paper_mlp(seed=0).save(run / "mlp.pt")
+    add_policy(run, "ppo")
+    return add_policy(run, "dagger")
 
 
 def test_report_json(basic):
@@ -167,21 +175,63 @@ def test_all_controllers_from_a_full_run(full_run, tmp_path):
                                          video=False))
     assert list(result["controllers"]) == list(CONTROLLERS) and result["skipped"] == {}
     assert {n: c["backend"] for n, c in result["controllers"].items()} == \
-        {"zero": None, "random": None, "mlp": None, "ppo": "sb3", "oracle": None}
+        {"zero": None, "random": None, "mlp": None, "ppo": "sb3", "dagger": "sb3", "oracle": None}
+    assert {n: s["trained_from"] for n, s in result["controllers"].items()} == TRAINED_FROM
+    on_disk = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert {n: s["trained_from"] for n, s in on_disk["controllers"].items()} == TRAINED_FROM
+    assert {n: s["run"] for n, s in on_disk["controllers"].items()} == \
+        {n: str(full_run) if n in ("mlp", "ppo", "dagger") else None for n in CONTROLLERS}
     table = result["mlp_paper_table"]
     assert table["kinds"] == list(PRESHAPES) and len(table["output"]) == 5
     md = (tmp_path / "out" / "report.md").read_text()
     assert "paper Y" in md and f"{table['output'][2]:.4f}" in md
+    assert "| trained from |" in md
+    for name, source in TRAINED_FROM.items():
+        assert f"| {name} | {source} |" in md or f"| **{name}** | {source} |" in md
+    assert "**ppo** (trained from the env's reward alone): PPO from the reward alone" in md
+    assert "**dagger** (trained from imitation of the privileged oracle): DAgger imitation" in md
     assert snapshot(full_run) == before
+
+
+def test_a_ppo_run_and_a_dagger_run_in_one_report(tmp_path):
+    ppo_run = add_policy(make_run(tmp_path / "ppo_seed0"), "ppo")
+    train_paper_mlp(seed=0).save(ppo_run / "mlp.pt")
+    dagger_run = add_policy(make_run(tmp_path / "dagger_seed0"), "dagger")
+    before = snapshot(ppo_run), snapshot(dagger_run)
+    result = eval_script.main(EvalConfig(run=(str(ppo_run), str(dagger_run)), episodes=1, video=False))
+    assert Path(result["out"]) == ppo_run / "report"
+    controllers = result["controllers"]
+    assert list(controllers) == list(CONTROLLERS) and result["skipped"] == {}
+    assert {n: s["trained_from"] for n, s in controllers.items()} == TRAINED_FROM
+    assert (controllers["ppo"]["run"], controllers["mlp"]["run"], controllers["dagger"]["run"]) == \
+        (str(ppo_run), str(ppo_run), str(dagger_run))
+    assert list(result["runs"]) == [str(ppo_run), str(dagger_run)]
+    md = (ppo_run / "report" / "report.md").read_text()
+    assert f"(from {dagger_run})" in md and f"(from {ppo_run})" in md
+    gained = {k: v for k, v in snapshot(ppo_run).items() if k.split("/")[0] != "report"}
+    assert (gained, snapshot(dagger_run)) == before  # the runs only gain the report
+    # The same two, requested by name and listed the other way round.
+    again = eval_script.main(EvalConfig(run=(str(dagger_run), str(ppo_run)), controllers="ppo,dagger",
+                                        episodes=1, video=False, out=str(tmp_path / "again")))
+    assert again["controllers"]["ppo"]["final_iou"] == controllers["ppo"]["final_iou"]
+    assert again["controllers"]["dagger"]["final_iou"] == controllers["dagger"]["final_iou"]
+
+
+def test_runs_with_different_envs_cannot_share_a_report(tmp_path):
+    first = make_run(tmp_path / "a")
+    other = make_run(tmp_path / "b", env={**TINY, "n_particles": 49})
+    with pytest.raises(ValueError, match="different env options.*n_particles"):
+        eval_script.main(EvalConfig(run=(str(first), str(other)), controllers="zero"))
 
 
 def test_default_list_skips_missing_artefacts_with_a_note(basic, capsys):
     run, _, _, _ = basic
     result = eval_script.main(EvalConfig(run=str(run), episodes=1, apertures=(0.5,), video=False))
     assert list(result["controllers"]) == list(BASIC)
-    assert set(result["skipped"]) == {"mlp", "ppo"}
+    assert set(result["skipped"]) == {"mlp", "ppo", "dagger"}
     printed = capsys.readouterr().out
-    assert "skipping controller 'mlp'" in printed and "skipping controller 'ppo'" in printed
+    for name in ("mlp", "ppo", "dagger"):
+        assert f"skipping controller {name!r}" in printed
 
 
 def test_image_pipeline(full_run, tmp_path):
@@ -221,12 +271,8 @@ def test_image_with_other_controllers(full_run, tmp_path):
     bare = make_run(tmp_path / "bare")
     with pytest.raises(ValueError, match="'ppo' is not available"):
         eval_script.main(EvalConfig(image=str(photo), controller="ppo", run=str(bare), video=False))
-    no_dagger = make_run(tmp_path / "no_dagger")
-    config = json.loads((no_dagger / "config.json").read_text())
-    config["train"]["dagger_rounds"] = 0
-    (no_dagger / "config.json").write_text(json.dumps(config))
-    with pytest.raises(ValueError, match="'dagger' is not available"):
-        eval_script.main(EvalConfig(image=str(photo), controller="dagger", run=str(no_dagger), video=False))
+    with pytest.raises(ValueError, match="'dagger' is not available.*no dagger policy.*--algo dagger"):
+        eval_script.main(EvalConfig(image=str(photo), controller="dagger", run=str(bare), video=False))
     with pytest.raises(ValueError, match="image only"):
         EvalConfig(run=str(full_run), controller="oracle")
 
@@ -272,6 +318,9 @@ BAD = {
                               "controller 'mlp' cannot be evaluated: no saved PaperMLP"),
     "requested ppo missing": (None, lambda run: EvalConfig(run=str(run), controllers="ppo"),
                               "controller 'ppo' cannot be evaluated: no PPO model"),
+    "requested dagger missing": (None, lambda run: EvalConfig(run=str(run), controllers="zero,dagger"),
+                                 "controller 'dagger' cannot be evaluated: no dagger policy at .*dagger/model.zip "
+                                 r"\(train one with `python train.py --algo dagger`\)"),
     "corrupt mlp.pt": (_corrupt_mlp, lambda run: EvalConfig(run=str(run)), "not a valid saved PaperMLP"),
     "non-image --image": (_text_as_image, lambda run: EvalConfig(image=str(run / "hand.jpg")),
                           "not an image file"),
@@ -310,6 +359,7 @@ def test_command_line(tmp_path):
     with pytest.raises(SystemExit) as exit_info:
         eval_script.parse_args(["--run", "runs/x", "--controllers", "zero,bogus"])
     assert exit_info.value.code == 2
+    assert eval_script.parse_args(["--run", "runs/a", "runs/b"]).runs == ("runs/a", "runs/b")
 
 
 def test_video_falls_back_to_gif_when_ffmpeg_fails(tmp_path, monkeypatch):

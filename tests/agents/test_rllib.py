@@ -49,10 +49,12 @@ def free_port() -> int:
 
 @pytest.mark.parametrize("field, value", [
     ("backend", "tensorflow"), ("num_env_runners", -1), ("envs_per_runner", 0),
-    ("ray_address", ""), ("dagger_rounds", 3), ("norm_obs", True), ("num_envs", 5),
+    ("ray_address", ""), ("algo", "dagger"), ("action_modes", 4), ("use_sde", True), ("norm_obs", True),
+    ("num_envs", 5),
 ])
 def test_bad_rllib_config_names_the_field(tmp_path, field, value):
-    with pytest.raises(ValueError, match=field if field != "num_envs" else "split evenly"):
+    match = {"num_envs": "split evenly", "use_sde": "action_modes must be 0 and use_sde"}.get(field, field)
+    with pytest.raises(ValueError, match=match):
         tiny(tmp_path, **{field: value})
 
 
@@ -68,7 +70,7 @@ def test_flags():
                             "--envs-per-runner", "4", "--timesteps", "5000", "--seed", "2", "--name", "c"])
     assert (cfg.backend, cfg.ray_address, cfg.num_env_runners, cfg.num_envs, cfg.runner_envs) == \
         ("rllib", "10.0.0.1:6379", 3, 12, 4)
-    assert (cfg.total_timesteps, cfg.seed, cfg.name, cfg.dagger_rounds) == (5000, 2, "c", 0)
+    assert (cfg.total_timesteps, cfg.seed, cfg.name, cfg.action_modes) == (5000, 2, "c", 0)
     assert train.parse_args(["--backend", "rllib", "--num-envs", "8"]).runner_envs == 4
     assert train.parse_args([]).backend == "sb3"
 

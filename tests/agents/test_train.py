@@ -1,4 +1,5 @@
-"""train.main end to end on a tiny budget, the run folder format, resume, and bad input."""
+"""train.main end to end on a tiny budget (MLP + reward-only PPO, and DAgger), the run folder format,
+resume, and bad input."""
 
 import json
 import shutil
@@ -10,7 +11,7 @@ import pytest
 import train
 from agents import training
 from agents.config import TrainConfig, read_run_config
-from agents.ppo import latest_checkpoint, load_ppo_controller, make_vec_env
+from agents.ppo import latest_checkpoint, load_policy_controller, make_vec_env
 from swarm_env.env import SwarmHandEnv
 
 TINY_ENV = {"n_particles": 36, "max_episode_steps": 16}
@@ -37,7 +38,14 @@ def rollout_actions(controller, cfg: TrainConfig, steps: int = 5) -> np.ndarray:
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     """One tiny MLP + PPO run shared by the tests that read it (copy it before changing it)."""
-    cfg = tiny(tmp_path_factory.mktemp("trained"), algo="all", dagger_rounds=2, dagger_episodes=1)
+    cfg = tiny(tmp_path_factory.mktemp("trained"), algo="all")
+    return cfg, train.main(cfg)
+
+
+@pytest.fixture(scope="module")
+def imitated(tmp_path_factory):
+    """One tiny DAgger run (two rounds of one episode)."""
+    cfg = tiny(tmp_path_factory.mktemp("imitated"), algo="dagger", dagger_rounds=2, dagger_episodes=1)
     return cfg, train.main(cfg)
 
 
@@ -64,11 +72,12 @@ def test_end_to_end_artefacts(trained):
     assert on_disk == json.loads(json.dumps(metrics))
     ppo = on_disk["ppo"]
     assert ppo["timesteps"] == 128 and not ppo["interrupted"]
-    assert [h["timesteps"] for h in ppo["eval_history"]] == [64, 128]
+    assert "dagger" not in on_disk and "dagger" not in ppo and not (run / "dagger").exists()
+    history = ppo["eval_history"]
+    assert [h["timesteps"] for h in history] == [0, 64, 128]  # the initial policy is evaluated too
+    walls = [h["wall_s"] for h in history]
+    assert walls[0] == 0.0 and walls == sorted(walls) and walls[-1] <= ppo["sessions"][0]["wall_s"]
     assert ppo["final_eval"]["episodes"] == 2
-    rounds = ppo["dagger"]["rounds"]
-    assert [r["samples"] for r in rounds] == [16, 32]  # one 16-step episode per round, aggregated
-    assert 0.0 <= ppo["dagger"]["eval"]["mean_final_iou"] <= 1.0
     assert 0.0 <= ppo["final_eval"]["mean_final_iou"] <= 1.0
     # The final eval re-seeds the eval env: it repeats the last periodic evaluation exactly.
     assert ppo["final_eval"]["mean_final_iou"] == ppo["eval_history"][-1]["mean_final_iou"]
@@ -87,15 +96,52 @@ def test_throughput_splits_the_ppo_wall_time(trained):
     assert sum(figures["share"].values()) == pytest.approx(1.0)
 
 
+def test_dagger_is_its_own_policy(imitated):
+    cfg, metrics = imitated
+    run = cfg.run_dir
+    assert set(metrics) == {"run_dir", "dagger", "wall_s"}  # no MLP, no PPO in a dagger run
+    assert (run / "dagger" / "model.zip").is_file() and (run / "dagger" / "vecnormalize.pkl").is_file()
+    assert not (run / "ppo").exists() and not (run / "checkpoints").exists()
+    rounds = metrics["dagger"]["rounds"]
+    assert [r["samples"] for r in rounds] == [16, 32]  # one 16-step episode per round, aggregated
+    assert 0.0 <= metrics["dagger"]["final_eval"]["mean_final_iou"] <= 1.0
+    controller = load_policy_controller(run, "dagger")
+    assert controller.name == "dagger" and controller.trained_from == "oracle"
+    # DAgger acts on the raw region forces (the oracle's labels), whatever action_modes says.
+    assert controller.basis is None and cfg.action_modes > 0
+    assert rollout_actions(controller, cfg).shape == (5, cfg.env_config.action_dim)
+    with pytest.raises(FileNotFoundError, match="no PPO model"):
+        load_policy_controller(run, "ppo")
+
+
+def test_ppo_learns_from_reward_and_acts_with_force_modes(trained):
+    cfg, _ = trained
+    controller = load_policy_controller(cfg.run_dir, "ppo")
+    assert controller.name == "ppo" and controller.trained_from == "reward"
+    assert controller.model.action_space.shape == (2 * cfg.action_modes ** 2,)
+    actions = rollout_actions(controller, cfg)
+    assert actions.shape == (5, cfg.env_config.action_dim) and np.abs(actions).max() <= 1.0
+    with pytest.raises(FileNotFoundError, match="no dagger policy.*--algo dagger"):
+        load_policy_controller(cfg.run_dir, "dagger")
+
+
+def test_legacy_warm_started_ppo_is_reported_as_imitation(trained, tmp_path):
+    cfg, run = copy_run(trained, tmp_path)
+    metrics = json.loads((run / "metrics.json").read_text())
+    metrics["ppo"]["dagger"] = {"rounds": []}  # what runs before the split recorded
+    (run / "metrics.json").write_text(json.dumps(metrics))
+    assert load_policy_controller(run, "ppo").trained_from == "oracle"
+
+
 def test_reload_gives_identical_actions(trained, tmp_path):
     cfg, run = copy_run(trained, tmp_path)
-    first = rollout_actions(load_ppo_controller(run), cfg)
-    again = rollout_actions(load_ppo_controller(run), cfg)
+    first = rollout_actions(load_policy_controller(run), cfg)
+    again = rollout_actions(load_policy_controller(run), cfg)
     np.testing.assert_array_equal(first, again)
     assert first.shape == (5, cfg.env_config.action_dim) and first.dtype == np.float32
     # The final checkpoint holds the same policy and statistics as ppo/.
     (run / "ppo" / "model.zip").unlink()
-    np.testing.assert_array_equal(rollout_actions(load_ppo_controller(run), cfg), first)
+    np.testing.assert_array_equal(rollout_actions(load_policy_controller(run), cfg), first)
 
 
 def test_same_seed_same_policy(trained, tmp_path):
@@ -103,8 +149,8 @@ def test_same_seed_same_policy(trained, tmp_path):
     # PPO alone, elsewhere, under the same seed: training the MLP first must not change it.
     again = replace(cfg, algo="ppo", out=str(tmp_path))
     train.main(again)
-    np.testing.assert_array_equal(rollout_actions(load_ppo_controller(again.run_dir), cfg),
-                                  rollout_actions(load_ppo_controller(cfg.run_dir), cfg))
+    np.testing.assert_array_equal(rollout_actions(load_policy_controller(again.run_dir), cfg),
+                                  rollout_actions(load_policy_controller(cfg.run_dir), cfg))
 
 
 def test_interrupt_saves_checkpoint_and_resume_continues(tmp_path, monkeypatch):
@@ -120,7 +166,7 @@ def test_interrupt_saves_checkpoint_and_resume_continues(tmp_path, monkeypatch):
     assert metrics["ppo"]["interrupted"] and metrics["ppo"]["timesteps"] == 64
     assert latest_checkpoint(run / "checkpoints")[0] == 64
     assert not (run / "ppo" / "model.zip").exists()
-    load_ppo_controller(run)  # an interrupted run is evaluated from its latest checkpoint
+    load_policy_controller(run)  # an interrupted run is evaluated from its latest checkpoint
     resumed = train.main(replace(cfg, resume=True, total_timesteps=192))
     ppo = resumed["ppo"]
     assert ppo["timesteps"] == 192 and not ppo["interrupted"]
@@ -142,11 +188,18 @@ def test_existing_run_folder_is_not_clobbered(trained, tmp_path):
     ("algo", "dqn"), ("num_envs", 0), ("total_timesteps", 0), ("gamma", 1.5), ("learning_rate", -1.0),
     ("clip_range", float("nan")), ("net_arch", ()), ("batch_size", 4096), ("ent_coef", -0.1),
     ("name", "a/b"), ("activation", "gelu"), ("norm_obs", 1), ("seed", -1), ("dagger_rounds", -1),
-    ("dagger_lr", 0.0),
+    ("dagger_lr", 0.0), ("action_modes", 9), ("action_modes", -1), ("sde_sample_freq", 0), ("use_sde", 1),
 ])
 def test_bad_config_names_the_field(tmp_path, field, value):
     with pytest.raises(ValueError, match=field):
         tiny(tmp_path, **{field: value})
+
+
+def test_dagger_needs_rounds_and_cannot_resume(tmp_path):
+    with pytest.raises(ValueError, match="dagger_rounds"):
+        tiny(tmp_path, algo="dagger", dagger_rounds=0)
+    with pytest.raises(ValueError, match="resume.*'dagger'"):
+        tiny(tmp_path, algo="dagger", dagger_rounds=1, resume=True)
 
 
 def test_bad_env_options_raise_value_error(tmp_path):
@@ -159,22 +212,22 @@ def test_bad_env_options_raise_value_error(tmp_path):
 def test_missing_or_corrupt_run_folder(trained, tmp_path):
     missing = tmp_path / "nothing"
     with pytest.raises(FileNotFoundError, match="nothing"):
-        load_ppo_controller(missing)
+        load_policy_controller(missing)
     with pytest.raises(FileNotFoundError, match="nothing"):
         train.main(tiny(tmp_path, name="nothing", resume=True))
     cfg, run = copy_run(trained, tmp_path)
     (run / "ppo" / "vecnormalize.pkl").write_bytes(b"garbage")
     with pytest.raises(ValueError, match="vecnormalize.pkl"):
-        load_ppo_controller(run)
+        load_policy_controller(run)
     (run / "ppo" / "model.zip").write_bytes(b"not a zip")
     with pytest.raises(ValueError, match="model.zip"):
-        load_ppo_controller(run)
+        load_policy_controller(run)
     (run / "config.json").write_text('{"train": {"num_envs": 0}}')
     with pytest.raises(ValueError, match="config.json"):
-        load_ppo_controller(run)
+        load_policy_controller(run)
     (run / "config.json").unlink()
     with pytest.raises(FileNotFoundError, match="config.json"):
-        load_ppo_controller(run)
+        load_policy_controller(run)
 
 
 def test_resume_without_checkpoint_is_a_clear_error(trained, tmp_path):
@@ -184,7 +237,7 @@ def test_resume_without_checkpoint_is_a_clear_error(trained, tmp_path):
         train.main(replace(cfg, resume=True, total_timesteps=256))
     (run / "ppo" / "model.zip").unlink()
     with pytest.raises(FileNotFoundError, match="checkpoint"):
-        load_ppo_controller(run)
+        load_policy_controller(run)
 
 
 def test_eval_env_statistics_frozen(tmp_path):
@@ -199,6 +252,17 @@ def test_parse_args():
     assert (cfg.algo, cfg.total_timesteps, cfg.num_envs, cfg.seed, cfg.out, cfg.name, cfg.resume) == \
         ("ppo", 1000, 4, 3, "x", "n", True)
     assert train.parse_args([]) == TrainConfig()
+    assert train.parse_args(["--algo", "dagger"]).algo == "dagger"
     assert TrainConfig(seed=2, algo="ppo").run_name == "ppo_seed2"
+    assert TrainConfig(algo="dagger").run_name == "dagger_seed0"
     with pytest.raises(SystemExit):
         train.parse_args(["--num-envs", "0"])
+
+
+def test_unknown_algo_is_a_clear_error(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        train.parse_args(["--algo", "dqn"])
+    assert exit_info.value.code == 2
+    assert "--algo: invalid choice: 'dqn'" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="algo must be one of.*dagger"):
+        TrainConfig(algo="dqn")

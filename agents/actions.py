@@ -1,0 +1,61 @@
+"""Smooth, low-dimensional action parameterisation for policies on SwarmHand-v0.
+
+The env's action is one (x, y) force per region (8 x 8 regions: 128 entries). A Gaussian
+policy that explores all 128 entries independently mostly scatters the swarm: neighbouring
+regions push apart. ``force_modes`` gives a basis of the smoothest force fields instead, the
+products of low-order cosines over the region grid (the 2D DCT-II basis, unnormalised so that
+mode coefficient 1 is force 1 at the field's peak); a policy acts with ``modes^2`` coefficients
+per force component, and ``ModeActionVecEnv`` maps them to the env's region forces (clipped
+to [-1, 1] by the env). The map is linear and fixed: the policy learns nothing more than it
+would on the raw entries, it only searches a smaller, smoother space.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+
+
+def force_modes(rows: int, cols: int, modes: int) -> np.ndarray:
+    """Basis of smooth region-force fields: float32 (2 rows cols, 2 modes^2).
+
+    Column (2 k + comp) is the field of mode k = (u, v) (u < modes vertical, v < modes
+    horizontal order) on force component comp (0: x, 1: y): cos(pi u (r + 1/2) / rows)
+    cos(pi v (c + 1/2) / cols) at region (r, c), laid out as the env's action (row-major from
+    the bottom-left region, x then y per region).
+    """
+    if isinstance(modes, bool) or not isinstance(modes, (int, np.integer)) or modes < 1:
+        raise ValueError(f"modes must be an integer >= 1, got {modes!r}")
+    if modes > min(rows, cols):
+        raise ValueError(f"modes must be <= the region grid's smaller side {min(rows, cols)}, got {modes}")
+    vertical = np.cos(np.pi * np.outer(np.arange(rows) + 0.5, np.arange(modes)) / rows)   # (rows, modes)
+    horizontal = np.cos(np.pi * np.outer(np.arange(cols) + 0.5, np.arange(modes)) / cols)  # (cols, modes)
+    fields = np.einsum("ru,cv->rcuv", vertical, horizontal).reshape(rows * cols, modes * modes)
+    basis = np.zeros((rows * cols, 2, modes * modes, 2))
+    for comp in range(2):
+        basis[:, comp, :, comp] = fields
+    return basis.reshape(2 * rows * cols, 2 * modes * modes).astype(np.float32)
+
+
+def region_forces(coefficients: np.ndarray, basis: np.ndarray) -> np.ndarray:
+    """Mode coefficients (..., 2 modes^2) -> the env's action (..., 2 rows cols), clipped to [-1, 1]."""
+    return np.clip(np.asarray(coefficients, np.float32) @ basis.T, -1.0, 1.0)
+
+
+class ModeActionVecEnv(VecEnvWrapper):
+    """An SB3 VecEnv whose actions are force-mode coefficients in [-1, 1]^(2 modes^2)."""
+
+    def __init__(self, venv: VecEnv, rows: int, cols: int, modes: int):
+        self.basis = force_modes(rows, cols, modes)
+        space = spaces.Box(-1.0, 1.0, (self.basis.shape[1],), np.float32)
+        super().__init__(venv, action_space=space)
+
+    def reset(self):
+        return self.venv.reset()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self.venv.step_async(region_forces(actions, self.basis))
+
+    def step_wait(self):
+        return self.venv.step_wait()

@@ -1,0 +1,140 @@
+"""Learning curves of PPO runs: held-out mean final IoU against env steps and wall time.
+
+    python -m agents.curves runs/ppo_seed0 runs/ppo_seed1 runs/ppo_seed2 --out learning_curve.png \
+        --reference runs/all_seed0/report/report.json [--ref oracle=0.93 ...]
+
+Each run folder's ``metrics.json`` holds ``ppo.eval_history`` (train.py evaluates the
+deterministic policy on its held-out eval env every ``eval_every`` steps and at 0 steps).
+Runs whose folder names differ only by a ``_seed<k>`` suffix are seeds of one variant: drawn as
+their mean with a band of +-1 std across seeds (on the evaluation steps they share). Reference
+lines (dashed) are the mean final IoU of the paper MLP, dagger and oracle from a report.json
+written by eval.py (``--reference``) and/or given values (``--ref name=iou``, which win). The
+two sets of numbers come from different held-out sets (train.py's eval env and eval.py's
+fixed per-class set); the figure says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+REFERENCE_CONTROLLERS = ("mlp", "dagger", "oracle")
+"""Controllers of a report.json drawn as reference lines."""
+_SEED_SUFFIX = re.compile(r"_seed\d+$")
+
+
+def read_history(run) -> list[dict]:
+    """metrics.json's ppo.eval_history of a run folder; ValueError naming what is missing."""
+    path = Path(run) / "metrics.json"
+    if not path.is_file():
+        raise ValueError(f"no metrics.json in {run} (is it a train.py run folder?)")
+    try:
+        history = json.loads(path.read_text()).get("ppo", {}).get("eval_history")
+    except (OSError, ValueError, AttributeError) as err:
+        raise ValueError(f"{path} is not readable train.py metrics: {err}") from None
+    if not history:
+        raise ValueError(f"{path} has no ppo eval_history (did the run train PPO?)")
+    return history
+
+
+def group_runs(runs) -> dict[str, list[Path]]:
+    """{variant label: its run folders}: the folder name without a trailing _seed<k>."""
+    groups: dict[str, list[Path]] = {}
+    for run in runs:
+        path = Path(run)
+        groups.setdefault(_SEED_SUFFIX.sub("", path.name), []).append(path)
+    return groups
+
+
+def group_curve(histories: list[list[dict]], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x, mean IoU, std IoU) over seeds at the evaluations all of them have (by index), x =
+    the mean of ``key`` ("timesteps" or "wall_s") there."""
+    length = min(len(h) for h in histories)
+    x = np.array([[h[i].get(key, np.nan) for i in range(length)] for h in histories], dtype=float)
+    iou = np.array([[h[i]["mean_final_iou"] for i in range(length)] for h in histories])
+    return x.mean(axis=0), iou.mean(axis=0), iou.std(axis=0)
+
+
+def read_references(report: str | None, given: dict[str, float]) -> dict[str, float]:
+    """Reference IoUs: REFERENCE_CONTROLLERS' mean_iou in report (a report.json), then given."""
+    refs: dict[str, float] = {}
+    if report is not None:
+        path = Path(report)
+        try:
+            controllers = json.loads(path.read_text())["controllers"]
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise ValueError(f"{path} is not an eval.py report.json: {err}") from None
+        refs.update({n: float(controllers[n]["mean_iou"]) for n in REFERENCE_CONTROLLERS if n in controllers})
+    refs.update(given)
+    return refs
+
+
+def learning_curves(runs, out, references: dict[str, float] | None = None) -> Path:
+    """Draw learning_curve.png-style figure of the runs (grouped by group_runs) into out:
+    IoU against env steps (left) and against training wall time (right)."""
+    groups = group_runs(runs)
+    histories = {label: [read_history(p) for p in paths] for label, paths in groups.items()}
+    fig = Figure(figsize=(11, 4.2), dpi=110)
+    axes = fig.subplots(1, 2)
+    for ax, key, xlabel, scale in ((axes[0], "timesteps", "env steps", 1.0),
+                                   (axes[1], "wall_s", "training wall time [min]", 1 / 60)):
+        for label, hist in histories.items():
+            x, mean, std = group_curve(hist, key)
+            if np.isnan(x).all():
+                continue
+            seeds = f" ({len(hist)} seeds)" if len(hist) > 1 else ""
+            line, = ax.plot(x * scale, mean, marker="o", ms=3, lw=1.5, label=label + seeds)
+            if len(hist) > 1:
+                ax.fill_between(x * scale, mean - std, mean + std, color=line.get_color(), alpha=0.2, lw=0)
+        for k, (name, value) in enumerate(sorted((references or {}).items(), key=lambda kv: kv[1])):
+            ax.axhline(value, color=f"C{7 + k % 3}", ls="--", lw=1)
+            ax.annotate(f"{name} {value:.2f}", (0.01, value), xycoords=("axes fraction", "data"),
+                        va="bottom", fontsize=8, color=f"C{7 + k % 3}")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("held-out mean final IoU")
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8, loc="upper right")
+    fig.suptitle("PPO from reward alone on SwarmHand-v0 (curves: train.py's held-out eval env, mean ± std "
+                 "over seeds; dashed: eval.py's held-out set)", fontsize=9)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    return out
+
+
+def _reference(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    try:
+        if not sep or not name:
+            raise ValueError
+        return name, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--ref must be name=iou, got {text!r}") from None
+
+
+def main(argv: list[str] | None = None) -> Path:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", nargs="+", help="train.py run folders (seeds of a variant: <name>_seed<k>)")
+    parser.add_argument("--out", default="learning_curve.png", help="figure to write")
+    parser.add_argument("--reference", help="an eval.py report.json: its mlp, dagger, oracle as lines")
+    parser.add_argument("--ref", type=_reference, action="append", default=[],
+                        help="a reference line name=iou (repeatable; wins over --reference)")
+    args = parser.parse_args(argv)
+    try:
+        path = learning_curves(args.runs, args.out, read_references(args.reference, dict(args.ref)))
+    except ValueError as err:
+        sys.exit(f"agents.curves: error: {err}")
+    print(f"wrote {path}")
+    return path
+
+
+if __name__ == "__main__":
+    main()
