@@ -16,12 +16,16 @@ training loop, evaluations included, on the shared 2-core machine, +-30 %):
 
 | variant | IoU at 0 / 100k / 300k steps | env-steps/s |
 |---|---|---|
-| raw 128 region entries, log std -1 (the old from-scratch setting) | 0.171 / 0.218 / 0.231 | 747 |
-| action_modes 4 (32 force-mode coefficients) | 0.171 / 0.256 / 0.311 | 584 |
-| action_modes 4 + env reward_shaping 2.0 | 0.171 / 0.316 / 0.339 | 523 |
+| action_modes=0 (the raw 128 region entries), env={} | 0.171 / 0.218 / 0.231 | 747 |
+| action_modes=4 (32 force-mode coefficients), env={} | 0.171 / 0.256 / 0.311 | 584 |
+| action_modes=4, env={"reward_shaping": 2.0} (the defaults) | 0.171 / 0.316 / 0.339 | 523 |
+| the same, log_std_init=-1.6 (stopped at 150k: 0.256 against 0.336) | 0.171 / 0.256 / - | 629 |
 
-(the speeds differ by the machine's load, not by the variant: the mode map is one 32 x 128
-matrix product per step). Each row is ``agents.training.main(TrainConfig(algo="ppo",
+The default budget, 500k steps (``python train.py``: 14.1 min here, 602 env-steps/s), reaches
+0.459 at 500k on that eval env and 0.463 mean final IoU on eval.py's held-out set (line 0.85,
+u 0.42, v 0.28, two_curves 0.41, line_curve 0.35; the paper MLP 0.428), still rising.
+The speeds differ mostly with the machine's load (the mode map adds one 32 x 128 matrix
+product per step). Each row is ``agents.training.main(TrainConfig(algo="ppo",
 total_timesteps=300_000, eval_every=50_000, checkpoint_every=0, <the row's fields>))``.
 """
 
@@ -124,8 +128,9 @@ class TrainConfig:
     action_modes: int | None = None
     """None: 4 on backend "sb3", 0 on "rllib" (resolved at construction). PPO acts with the coefficients of the action_modes x action_modes smoothest force fields
     per force component (agents.actions.force_modes: 2 * 4^2 = 32 actions instead of the env's
-    128 region entries); 0: on the raw region entries. A closed-loop controller restricted to
-    4 x 4 modes still reaches 0.84 mean final IoU (3 x 3: 0.50, 6 x 6: 0.92, raw: 0.93)."""
+    128 region entries); 0: on the raw region entries. The oracle restricted to 4 x 4 modes
+    still reaches 0.84 mean final IoU (3 x 3: 0.51, 6 x 6: 0.92, unrestricted: 0.93;
+    ``python -m agents.actions --modes 0,3,4,6``, 10 episodes): the basis can form the shapes."""
     use_sde: bool = False
     """Generalised state-dependent exploration (SB3's gSDE) instead of independent Gaussian
     noise per step."""

@@ -88,14 +88,20 @@ def assign_goals(pos: np.ndarray, sites: np.ndarray) -> np.ndarray:
 
 
 def action_towards(goals: np.ndarray, pos: np.ndarray, vel: np.ndarray, cfg: EnvConfig,
-                   oracle: OracleConfig = OracleConfig()) -> np.ndarray:
+                   oracle: OracleConfig = OracleConfig(), fields: np.ndarray | None = None) -> np.ndarray:
     """The region forces (float32 (action_dim,) in [-1, 1]) that best deliver each particle's
-    PD acceleration towards its goal (see the module docstring)."""
+    PD acceleration towards its goal (see the module docstring). fields: (rows * cols, K)
+    region-force fields (e.g. agents.actions.mode_fields) the forces are restricted to, both
+    components alike; None: every region free."""
     desired = oracle.gain * (goals - pos) - oracle.damping * vel
     weights = region_weights(pos, cfg.region_rows, cfg.region_cols, cfg.box_size, cfg.box_size)
+    if fields is not None:
+        weights = weights @ fields
     gram = weights.T @ weights
     ridge = oracle.ridge * np.trace(gram) / gram.shape[0]
     forces = np.linalg.solve(gram + ridge * np.eye(gram.shape[0]), weights.T @ desired)
+    if fields is not None:
+        forces = fields @ forces
     return np.clip(forces / cfg.max_force, -1.0, 1.0).astype(np.float32).ravel()
 
 
@@ -105,8 +111,9 @@ class OracleController:
     name = "oracle"
     trained_from = "none"
 
-    def __init__(self, oracle: OracleConfig = OracleConfig()):
+    def __init__(self, oracle: OracleConfig = OracleConfig(), fields: np.ndarray | None = None):
         self.oracle = oracle
+        self.fields = fields
         self._sites: np.ndarray | None = None
         self._target: Target | None = None
         self._goals: np.ndarray | None = None
@@ -123,4 +130,4 @@ class OracleController:
             self._goals = assign_goals(pos, self._sites)
             self._since_assignment = 0
         self._since_assignment += 1
-        return action_towards(self._goals, pos, vel, base.config, self.oracle)
+        return action_towards(self._goals, pos, vel, base.config, self.oracle, self.fields)

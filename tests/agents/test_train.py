@@ -125,6 +125,14 @@ def test_ppo_learns_from_reward_and_acts_with_force_modes(trained):
         load_policy_controller(cfg.run_dir, "dagger")
 
 
+def test_gsde_and_raw_actions_are_honoured(tmp_path):
+    cfg = tiny(tmp_path, use_sde=True, action_modes=0, total_timesteps=64, eval_every=0, checkpoint_every=0)
+    train.main(cfg)
+    controller = load_policy_controller(cfg.run_dir, "ppo")
+    assert controller.model.use_sde and controller.basis is None
+    assert controller.model.action_space.shape == (cfg.env_config.action_dim,)
+
+
 def test_legacy_warm_started_ppo_is_reported_as_imitation(trained, tmp_path):
     cfg, run = copy_run(trained, tmp_path)
     metrics = json.loads((run / "metrics.json").read_text())
