@@ -23,7 +23,9 @@ training loop, evaluations included, on the shared 2-core machine, +-30 %):
 
 The default budget, 500k steps (``python train.py``: 14.1 min here, 602 env-steps/s), reaches
 0.459 at 500k on that eval env and 0.463 mean final IoU on eval.py's held-out set (line 0.85,
-u 0.42, v 0.28, two_curves 0.41, line_curve 0.35; the paper MLP 0.428), still rising.
+u 0.42, v 0.28, two_curves 0.41, line_curve 0.35; the paper MLP 0.428), still rising; over
+seeds 0, 1, 2 (``python train.py --algo ppo --seed k``, then ``python eval.py --run <run>
+--controllers ppo``) 0.436 +- 0.019 (line 0.77, u 0.41, v 0.35, two_curves 0.33, line_curve 0.33).
 The speeds differ mostly with the machine's load (the mode map adds one 32 x 128 matrix
 product per step). Each row is ``agents.training.main(TrainConfig(algo="ppo",
 total_timesteps=300_000, eval_every=50_000, checkpoint_every=0, <the row's fields>))``.

@@ -141,7 +141,7 @@ def test_same_step_autoreset_keeps_the_shaping_potential_of_the_new_episode():
     n, seed, steps = 2, 4, 26
     options = {**SMALL, "reward_shaping": 2.0}
     actions = np.random.default_rng(5).uniform(-1, 1, (steps, n, 128)).astype(np.float32)
-    venv = SwarmHandVectorEnv(n, autoreset_mode="same_step", **options)
+    venv = SwarmHandVectorEnv(n, autoreset_mode=AutoresetMode.SAME_STEP, **options)
     venv.reset(seed=seed)
     singles = [SwarmHandEnv(**options) for _ in range(n)]
     for i, env in enumerate(singles):

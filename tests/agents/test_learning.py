@@ -16,9 +16,13 @@ from agents import curves
 from agents.config import TrainConfig
 from agents.evaluation import EvalConfig
 
-LINE_ENV = {"preshapes": ("line",), "n_particles": 36, "max_episode_steps": 40, "reward_shaping": 2.0}
-MARGIN = 0.05
-"""How far above the zero controller's held-out mean final IoU the trained PPO must be."""
+# 8 substeps: 10.6 ms per env step, so that 40 steps give the small swarm time to stretch.
+LINE_ENV = {"preshapes": ("line",), "n_particles": 36, "max_episode_steps": 40, "substeps": 8,
+            "reward_shaping": 2.0}
+MARGIN = 0.08
+"""How far above the zero controller's held-out mean final IoU (0.213) the trained PPO must be
+(measured: 0.375, 0.341, 0.321 at seeds 0, 1, 2 with 30k steps; with the derived 4 substeps
+0.25 even after 60k steps)."""
 
 
 @pytest.fixture(scope="module")
