@@ -128,7 +128,8 @@ class TrainConfig:
     log_std_init: float = -1.0
     """Initial log std of the Gaussian policy (std 0.37 of the [-1, 1] action range per entry)."""
     action_modes: int | None = None
-    """None: 4 on backend "sb3", 0 on "rllib" (resolved at construction). PPO acts with the coefficients of the action_modes x action_modes smoothest force fields
+    """None: 4 on backend "sb3", 0 on "rllib" (resolved at construction). PPO acts with the
+    coefficients of the action_modes x action_modes smoothest force fields
     per force component (agents.actions.force_modes: 2 * 4^2 = 32 actions instead of the env's
     128 region entries); 0: on the raw region entries. The oracle restricted to 4 x 4 modes
     still reaches 0.84 mean final IoU (3 x 3: 0.51, 6 x 6: 0.92, unrestricted: 0.93;
@@ -193,7 +194,7 @@ class TrainConfig:
                           ("batch_size", 2), ("n_epochs", 1), ("checkpoint_every", 0),
                           ("eval_every", 0), ("eval_episodes", 1), ("torch_threads", 1),
                           ("dagger_rounds", 0), ("dagger_episodes", 1), ("dagger_epochs", 1),
-                          ("num_env_runners", 0)):
+                          ("num_env_runners", 0), ("action_modes", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")

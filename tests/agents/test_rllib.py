@@ -137,7 +137,7 @@ def test_network_is_sb3s_mlp_policy(tmp_path):
     from agents.ppo import make_ppo, make_vec_env
     from agents.rllib import SB3MlpPPOModule, model_config
 
-    cfg = tiny(tmp_path, backend="sb3", num_env_runners=2, log_std_init=-1.5)
+    cfg = tiny(tmp_path, backend="sb3", action_modes=0, num_env_runners=2, log_std_init=-1.5)
     venv = make_vec_env(cfg)
     policy = make_ppo(cfg, venv).policy
     module = RLModuleSpec(module_class=SB3MlpPPOModule, observation_space=venv.observation_space,
