@@ -21,11 +21,13 @@ training loop, evaluations included, on the shared 2-core machine, +-30 %):
 | action_modes=4, env={"reward_shaping": 2.0} (the defaults) | 0.171 / 0.316 / 0.339 | 523 |
 | the same, log_std_init=-1.6 (stopped at 150k: 0.256 against 0.336) | 0.171 / 0.256 / - | 629 |
 
-The default budget, 500k steps (``python train.py``: 14.1 min here, 602 env-steps/s), reaches
-0.459 at 500k on that eval env and 0.463 mean final IoU on eval.py's held-out set (line 0.85,
-u 0.42, v 0.28, two_curves 0.41, line_curve 0.35; the paper MLP 0.428), still rising; over
-seeds 0, 1, 2 (``python train.py --algo ppo --seed k``, then ``python eval.py --run <run>
---controllers ppo``) 0.436 +- 0.019 (line 0.77, u 0.41, v 0.35, two_curves 0.33, line_curve 0.33).
+Budget, on the final engine (Verlet list; the lead's runs on the otherwise idle 2-core machine,
+seed 0): 500k steps (``python train.py --timesteps 500000``, 5.1 min, 1,664 env-steps/s) reach
+0.371 mean final IoU on eval.py's held-out set (line 0.52, u 0.37, v 0.24, two_curves 0.41,
+line_curve 0.32; the paper MLP 0.428); the default 1.5M steps (``python train.py``, 14.0 min,
+1,799 env-steps/s) reach 0.497 (line 0.81, u 0.45, v 0.38, two_curves 0.45, line_curve 0.40),
+the eval env's curve flattening near 0.48-0.50 from 1M steps. On the engine before, 500k steps
+over seeds 0, 1, 2 gave 0.436 +- 0.019 (seed 0: 0.463): run-to-run variance is larger than that.
 The speeds differ mostly with the machine's load (the mode map adds one 32 x 128 matrix
 product per step). Each row is ``agents.training.main(TrainConfig(algo="ppo",
 total_timesteps=300_000, eval_every=50_000, checkpoint_every=0, <the row's fields>))``.
@@ -94,7 +96,7 @@ class TrainConfig:
     resume: bool = False
     """Continue the run folder's PPO from its latest checkpoint (its saved config is used;
     only total_timesteps is taken from this config). PPO only: DAgger has no checkpoints."""
-    total_timesteps: int = 500_000
+    total_timesteps: int = 1_500_000
     """PPO's budget in env steps (with resume: the total, counting the steps already done)."""
     num_envs: int = 16
     """Parallel training envs (one batched SPH kernel call steps them all; rllib: all env runners
