@@ -15,8 +15,8 @@ makes the photo's own segmented hand the swarm's target and runs the chosen cont
 force pattern; ppo and dagger need --run, the run folder that holds that policy); it writes
 side_by_side.png (photo | vision stages | target | final formation), the feature debug picture,
 the final formation, the video and image_report.json with the final IoU against the photo's
-silhouette. The run folder itself is only read. See agents/evaluation.py
-(running and summarising) and agents/reporting.py (the files).
+silhouette. The run folder itself is only read. See agents/evaluation/evaluate.py
+(the two modes), agents/evaluation/episodes.py (running and summarising) and agents/evaluation/reporting.py (the files).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import argparse
 import dataclasses
 import sys
 
-from agents.evaluation import CONTROLLERS, IMAGE_CONTROLLERS, EvalConfig, evaluate
+from agents.evaluation.evaluate import CONTROLLERS, IMAGE_CONTROLLERS, EvalConfig, evaluate
 
 
 def parse_args(argv: list[str] | None = None) -> EvalConfig:

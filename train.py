@@ -1,10 +1,10 @@
 """Train the paper's MLP, PPO from reward alone, or DAgger imitation of the oracle on SwarmHand-v0.
 
 ``--algo all`` (the default) trains the paper's MLP, then PPO from the reward alone (no oracle,
-no demonstrations; TrainConfig's defaults are the tuned hyperparameters, agents/config.py).
+no demonstrations; TrainConfig's defaults are the tuned hyperparameters, agents/training/config.py).
 ``--algo dagger`` trains the imitation baseline: a policy fitted by DAgger to the privileged
 oracle's actions, reported as ``dagger`` (trained from the oracle), never as ``ppo``. The
-pipeline is agents.training.main; this file parses the flags into a TrainConfig and calls it.
+pipeline is agents.training.pipeline.main; this file parses the flags into a TrainConfig and calls it.
 
     python train.py                      # the default job: MLP, then PPO with the default budget
     python train.py --algo dagger        # the DAgger baseline into runs/dagger_seed0
@@ -17,7 +17,7 @@ pipeline is agents.training.main; this file parses the flags into a TrainConfig 
 ``--backend rllib`` (``pip install -e ".[ray]"``) trains PPO from reward only (env, reward,
 observation, network, hyperparameters as sb3's, but on the raw region entries: no force modes)
 on Ray RLlib env runners, on a local cluster started in this process or the cluster at
-``--ray-address``: see agents/rllib.py. Its run folder has ``rllib/`` (the final RLlib
+``--ray-address``: see agents/training/rllib.py. Its run folder has ``rllib/`` (the final RLlib
 Algorithm checkpoint) instead of ``ppo/``, checkpoints/ holds ``rllib_<steps>_steps/`` folders,
 and tb/ has ``rllib_1``.
 
@@ -45,8 +45,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from agents.config import ALGOS, BACKENDS, TrainConfig
-from agents.training import main
+from agents.training.config import ALGOS, BACKENDS, TrainConfig
+from agents.training.pipeline import main
 
 
 def parse_args(argv: list[str] | None = None) -> TrainConfig:

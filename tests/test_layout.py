@@ -10,12 +10,18 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PROJECT = ("swarm_env", "agents", "train", "eval")
 
+ENV = {"swarm_env", "swarm_env.physics", "swarm_env.vision"}
 # Each layer may import from itself and the layers listed for it (plus stdlib/third party).
+# agents/ has three rooms: controllers act, training learns (and defines the run folders it
+# writes), evaluation reads run folders and reports; the package itself holds no module.
 ALLOWED = {
     "swarm_env.physics": {"swarm_env.physics"},
     "swarm_env.vision": {"swarm_env.vision"},
-    "swarm_env": {"swarm_env", "swarm_env.physics", "swarm_env.vision"},
-    "agents": {"swarm_env", "swarm_env.physics", "swarm_env.vision", "agents"},
+    "swarm_env": ENV,
+    "agents": {"agents"},
+    "agents.controllers": ENV | {"agents.controllers"},
+    "agents.training": ENV | {"agents.controllers", "agents.training"},
+    "agents.evaluation": ENV | {"agents.controllers", "agents.training", "agents.evaluation"},
 }
 
 
@@ -34,12 +40,31 @@ def project_modules() -> dict[str, Path]:
 MODULES = project_modules()
 
 
-def imported(tree: ast.AST, top_level_only: bool) -> set[str]:
-    """Project modules named by the import statements (at module level only, if asked; the
-    ``if TYPE_CHECKING:`` block never counts, it does not run)."""
+def _is_type_checking(node: ast.AST) -> bool:
+    test = getattr(node, "test", None)
+    return isinstance(node, ast.If) and (
+        (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING")
+        or (isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"))
+
+
+def _statements(tree: ast.AST):
+    """Every node of the tree, inside functions too, except under ``if TYPE_CHECKING:`` (it
+    does not run)."""
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        yield node
+        if _is_type_checking(node):
+            stack.extend(node.orelse)
+            continue
+        stack.extend(ast.iter_child_nodes(node))
+
+
+def imported(tree: ast.AST) -> set[str]:
+    """Project modules named by the import statements anywhere in the module: a function-level
+    import runs as soon as the function does, so it counts as much as a module-level one."""
     names = set()
-    nodes = tree.body if top_level_only else ast.walk(tree)
-    for node in nodes:
+    for node in _statements(tree):
         if isinstance(node, ast.Import):
             names |= {alias.name for alias in node.names}
         elif isinstance(node, ast.ImportFrom) and node.module:
@@ -63,32 +88,76 @@ def test_imports_only_downward(module):
     if own is None:  # train.py, eval.py: the top, may import anything
         return
     tree = ast.parse(MODULES[module].read_text())
-    for name in imported(tree, top_level_only=False):
+    for name in imported(tree):
         target = layer(name)
         assert name.split(".")[0] not in ("train", "eval"), f"{module} imports the CLI {name}"
         assert target is None or target in ALLOWED[own], f"{module} (layer {own}) imports {name} (layer {target})"
 
 
-def test_no_import_cycles():
+def import_graph(modules: dict[str, Path]) -> dict[str, set[str]]:
     graph = {}
-    for name, path in MODULES.items():
-        targets = imported(ast.parse(path.read_text()), top_level_only=True)
-        graph[name] = {t for t in targets if t in MODULES and t != name}
+    for name, path in modules.items():
+        targets = imported(ast.parse(path.read_text()))
+        graph[name] = {t for t in targets if t in modules and t != name}
+    return graph
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle of the graph as a path [a, b, ..., a], or None."""
     state: dict[str, int] = {}
 
     def visit(node, stack):
         state[node] = 1
-        for nxt in graph[node]:
+        for nxt in sorted(graph[node]):
             if state.get(nxt) == 1:
-                cycle = stack[stack.index(nxt):] + [nxt]
-                raise AssertionError(f"import cycle: {' -> '.join(cycle)}")
+                return stack[stack.index(nxt):] + [nxt]
             if nxt not in state:
-                visit(nxt, stack + [nxt])
+                cycle = visit(nxt, stack + [nxt])
+                if cycle:
+                    return cycle
         state[node] = 2
+        return None
 
-    for node in graph:
+    for node in sorted(graph):
         if node not in state:
-            visit(node, [node])
+            cycle = visit(node, [node])
+            if cycle:
+                return cycle
+    return None
+
+
+def test_no_import_cycles():
+    cycle = find_cycle(import_graph(MODULES))
+    assert cycle is None, f"import cycle (function-level imports count): {' -> '.join(cycle)}"
+
+
+def test_function_level_import_closes_a_cycle(tmp_path):
+    """The cycle check sees an import inside a function, and ignores a TYPE_CHECKING one."""
+    (tmp_path / "a.py").write_text("import b\n")
+    (tmp_path / "b.py").write_text("def f():\n    from a import x\n")
+    (tmp_path / "c.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import d\n")
+    (tmp_path / "d.py").write_text("import c\n")
+    modules = {name: tmp_path / f"{name}.py" for name in "abcd"}
+    graph = {n: {t for t in _names(p) if t in modules and t != n} for n, p in modules.items()}
+    assert find_cycle(graph) == ["a", "b", "a"]
+    del graph["b"], graph["a"]
+    assert find_cycle(graph) is None
+
+
+def _names(path: Path) -> set[str]:
+    """Every module name an import statement of path names (no project filter)."""
+    names = set()
+    for node in _statements(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+    return names
+
+
+def test_agents_modules_live_in_rooms():
+    loose = [m for m in MODULES if layer(m) == "agents" and m != "agents"]
+    assert not loose, f"modules outside agents' rooms (controllers, training, evaluation): {loose}"
 
 
 def test_import_swarm_env_is_light():

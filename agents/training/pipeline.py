@@ -1,8 +1,8 @@
 """The training pipeline behind ``train.py``: ``main(cfg)`` trains the paper's MLP, PPO from
 reward alone, or the DAgger imitation of the oracle into a run folder (layout in train.py's
 docstring), with checkpoints, resume, TensorBoard and held-out evaluation against env steps
-and wall time (metrics.json's ``eval_history``, drawn by ``python -m agents.curves``). PPO runs
-on stable-baselines3 here, or, with ``cfg.backend == "rllib"``, on Ray RLlib (agents.rllib,
+and wall time (metrics.json's ``eval_history``, drawn by ``python -m agents.training.curves``). PPO runs
+on stable-baselines3 here, or, with ``cfg.backend == "rllib"``, on Ray RLlib (agents.training.rllib,
 imported only then).
 
 An existing run folder is never overwritten: a fresh run into one raises FileExistsError.
@@ -22,97 +22,18 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
-from stable_baselines3.common.evaluation import evaluate_policy
-from stable_baselines3.common.vec_env import sync_envs_normalization
+from stable_baselines3.common.callbacks import CheckpointCallback
 
-from agents.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
-from agents.dagger import dagger_imitation
-from agents.ppo import (checkpoint_paths, latest_checkpoint, load_ppo_model, load_vecnormalize, make_ppo,
-                        make_vec_env, policy_paths)
-from agents.throughput import ThroughputCallback, find_env_timer
-
-
-class FinalIoU:
-    """evaluate_policy callback: collects (preshape, final IoU) of every finished episode."""
-
-    def __init__(self):
-        self.episodes: list[tuple[str, float]] = []
-
-    def __call__(self, locals_, globals_):
-        if locals_["done"]:
-            info = locals_["info"]
-            self.episodes.append((info["preshape"], float(info["iou"])))
-
-    def summary(self) -> dict:
-        ious = np.array([iou for _, iou in self.episodes])
-        kinds = sorted({kind for kind, _ in self.episodes})
-        return {"episodes": len(self.episodes), "mean_final_iou": float(ious.mean()),
-                "per_class": {k: float(np.mean([i for kind, i in self.episodes if kind == k])) for k in kinds}}
-
-
-class IoUEvalCallback(EvalCallback):
-    """SB3's EvalCallback that re-seeds its env before each evaluation (the same held-out
-    targets every time), logs the mean final IoU as ``eval/mean_final_iou`` and keeps each
-    evaluation's summary with the env steps and the training wall time (seconds since
-    ``wall_start`` plus ``wall_offset``, the earlier sessions' time) in ``history``."""
-
-    def __init__(self, eval_env, eval_seed: int, wall_start: float, wall_offset: float = 0.0, **kwargs):
-        super().__init__(eval_env, **kwargs)
-        self.eval_seed = eval_seed
-        self.wall_start = wall_start
-        self.wall_offset = wall_offset
-        self.history: list[dict] = []
-        self.seconds = 0.0
-        """Wall seconds spent in the evaluations."""
-        self._recorder = FinalIoU()
-
-    def _log_success_callback(self, locals_, globals_):
-        super()._log_success_callback(locals_, globals_)
-        before = len(self._recorder.episodes)
-        self._recorder(locals_, globals_)
-        if len(self._recorder.episodes) > before:
-            self.logger.record_mean("eval/mean_final_iou", self._recorder.episodes[-1][1])
-
-    def _on_step(self) -> bool:
-        due = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
-        if due:
-            start = time.perf_counter()
-            self.eval_env.seed(self.eval_seed)
-            self._recorder = FinalIoU()
-        keep_going = super()._on_step()
-        if due:
-            self.history.append({"timesteps": int(self.num_timesteps),
-                                 "wall_s": self.wall_offset + time.perf_counter() - self.wall_start,
-                                 **self._recorder.summary()})
-            self.seconds += time.perf_counter() - start
-        return keep_going
-
-
-class IoULogCallback(BaseCallback):
-    """Logs the training episodes' mean final IoU (VecMonitor's info keyword) per rollout."""
-
-    def _on_step(self) -> bool:
-        return True
-
-    def _on_rollout_end(self) -> None:
-        ious = [ep["iou"] for ep in self.model.ep_info_buffer if "iou" in ep]
-        if ious:
-            self.logger.record("rollout/ep_final_iou_mean", float(np.mean(ious)))
-
-
-def final_evaluation(model, venv, eval_env, cfg: TrainConfig) -> dict:
-    """Mean final IoU of the deterministic policy over cfg.eval_episodes held-out episodes."""
-    sync_envs_normalization(venv, eval_env)
-    eval_env.seed(cfg.seed + EVAL_SEED_OFFSET)
-    recorder = FinalIoU()
-    evaluate_policy(model, eval_env, n_eval_episodes=cfg.eval_episodes, deterministic=True,
-                    callback=recorder)
-    return recorder.summary()
+from agents.controllers.policy import load_ppo_model, load_vecnormalize
+from agents.training.callbacks import IoUEvalCallback, IoULogCallback, final_evaluation
+from agents.training.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
+from agents.training.dagger import dagger_imitation
+from agents.training.ppo import checkpoint_paths, latest_checkpoint, make_ppo, make_vec_env, policy_paths
+from agents.training.throughput import ThroughputCallback, find_env_timer
 
 
 def save_policy(model, venv, run_dir: Path, algo: str) -> None:
-    """The final policy and its VecNormalize statistics into run_dir/<algo>/ (agents.ppo.policy_paths)."""
+    """The final policy and its VecNormalize statistics into run_dir/<algo>/ (agents.training.ppo.policy_paths)."""
     model_path, stats_path = policy_paths(run_dir, algo)
     model_path.parent.mkdir(exist_ok=True)
     model.save(model_path)
@@ -129,7 +50,7 @@ def save_checkpoint(model, venv, checkpoint_dir: Path) -> Path:
 
 def train_mlp(cfg: TrainConfig, run_dir: Path) -> dict:
     """Train the paper's MLP (seeded by cfg.seed) into mlp.pt and its test table into mlp_table.json."""
-    from agents.mlp import paper_table, train_paper_mlp
+    from agents.training.paper_mlp import paper_table, train_paper_mlp
 
     start = time.perf_counter()
     model = train_paper_mlp(seed=cfg.seed)
@@ -267,10 +188,10 @@ def _prepare_run(cfg: TrainConfig) -> tuple[TrainConfig, dict]:
 
 
 def _rllib_trainer(cfg: TrainConfig):
-    """agents.rllib.train_rllib_ppo once cfg.ray_address answers; ValueError naming the extra
+    """agents.training.rllib.train_rllib_ppo once cfg.ray_address answers; ValueError naming the extra
     when ray is not installed, or the address when nobody listens there."""
     try:
-        from agents.rllib import check_ray_address, train_rllib_ppo
+        from agents.training.rllib import check_ray_address, train_rllib_ppo
     except ModuleNotFoundError as err:
         raise ValueError(f"backend 'rllib' needs Ray RLlib ({err}): pip install -e \".[ray]\"") from None
     check_ray_address(cfg.ray_address)

@@ -1,7 +1,7 @@
 """Run folders and the controllers they hold: which controllers eval knows, what each learned
 from, and how a run folder written by train.py is read and turned into controllers.
 
-``agents.evaluation`` builds its held-out evaluation on these; nothing here runs an env.
+``agents.evaluation.evaluate`` builds its held-out evaluation on these; nothing here runs an env.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.baselines import RandomController, ZeroController
+from agents.controllers.baselines import RandomController, ZeroController
 from swarm_env import task
 
 CONTROLLERS = ("zero", "random", "mlp", "ppo", "dagger", "oracle")
@@ -25,7 +25,7 @@ privileged oracle's actions (dagger), the paper's training set (mlp), nothing (z
 and the oracle itself)."""
 
 MLP_FILE = "mlp.pt"
-"""The paper MLP in a run folder (agents.mlp.PaperMLP.save); PPO and DAgger policies are found by agents.ppo."""
+"""The paper MLP in a run folder (agents.controllers.mlp.PaperMLP.save); PPO and DAgger policies are found by agents.training.ppo."""
 RUN_CONFIG = "config.json"
 
 @dataclass(frozen=True)
@@ -63,9 +63,9 @@ def load_run(run) -> RunFolder:
 
 
 def load_paper_mlp(run: RunFolder):
-    """The run's paper MLP (agents.mlp.PaperMLP from mlp.pt); FileNotFoundError if it has none,
+    """The run's paper MLP (agents.controllers.mlp.PaperMLP from mlp.pt); FileNotFoundError if it has none,
     ValueError if the file is corrupt."""
-    from agents.mlp import PaperMLP
+    from agents.controllers.mlp import PaperMLP
 
     return PaperMLP.load(run.path / MLP_FILE)
 
@@ -92,22 +92,22 @@ def build_controller(name: str, run: RunFolder, seed: int):
     if name == "random":
         return RandomController(np.random.default_rng(seed))
     if name == "oracle":
-        from agents.oracle import OracleController
+        from agents.controllers.oracle import OracleController
 
         return OracleController()
     if name == "mlp":
-        from agents.mlp import PaperMLPController
+        from agents.controllers.mlp import PaperMLPController
 
         return PaperMLPController(load_paper_mlp(run))
     if name == "ppo" and run.config["train"].get("backend") == "rllib":
         try:
-            from agents.rllib import load_rllib_controller
+            from agents.training.rllib import load_rllib_controller
         except ModuleNotFoundError as err:
             raise ValueError(f"{run.path} was trained on Ray RLlib; its policy needs the ray extra "
                              f"({err}): pip install -e \".[ray]\"") from None
         return load_rllib_controller(run.path)
     if name in ("ppo", "dagger"):
-        from agents.ppo import load_policy_controller
+        from agents.training.ppo import load_policy_controller
 
         return load_policy_controller(run.path, name)
     raise ValueError(f"unknown controller {name!r}; choose from {list(CONTROLLERS)}")

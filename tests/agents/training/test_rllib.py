@@ -21,12 +21,12 @@ import pytest
 
 import eval as eval_cli
 import train
-from agents import training
-from agents.config import TrainConfig
+from agents.training import pipeline
+from agents.training.config import TrainConfig
 
 HAS_RAY = importlib.util.find_spec("ray") is not None
 requires_ray = pytest.mark.skipif(not HAS_RAY, reason="needs the ray extra (pip install -e '.[ray]')")
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 TINY_ENV = {"n_particles": 36, "max_episode_steps": 16}
 
 
@@ -92,13 +92,13 @@ def test_only_the_rllib_module_imports_ray():
                      else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
             if any(n == "ray" or n.startswith("ray.") for n in names):
                 importers.append(path.relative_to(ROOT).as_posix())
-    assert sorted(set(importers)) == ["agents/rllib.py"]
+    assert sorted(set(importers)) == ["agents/training/rllib.py"]
 
 
 @pytest.mark.skipif(HAS_RAY, reason="checks the message shown where ray is not installed")
 def test_without_ray_the_extra_is_named(tmp_path):
     with pytest.raises(ValueError, match=r"pip install -e \"\.\[ray\]\""):
-        training.main(tiny(tmp_path))
+        pipeline.main(tiny(tmp_path))
     assert not (tmp_path / "tiny").exists()
     run = tmp_path / "fake"
     run.mkdir()
@@ -134,8 +134,8 @@ def test_network_is_sb3s_mlp_policy(tmp_path):
     import torch
     from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
-    from agents.ppo import make_ppo, make_vec_env
-    from agents.rllib import SB3MlpPPOModule, model_config
+    from agents.training.ppo import make_ppo, make_vec_env
+    from agents.training.rllib import SB3MlpPPOModule, model_config
 
     cfg = tiny(tmp_path, backend="sb3", action_modes=0, num_env_runners=2, log_std_init=-1.5)
     venv = make_vec_env(cfg)
@@ -188,7 +188,7 @@ def test_env_runner_steps_the_native_vector_env(tmp_path):
     envs (k - 1) * n .. k * n - 1 (seed + index), and the rewards are VecNormalize-scaled."""
     from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
 
-    from agents.rllib import ppo_config
+    from agents.training.rllib import ppo_config
     from swarm_env.env import SwarmHandEnv
     from swarm_env.vector import SwarmHandVectorEnv
 
@@ -216,7 +216,7 @@ def local_run(tmp_path_factory):
     import ray
 
     cfg = tiny(tmp_path_factory.mktemp("rllib"))
-    metrics = training.main(cfg)
+    metrics = pipeline.main(cfg)
     assert not ray.is_initialized()
     return cfg, metrics
 
@@ -226,7 +226,7 @@ def local_run(tmp_path_factory):
 def test_local_run_artefacts(local_run):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    from agents.rllib import latest_checkpoint
+    from agents.training.rllib import latest_checkpoint
 
     cfg, metrics = local_run
     run = cfg.run_dir
@@ -253,14 +253,14 @@ def test_restore_and_evaluate(local_run, tmp_path):
     policy on the held-out set with the backend named in the report."""
     import torch
 
-    from agents.rllib import checkpoint_path, load_module, load_rllib_controller, mean_actions
+    from agents.training.rllib import checkpoint_path, load_module, load_rllib_controller, mean_actions
 
     cfg, metrics = local_run
     shutil.copytree(cfg.run_dir, tmp_path / cfg.run_name)
     run = tmp_path / cfg.run_name
     first_steps = metrics["ppo"]["timesteps"]
     before = load_module(run / "rllib")
-    resumed = training.main(replace(cfg, out=str(tmp_path), resume=True, total_timesteps=first_steps + 64))
+    resumed = pipeline.main(replace(cfg, out=str(tmp_path), resume=True, total_timesteps=first_steps + 64))
     ppo = resumed["ppo"]
     assert [(s["from_timesteps"], s["to_timesteps"]) for s in ppo["sessions"]][0] == (0, first_steps)
     assert ppo["sessions"][1]["from_timesteps"] == first_steps and ppo["timesteps"] >= first_steps + 64
@@ -307,7 +307,7 @@ def test_env_runners_on_both_nodes_of_a_two_node_cluster(tmp_path):
         cluster.wait_for_nodes()
         cfg = tiny(tmp_path, ray_address=cluster.address, total_timesteps=128, checkpoint_every=0,
                    eval_every=0)
-        metrics = training.main(cfg)
+        metrics = pipeline.main(cfg)
         assert not ray.is_initialized()  # train.main disconnected; the cluster runs on
         nodes = metrics["ppo"]["sessions"][0]["env_runner_nodes"]
         cluster_nodes = sorted(n.node_id for n in cluster.list_all_nodes())

@@ -1,6 +1,6 @@
 """``TrainConfig``: everything a training run needs, and the run folder's saved config.
 
-``python train.py`` runs ``TrainConfig()``; ``agents.training.main(cfg)`` runs any other. A run
+``python train.py`` runs ``TrainConfig()``; ``agents.training.pipeline.main(cfg)`` runs any other. A run
 folder holds ``config.json`` = {"train": TrainConfig fields, "env": EnvConfig fields}, which
 ``read_run_config`` reads back.
 
@@ -29,7 +29,7 @@ line_curve 0.32; the paper MLP 0.428); the default 1.5M steps (``python train.py
 the eval env's curve flattening near 0.48-0.50 from 1M steps. On the engine before, 500k steps
 over seeds 0, 1, 2 gave 0.436 +- 0.019 (seed 0: 0.463): run-to-run variance is larger than that.
 The speeds differ mostly with the machine's load (the mode map adds one 32 x 128 matrix
-product per step). Each row is ``agents.training.main(TrainConfig(algo="ppo",
+product per step). Each row is ``agents.training.pipeline.main(TrainConfig(algo="ppo",
 total_timesteps=300_000, eval_every=50_000, checkpoint_every=0, <the row's fields>))``.
 """
 
@@ -50,10 +50,10 @@ ALGOS = ("mlp", "ppo", "dagger", "all")
 oracle, or "all" (the MLP, then PPO)."""
 BACKENDS = ("sb3", "rllib")
 DEFAULT_ACTION_MODES = 4
-"""TrainConfig.action_modes on backend "sb3" (agents/config.py's notes)."""
-"""Where PPO runs: stable-baselines3 in this process, or Ray RLlib (agents.rllib) on a Ray cluster."""
+"""TrainConfig.action_modes on backend "sb3" (the notes above)."""
+"""Where PPO runs: stable-baselines3 in this process, or Ray RLlib (agents.training.rllib) on a Ray cluster."""
 ACTIVATIONS = ("tanh", "relu")
-"""Hidden activations of the PPO networks (agents.ppo maps them to torch modules)."""
+"""Hidden activations of the PPO networks (agents.training.ppo maps them to torch modules)."""
 # The eval env's seeds are offset from the training seed so its targets are held out
 # from the training episodes' first draws.
 EVAL_SEED_OFFSET = 10_000
@@ -79,7 +79,7 @@ class TrainConfig:
     privileged oracle, not from reward."""
     backend: str = "sb3"
     """PPO's backend: "sb3" (stable-baselines3 in this process) or "rllib" (Ray RLlib's PPO,
-    sampled by env runners on a Ray cluster: agents.rllib). rllib trains PPO from reward only
+    sampled by env runners on a Ray cluster: agents.training.rllib). rllib trains PPO from reward only
     (algo "dagger" is sb3's), on the raw region entries (action_modes 0, no gSDE) and does not
     normalise observations (norm_obs must be False)."""
     ray_address: str | None = None
@@ -132,10 +132,10 @@ class TrainConfig:
     action_modes: int | None = None
     """None: 4 on backend "sb3", 0 on "rllib" (resolved at construction). PPO acts with the
     coefficients of the action_modes x action_modes smoothest force fields
-    per force component (agents.actions.force_modes: 2 * 4^2 = 32 actions instead of the env's
+    per force component (agents.controllers.actions.force_modes: 2 * 4^2 = 32 actions instead of the env's
     128 region entries); 0: on the raw region entries. The oracle restricted to 4 x 4 modes
     still reaches 0.84 mean final IoU (3 x 3: 0.51, 6 x 6: 0.92, unrestricted: 0.93;
-    ``python -m agents.actions --modes 0,3,4,6``, 10 episodes): the basis can form the shapes."""
+    ``python -m agents.controllers.actions --modes 0,3,4,6``, 10 episodes): the basis can form the shapes."""
     use_sde: bool = False
     """Generalised state-dependent exploration (SB3's gSDE) instead of independent Gaussian
     noise per step."""
@@ -149,7 +149,7 @@ class TrainConfig:
     clip_obs: float = 10.0
     """Clip of the normalised observations."""
     dagger_rounds: int = 24
-    """Rounds of DAgger (algo "dagger"). Round 0 follows the oracle (agents.oracle), later
+    """Rounds of DAgger (algo "dagger"). Round 0 follows the oracle (agents.controllers.oracle), later
     rounds the current policy; every visited observation is labelled with the oracle's action
     and the policy mean (net_arch, activation; on the raw region entries, the oracle's action
     space, whatever action_modes says) is fitted to all labels so far. 8 rounds reached 0.757

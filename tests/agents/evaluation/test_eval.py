@@ -1,4 +1,4 @@
-"""eval.py / agents.evaluation and agents.reporting: end to end on a tiny env, the photo pipeline, bad inputs, determinism."""
+"""eval.py / agents.evaluation.evaluate and agents.evaluation.reporting: end to end on a tiny env, the photo pipeline, bad inputs, determinism."""
 
 import hashlib
 import json
@@ -10,12 +10,13 @@ import numpy as np
 import pytest
 
 import eval as eval_script
-from agents.baselines import ZeroController
-from agents.config import TrainConfig
-from agents.evaluation import CONTROLLERS, EvalConfig, evaluate_controller, held_out_set
-from agents.mlp import train_paper_mlp
-from agents.oracle import OracleController
-from agents.ppo import make_ppo, make_vec_env
+from agents.controllers.baselines import ZeroController
+from agents.training.config import TrainConfig
+from agents.evaluation.evaluate import CONTROLLERS, EvalConfig
+from agents.evaluation.episodes import evaluate_controller, held_out_set
+from agents.training.paper_mlp import train_paper_mlp
+from agents.controllers.oracle import OracleController
+from agents.training.ppo import make_ppo, make_vec_env
 from swarm_env.env import SwarmHandEnv
 from swarm_env.task import EnvConfig
 from swarm_env.vision.preshapes import PRESHAPES, render_preshape
@@ -363,7 +364,7 @@ def test_command_line(tmp_path):
 
 
 def test_video_falls_back_to_gif_when_ffmpeg_fails(tmp_path, monkeypatch):
-    from agents import reporting
+    from agents.evaluation import reporting
 
     def broken_writer(*args, **kwargs):
         raise RuntimeError("no ffmpeg here")

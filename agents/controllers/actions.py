@@ -9,13 +9,11 @@ per force component, and ``ModeActionVecEnv`` maps them to the env's region forc
 to [-1, 1] by the env). The map is linear and fixed: the policy learns nothing more than it
 would on the raw entries, it only searches a smaller, smoother space.
 
-How much the basis gives up: ``python -m agents.actions`` runs the closed-loop oracle with its
+How much the basis gives up: ``python -m agents.evaluation.capacity`` runs the closed-loop oracle with its
 forces restricted to m x m modes on a held-out set (mean final IoU per m).
 """
 
 from __future__ import annotations
-
-import argparse
 
 import numpy as np
 from gymnasium import spaces
@@ -69,35 +67,3 @@ class ModeActionVecEnv(VecEnvWrapper):
 def mode_fields(rows: int, cols: int, modes: int) -> np.ndarray:
     """The force_modes fields of one component: float32 (rows cols, modes^2)."""
     return force_modes(rows, cols, modes)[0::2, 0::2]
-
-
-def main(argv: list[str] | None = None) -> dict[int, dict[str, float]]:
-    """Mean final IoU of the oracle restricted to m x m force modes (0: unrestricted), overall
-    and per class, on eval.py's held-out set layout (seed 20000 on: away from eval.py's)."""
-    from agents.evaluation import held_out_set, run_episode
-    from agents.oracle import OracleController
-    from swarm_env.env import SwarmHandEnv
-    from swarm_env.task import EnvConfig
-
-    parser = argparse.ArgumentParser(description=main.__doc__.split(",")[0])
-    parser.add_argument("--modes", default="0,3,4,6", help="comma-separated m (0: every region free)")
-    parser.add_argument("--episodes", type=int, default=2, help="episodes per class")
-    args = parser.parse_args(argv)
-    cfg = EnvConfig()
-    env = SwarmHandEnv(config=cfg)
-    specs = held_out_set(cfg.preshapes, args.episodes, (0.2, 0.7), 20_000)
-    table = {}
-    for m in (int(v) for v in args.modes.split(",")):
-        fields = mode_fields(*cfg.region_grid, m).astype(np.float64) if m else None
-        controller = OracleController(fields=fields)
-        finals = {kind: [] for kind in cfg.preshapes}
-        for spec in specs:
-            finals[spec.kind].append(run_episode(env, controller, spec).final_iou)
-        table[m] = {"all": float(np.mean([v for f in finals.values() for v in f])),
-                    **{k: float(np.mean(v)) for k, v in finals.items()}}
-        print(f"modes {m}: " + " ".join(f"{k} {v:.3f}" for k, v in table[m].items()), flush=True)
-    return table
-
-
-if __name__ == "__main__":
-    main()

@@ -1,40 +1,37 @@
-"""PPO on SwarmHand-v0 (stable-baselines3): vector env, model, checkpoints, and the trained controllers.
+"""SB3 PPO on SwarmHand-v0: the training vector env, the model, checkpoints, and the policies
+a run folder keeps.
 
-``agents.training`` trains with these pieces; ``load_policy_controller(run_dir, algo)`` gives
-eval a trained policy as a controller. A run folder (see ``train.py``) holds ``config.json``
-and, per policy, ``<algo>/model.zip`` and ``<algo>/vecnormalize.pkl``: ``ppo/`` (PPO from
-reward alone, with ``checkpoints/``) and ``dagger/`` (the DAgger imitation of the oracle, an
-SB3 PPO model of the same kind). The controller normalises observations with the saved
-VecNormalize statistics, frozen, and acts with the policy's mean action (mapped to region
-forces when the policy acts with force modes, agents.actions).
+``agents.training.pipeline`` trains with these pieces; ``load_policy_controller(run_dir, algo)``
+reads a trained policy back as a controller (``agents.controllers.policy.PolicyController``).
+A run folder (see ``train.py``) holds ``config.json`` and, per policy, ``<algo>/model.zip`` and
+``<algo>/vecnormalize.pkl``: ``ppo/`` (PPO from reward alone, with ``checkpoints/``) and
+``dagger/`` (the DAgger imitation of the oracle, an SB3 PPO model of the same kind).
 """
 
 from __future__ import annotations
 
 import json
-import pickle
 import re
 from pathlib import Path
 
-import numpy as np
 import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-from agents.actions import ModeActionVecEnv, force_modes, region_forces
-from agents.config import TrainConfig, read_run_config
-from agents.throughput import EnvTimer
+from agents.controllers.actions import ModeActionVecEnv, force_modes
+from agents.controllers.policy import PolicyController, load_ppo_model, load_vecnormalize
+from agents.training.config import TrainConfig, read_run_config
+from agents.training.throughput import EnvTimer
 from swarm_env.sb3 import SwarmHandSB3VecEnv
-from swarm_env.task import EnvConfig
 
 ACTIVATION_MODULES = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
-"""torch modules of agents.config.ACTIVATIONS."""
+"""torch modules of agents.training.config.ACTIVATIONS."""
 _CHECKPOINT_PREFIX = "ppo"
 
 
 def make_vec_env(cfg: TrainConfig, *, num_envs: int | None = None, seed: int | None = None,
                  training: bool = True, stats: VecNormalize | None = None) -> VecNormalize:
-    """SwarmHandSB3VecEnv -> EnvTimer (agents.throughput: the env's own time) [-> ModeActionVecEnv
+    """SwarmHandSB3VecEnv -> EnvTimer (agents.training.throughput: the env's own time) [-> ModeActionVecEnv
     when cfg.action_modes] -> VecMonitor (episode IoU in ``info["episode"]["iou"]``) -> VecNormalize.
 
     num_envs, seed default to cfg's; training=False gives the eval flavour (statistics frozen,
@@ -94,76 +91,10 @@ def latest_checkpoint(checkpoint_dir: Path) -> tuple[int, Path, Path] | None:
     return max(found) if found else None
 
 
-def load_vecnormalize(path) -> VecNormalize:
-    """Saved VecNormalize statistics, frozen (training=False) and without reward scaling; the
-    returned object has no venv and serves ``normalize_obs``."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no VecNormalize statistics at {path}")
-    try:
-        with path.open("rb") as f:
-            stats = pickle.load(f)
-    except Exception as err:  # pickle raises many types on a damaged file
-        raise ValueError(f"corrupt VecNormalize statistics {path}: {err}") from err
-    if not isinstance(stats, VecNormalize):
-        raise ValueError(f"{path} does not hold VecNormalize statistics")
-    stats.training = False
-    stats.norm_reward = False
-    return stats
-
-
-def load_ppo_model(path, env=None) -> PPO:
-    """PPO.load on CPU, naming ``path`` when it is missing or not a model."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no PPO model at {path}")
-    try:
-        return PPO.load(path, env=env, device="cpu")
-    except Exception as err:  # SB3 raises zipfile, pickle, torch or key errors on a bad file
-        raise ValueError(f"corrupt PPO model {path}: {err}") from err
-
-
 POLICY_ALGOS = ("ppo", "dagger")
 """The algos whose policy a run folder keeps in ``<algo>/``."""
 TRAINED_FROM = {"ppo": "reward", "dagger": "oracle"}
-"""What each policy learned from (agents.evaluation reports it as ``trained_from``)."""
-
-
-class PolicyController:
-    """A trained SB3 policy as an eval controller: ``act(env) -> action`` (deterministic).
-
-    ``name`` is the algo ("ppo", "dagger"); ``trained_from`` what it learned from;
-    ``env_config`` the EnvConfig it was trained on, where eval should run it; ``basis`` the
-    force-mode basis its actions are coefficients of (None: raw region entries).
-    """
-
-    backend = "sb3"
-
-    def __init__(self, name: str, model: PPO, stats: VecNormalize, env_config: EnvConfig,
-                 basis: np.ndarray | None, trained_from: str):
-        self.name = name
-        self.model = model
-        self.stats = stats
-        self.env_config = env_config
-        self.basis = basis
-        self.trained_from = trained_from
-        if model.observation_space.shape != (env_config.observation_dim,):
-            raise ValueError(f"the model observes {model.observation_space.shape}, its env config "
-                             f"{env_config.observation_dim} entries")
-        actions = env_config.action_dim if basis is None else basis.shape[1]
-        if model.action_space.shape != (actions,):
-            raise ValueError(f"the {name} model acts with {model.action_space.shape[0]} entries, its run "
-                             f"config implies {actions} (action_modes)")
-
-    def act(self, env) -> np.ndarray:
-        obs = env.unwrapped.observation()
-        if obs.shape != self.model.observation_space.shape:
-            raise ValueError(f"this {self.name} policy was trained on {self.model.observation_space.shape[0]}-"
-                             f"entry observations, the env gives {obs.shape[0]}; use the run's env config")
-        action, _ = self.model.predict(self.stats.normalize_obs(obs[None]), deterministic=True)
-        if self.basis is not None:
-            return region_forces(action[0], self.basis)
-        return action[0].astype(np.float32)
+"""What each policy learned from (agents.evaluation.evaluate reports it as ``trained_from``)."""
 
 
 def policy_paths(run_dir, algo: str) -> tuple[Path, Path]:

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from agents.actions import ModeActionVecEnv, force_modes, mode_fields, region_forces
-from agents.oracle import OracleConfig, OracleController
+from agents.controllers.actions import ModeActionVecEnv, force_modes, mode_fields, region_forces
+from agents.controllers.oracle import OracleConfig, OracleController
 from swarm_env.env import SwarmHandEnv
 from swarm_env.sb3 import SwarmHandSB3VecEnv
 

@@ -8,7 +8,7 @@ The score of an episode is its final IoU (``info["iou"]`` after the last step).
 
 ``evaluate_run(cfg)`` runs the controllers and summarises them; ``evaluate_image(cfg)`` runs
 the paper's pipeline on a hand photo (features -> paper MLP class -> the swarm forms that
-class's preshape). Both hand their results to ``agents.reporting``, which writes the files
+class's preshape). Both hand their results to ``agents.evaluation.reporting``, which writes the files
 (report.json, report.md, figures, videos). ``eval.py`` is the command line over both.
 """
 
@@ -23,9 +23,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from agents import reporting
-from agents.runs import (CONTROLLERS, LEARNED, MLP_FILE, RUN_CONFIG, TRAINED_FROM, RunFolder, build_controller,
-                         load_paper_mlp, load_run, load_runs)
+from agents.evaluation import reporting
+from agents.evaluation.episodes import EpisodeSpec, evaluate_controller, held_out_set, run_episode, summarise
+from agents.evaluation.runs import (CONTROLLERS, LEARNED, MLP_FILE, RUN_CONFIG, TRAINED_FROM, RunFolder,
+                                    build_controller, load_paper_mlp, load_run, load_runs)
 from swarm_env import task
 from swarm_env.env import SwarmHandEnv
 from swarm_env.vision.features import FEATURE_NAMES, analyse
@@ -202,121 +203,9 @@ def select_controllers(cfg: EvalConfig, runs: list[RunFolder]) -> tuple[list, di
     return controllers, skipped
 
 
-# ---------------------------------------------------------------------------------------
-# Episodes
-
-@dataclass(frozen=True)
-class EpisodeSpec:
-    """One held-out episode: the reset options and seed."""
-
-    kind: str
-    aperture: float
-    seed: int
-
-
-@dataclass
-class Episode:
-    """What one controller did in one episode.
-
-    ious: float64 (T + 1,) IoU after reset and after every step. states: when recorded, the
-    particle positions, velocities (float64 (T + 1, N, 2)) and the clipped actions
-    (float64 (T + 1, action_dim), zero at reset) for rendering the episode afterwards.
-    final_frame: env.render() at the episode end (uint8 (H, W, 3)) when recorded.
-    """
-
-    spec: EpisodeSpec
-    ious: np.ndarray
-    target: task.Target
-    states: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-    final_frame: np.ndarray | None = None
-
-    @property
-    def final_iou(self) -> float:
-        return float(self.ious[-1])
-
-
-def held_out_set(kinds: tuple[str, ...], episodes: int, apertures: tuple[float, ...],
-                 seed: int) -> list[EpisodeSpec]:
-    """episodes per kind, kind-major; episode i of a kind has apertures[i % len(apertures)];
-    the j-th spec overall resets with seed + j."""
-    specs = []
-    for kind in kinds:
-        for i in range(episodes):
-            specs.append(EpisodeSpec(kind, apertures[i % len(apertures)], seed + len(specs)))
-    return specs
-
-
-def run_episode(env: SwarmHandEnv, controller, spec: EpisodeSpec, record: bool = False,
-                options: dict | None = None) -> Episode:
-    """Reset env to spec (or to the given reset options, with spec's seed), let the controller
-    act for config.max_episode_steps steps."""
-    cfg = env.config
-    if options is None:
-        options = {"preshape": spec.kind, "aperture": spec.aperture}
-    _, info = env.reset(seed=spec.seed, options=options)
-    steps = cfg.max_episode_steps
-    ious = np.empty(steps + 1)
-    ious[0] = info["iou"]
-    if record:
-        pos = np.empty((steps + 1, cfg.n_particles, 2))
-        vel = np.empty_like(pos)
-        actions = np.zeros((steps + 1, cfg.action_dim))
-        pos[0], vel[0] = env.particles
-    for t in range(1, steps + 1):
-        action = controller.act(env)
-        _, _, _, _, info = env.step(action)
-        ious[t] = info["iou"]
-        if record:
-            pos[t], vel[t] = env.particles
-            actions[t] = task.check_actions(action, cfg, 1)[0]
-    if not record:
-        return Episode(spec, ious, env.target)
-    return Episode(spec, ious, env.target, (pos, vel, actions), env.render())
-
-
-def evaluate_controller(env: SwarmHandEnv, controller, specs: list[EpisodeSpec]) -> list[Episode]:
-    """All held-out episodes of one controller; the first episode of each class is recorded."""
-    episodes = []
-    started = time.perf_counter()
-    for spec in specs:
-        finals = [e.final_iou for e in episodes if e.spec.kind == spec.kind]
-        episodes.append(run_episode(env, controller, spec, record=not finals))
-        finals.append(episodes[-1].final_iou)
-        if len(finals) == sum(s.kind == spec.kind for s in specs):
-            print(f"[{controller.name}] {spec.kind:<10s} {len(finals)} episodes, mean final IoU "
-                  f"{np.mean(finals):.3f} ({time.perf_counter() - started:.1f} s so far)", flush=True)
-    return episodes
-
-
-def summarise(episodes: list[Episode], kinds: tuple[str, ...], success_iou: float) -> dict:
-    """Final-IoU statistics of one controller: overall and per class."""
-
-    def stats(finals):
-        finals = np.asarray(finals)
-        return float(finals.mean()), float(finals.std()), float((finals >= success_iou).mean())
-
-    finals = [e.final_iou for e in episodes]
-    mean, std, success = stats(finals)
-    per_class, per_class_std, per_class_success, per_class_episodes = {}, {}, {}, {}
-    for kind in kinds:
-        kind_finals = [e.final_iou for e in episodes if e.spec.kind == kind]
-        per_class[kind], per_class_std[kind], per_class_success[kind] = stats(kind_finals)
-        per_class_episodes[kind] = len(kind_finals)
-    return {
-        "mean_iou": mean, "std_iou": std, "success_rate": success, "n_episodes": len(finals),
-        "per_class": per_class, "per_class_std": per_class_std,
-        "per_class_success_rate": per_class_success, "per_class_episodes": per_class_episodes,
-        "final_iou": [round(f, 6) for f in finals],
-    }
-
-
-
-# ---------------------------------------------------------------------------------------
-# The two modes
-
 def evaluate_run(cfg: EvalConfig) -> dict:
     """Evaluate the controllers on the run's held-out set and write the report folder
-    (agents.reporting.write_run_report).
+    (agents.evaluation.reporting.write_run_report).
 
     Everything is loaded and validated before the output folder is created. Returns the
     report (as written to report.json) with "out" added."""
@@ -329,7 +218,7 @@ def evaluate_run(cfg: EvalConfig) -> dict:
     mlp_run = next((c.run for c in controllers if c.name == "mlp"), None)
     with_mlp = [r for r in runs if str(r.path) == mlp_run] or [r for r in runs if (r.path / MLP_FILE).is_file()]
     if with_mlp:
-        from agents.mlp import paper_table
+        from agents.training.paper_mlp import paper_table
 
         table = paper_table(load_paper_mlp(with_mlp[0]))
     out = reporting.fresh_dir(cfg.out if cfg.out is not None else run.path / REPORT_DIR)
@@ -369,12 +258,13 @@ def image_controller(cfg: EvalConfig, run: RunFolder | None):
     """The controller of the image episode, its env config and its source (what it is).
 
     mlp is the run's mlp.pt, or train_paper_mlp(seed=0) without a run; oracle needs nothing;
-    ppo and dagger are the run's policies (agents.ppo.load_policy_controller: ppo/, dagger/).
+    ppo and dagger are the run's policies (agents.training.ppo.load_policy_controller: ppo/, dagger/).
     Missing artefacts raise ValueError naming them."""
     env_cfg = run.env_config if run is not None else task.EnvConfig()
     name = cfg.controller
     if name == "mlp":
-        from agents.mlp import PaperMLPController, train_paper_mlp
+        from agents.controllers.mlp import PaperMLPController
+        from agents.training.paper_mlp import train_paper_mlp
 
         if run is None:
             print("training the paper MLP (seed 0)...", flush=True)
@@ -384,7 +274,7 @@ def image_controller(cfg: EvalConfig, run: RunFolder | None):
         except FileNotFoundError as err:
             raise ValueError(f"controller 'mlp' needs the run's paper MLP: {err}") from None
     if name == "oracle":
-        from agents.oracle import OracleController
+        from agents.controllers.oracle import OracleController
 
         return OracleController(), env_cfg, "oracle (privileged: reads the target mask)"
     try:
@@ -401,10 +291,10 @@ def evaluate_image(cfg: EvalConfig) -> dict:
 
     With mlp (the paper's path) the MLP classifies the photo's features and the swarm gets
     that class's force pattern. The score is the final IoU against the photo's own silhouette.
-    Writes (agents.reporting.write_image_report) side_by_side.png (photo | vision stages |
+    Writes (agents.evaluation.reporting.write_image_report) side_by_side.png (photo | vision stages |
     target | final formation), features_debug.png, formation.png, the video and
     image_report.json."""
-    from agents.mlp import BODY_FORCE_CLASS
+    from agents.controllers.mlp import BODY_FORCE_CLASS
 
     info = analyse(cfg.image)
     features = info["features"]

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 import train
-from agents import training
-from agents.config import TrainConfig, read_run_config
-from agents.ppo import latest_checkpoint, load_policy_controller, make_vec_env
+from agents.training import callbacks
+from agents.training.config import TrainConfig, read_run_config
+from agents.training.ppo import latest_checkpoint, load_policy_controller, make_vec_env
 from swarm_env.env import SwarmHandEnv
 
 TINY_ENV = {"n_particles": 36, "max_episode_steps": 16}
@@ -168,7 +168,7 @@ def test_interrupt_saves_checkpoint_and_resume_continues(tmp_path, monkeypatch):
         raise KeyboardInterrupt
 
     with monkeypatch.context() as patch:
-        patch.setattr(training.IoULogCallback, "_on_rollout_end", ctrl_c)
+        patch.setattr(callbacks.IoULogCallback, "_on_rollout_end", ctrl_c)
         metrics = train.main(cfg)
     run = tmp_path / "tiny"
     assert metrics["ppo"]["interrupted"] and metrics["ppo"]["timesteps"] == 64

@@ -4,17 +4,9 @@ import numpy as np
 import pytest
 import torch
 
-from agents.mlp import (
-    BODY_FORCE_CLASS,
-    PAPER_Y,
-    MLPConfig,
-    PaperMLP,
-    fit_mlp,
-    levenberg_marquardt,
-    paper_table,
-    rounding_report,
-    train_paper_mlp,
-)
+from agents.controllers.mlp import BODY_FORCE_CLASS, MLPConfig, PaperMLP
+from agents.training.paper_mlp import (PAPER_Y, fit_mlp, levenberg_marquardt, paper_table, rounding_report,
+                                       train_paper_mlp)
 
 KINDS = tuple(BODY_FORCE_CLASS)
 

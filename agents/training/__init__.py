@@ -1,0 +1,10 @@
+"""What learns, and the run folders it writes (layout in ``train.py``'s docstring).
+
+``config`` (``TrainConfig``, ``read_run_config``), ``pipeline`` (``main``, behind ``train.py``:
+the stages, checkpoints, resume), ``paper_mlp`` (the paper's data set and Levenberg-Marquardt
+fit, ``python -m agents.training.paper_mlp``), ``ppo`` (SB3 PPO: vec env, model, checkpoints,
+``load_policy_controller``), ``dagger`` (imitation of the oracle), ``rllib`` (PPO on Ray RLlib;
+the only module that imports ray), ``callbacks`` (held-out IoU while training), ``throughput``
+(where the time goes), ``curves`` (learning curves, ``python -m agents.training.curves``).
+Uses ``agents.controllers``; knows nothing of ``agents.evaluation``.
+"""

@@ -1,0 +1,94 @@
+"""Held-out IoU while SB3 trains: ``FinalIoU`` records the final IoU of finished episodes
+(an ``evaluate_policy`` callback; the RLlib backend uses it too), ``IoUEvalCallback`` evaluates
+on a re-seeded env every ``eval_every`` steps into an evaluation history, ``IoULogCallback``
+logs the training episodes' IoU, ``final_evaluation`` scores the final policy.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.vec_env import sync_envs_normalization
+
+from agents.training.config import EVAL_SEED_OFFSET, TrainConfig
+
+
+class FinalIoU:
+    """evaluate_policy callback: collects (preshape, final IoU) of every finished episode."""
+
+    def __init__(self):
+        self.episodes: list[tuple[str, float]] = []
+
+    def __call__(self, locals_, globals_):
+        if locals_["done"]:
+            info = locals_["info"]
+            self.episodes.append((info["preshape"], float(info["iou"])))
+
+    def summary(self) -> dict:
+        ious = np.array([iou for _, iou in self.episodes])
+        kinds = sorted({kind for kind, _ in self.episodes})
+        return {"episodes": len(self.episodes), "mean_final_iou": float(ious.mean()),
+                "per_class": {k: float(np.mean([i for kind, i in self.episodes if kind == k])) for k in kinds}}
+
+
+class IoUEvalCallback(EvalCallback):
+    """SB3's EvalCallback that re-seeds its env before each evaluation (the same held-out
+    targets every time), logs the mean final IoU as ``eval/mean_final_iou`` and keeps each
+    evaluation's summary with the env steps and the training wall time (seconds since
+    ``wall_start`` plus ``wall_offset``, the earlier sessions' time) in ``history``."""
+
+    def __init__(self, eval_env, eval_seed: int, wall_start: float, wall_offset: float = 0.0, **kwargs):
+        super().__init__(eval_env, **kwargs)
+        self.eval_seed = eval_seed
+        self.wall_start = wall_start
+        self.wall_offset = wall_offset
+        self.history: list[dict] = []
+        self.seconds = 0.0
+        """Wall seconds spent in the evaluations."""
+        self._recorder = FinalIoU()
+
+    def _log_success_callback(self, locals_, globals_):
+        super()._log_success_callback(locals_, globals_)
+        before = len(self._recorder.episodes)
+        self._recorder(locals_, globals_)
+        if len(self._recorder.episodes) > before:
+            self.logger.record_mean("eval/mean_final_iou", self._recorder.episodes[-1][1])
+
+    def _on_step(self) -> bool:
+        due = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
+        if due:
+            start = time.perf_counter()
+            self.eval_env.seed(self.eval_seed)
+            self._recorder = FinalIoU()
+        keep_going = super()._on_step()
+        if due:
+            self.history.append({"timesteps": int(self.num_timesteps),
+                                 "wall_s": self.wall_offset + time.perf_counter() - self.wall_start,
+                                 **self._recorder.summary()})
+            self.seconds += time.perf_counter() - start
+        return keep_going
+
+
+class IoULogCallback(BaseCallback):
+    """Logs the training episodes' mean final IoU (VecMonitor's info keyword) per rollout."""
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        ious = [ep["iou"] for ep in self.model.ep_info_buffer if "iou" in ep]
+        if ious:
+            self.logger.record("rollout/ep_final_iou_mean", float(np.mean(ious)))
+
+
+def final_evaluation(model, venv, eval_env, cfg: TrainConfig) -> dict:
+    """Mean final IoU of the deterministic policy over cfg.eval_episodes held-out episodes."""
+    sync_envs_normalization(venv, eval_env)
+    eval_env.seed(cfg.seed + EVAL_SEED_OFFSET)
+    recorder = FinalIoU()
+    evaluate_policy(model, eval_env, n_eval_episodes=cfg.eval_episodes, deterministic=True,
+                    callback=recorder)
+    return recorder.summary()
