@@ -349,6 +349,12 @@ def image_target(image, cfg: EnvConfig, rng: np.random.Generator) -> Target:
                   features, mask, target_map.astype(np.float32).ravel(), transform, distance_to_mask(mask, cfg))
 
 
+def _uniform_between(rng: np.random.Generator, low: float, high: float) -> float:
+    """A uniform draw in [low, high]. At the 90 % size cap the bounds meet in exact arithmetic,
+    and rounding can put high a few ulps below low: then the draw is the point they meet at."""
+    return float(rng.uniform(low, max(low, high)))
+
+
 def _placement(mask_img, cfg, rng):
     """The target's transform (see Target) and its binary IoU raster."""
     ys, xs = np.nonzero(mask_img > _MASK_LEVEL)
@@ -365,8 +371,8 @@ def _placement(mask_img, cfg, rng):
         margin = 0.05 * cfg.box_size
         half_w = 0.5 * scale * width_px
         half_h = 0.5 * scale * height_px
-        x0 = float(rng.uniform(half_w + margin, cfg.box_size - half_w - margin))
-        y0 = float(rng.uniform(half_h + margin, cfg.box_size - half_h - margin))
+        x0 = _uniform_between(rng, half_w + margin, cfg.box_size - half_w - margin)
+        y0 = _uniform_between(rng, half_h + margin, cfg.box_size - half_h - margin)
     # Thin strokes binarise to more (or fewer) raster cells than their area: rescale until the
     # target raster holds the swarm's area, so that a perfect imitation scores an IoU near 1.
     cells = cfg.iou_cells

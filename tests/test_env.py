@@ -15,7 +15,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import swarm_env
-from agents.oracle import OracleController, goal_sites
+from agents.controllers.oracle import OracleController, goal_sites
 from swarm_env import task
 from swarm_env.env import SwarmHandEnv
 from swarm_env.vision.preshapes import PRESHAPES
@@ -450,7 +450,7 @@ def test_larger_swarm_is_a_config_of_the_registered_env():
 
 
 def test_oracle_reassigns_goals_at_its_configured_interval(monkeypatch):
-    from agents import oracle as oracle_module
+    from agents.controllers import oracle as oracle_module
 
     with pytest.raises(ValueError, match="reassign_every"):
         oracle_module.OracleConfig(reassign_every=0)
@@ -466,3 +466,30 @@ def test_oracle_reassigns_goals_at_its_configured_interval(monkeypatch):
     env.reset(seed=1)  # a new target: assigned afresh
     controller.act(env)
     assert len(calls) == 4
+
+
+@pytest.mark.parametrize("n_particles", [16, 36])
+def test_randomized_pose_resets_where_the_target_fills_its_cap(n_particles):
+    """At the 90 % size cap the placement's bounds meet and rounding once made numpy refuse
+    the draw ("high - low < 0") on these seeds; the target must still lie inside the box."""
+    env = SwarmHandEnv(config=task.EnvConfig(n_particles=n_particles, randomize_pose=True))
+    for seed in (409, 1223, 1357):
+        env.reset(seed=seed)
+        rows, cols = np.nonzero(env.target.mask)
+        cells = env.target.mask.shape[0]
+        assert rows.size > 0 and rows.min() >= 0 and rows.max() < cells and cols.max() < cells
+        _, _, _, x0, y0 = env.target.transform
+        assert 0.0 < x0 < env.config.box_size and 0.0 < y0 < env.config.box_size
+
+
+def test_random_valid_configs_survive_extreme_actions():
+    """A short run of the bench's fuzz (python -m swarm_env.bench --only fuzz): random valid
+    configs under every action pattern, nothing non-finite, outside the box or raised."""
+    from swarm_env.bench import FUZZ_ACTIONS, bench_fuzz
+
+    result = bench_fuzz(steps=4000, seed=3)
+    assert result["env_steps"] >= 4000 and result["configs"] >= 2
+    assert result["failures"] == [] and result["exceptions"] == 0
+    assert result["non_finite"] == 0 and result["outside_box"] == 0
+    assert result["outside_observation_space"] == 0
+    assert set(result["configs_per_action_pattern"]) == set(FUZZ_ACTIONS)
