@@ -39,6 +39,7 @@ import math
 import os
 import re
 import socket
+import sys
 import time
 from pathlib import Path
 
@@ -294,12 +295,32 @@ class RLlibPPOController(PolicyController):
         super().__init__("ppo", _MeanActionPolicy(module), _RawObservations(), env_config, None, "reward")
 
 
+FORMER_MODULE_NAMES = ("agents.rllib",)
+"""Where this module lived before agents/ had rooms: checkpoints of that time pickled their
+module class as ``agents.rllib.SB3MlpPPOModule``."""
+
+
+@contextlib.contextmanager
+def _former_module_names():
+    """While a checkpoint loads, the former names resolve to this module, so that run folders
+    trained before the move still load (the names are not importable otherwise)."""
+    added = [name for name in FORMER_MODULE_NAMES if name not in sys.modules]
+    for name in added:
+        sys.modules[name] = sys.modules[__name__]
+    try:
+        yield
+    finally:
+        for name in added:
+            del sys.modules[name]
+
+
 def load_module(checkpoint: Path) -> RLModule:
     path = Path(checkpoint).joinpath(*_MODULE_PATH)
     if not path.is_dir():
         raise FileNotFoundError(f"no RLlib module at {path}")
     try:
-        module = RLModule.from_checkpoint(path)
+        with _former_module_names():
+            module = RLModule.from_checkpoint(path)
     except Exception as err:  # pickle, torch or msgpack errors on a damaged checkpoint
         raise ValueError(f"corrupt RLlib checkpoint {checkpoint}: {err}") from err
     module.eval()

@@ -318,3 +318,33 @@ def test_env_runners_on_both_nodes_of_a_two_node_cluster(tmp_path):
         if ray.is_initialized():
             ray.shutdown()
         cluster.shutdown()
+
+
+@pytest.mark.ray
+@requires_ray
+def test_checkpoint_from_before_the_rooms_still_loads(tmp_path):
+    """A module saved when its class lived at agents.rllib (run folders trained before agents/
+    had rooms) loads with the same weights; the former name is gone again afterwards."""
+    import sys
+
+    import torch
+    from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+
+    from agents.training import rllib
+    from agents.training.ppo import make_vec_env
+
+    cfg = tiny(tmp_path, action_modes=0)
+    venv = make_vec_env(cfg)
+    spec = RLModuleSpec(module_class=rllib.SB3MlpPPOModule, observation_space=venv.observation_space,
+                        action_space=venv.action_space, model_config=rllib.model_config(cfg))
+    venv.close()
+    module = spec.build()
+    checkpoint = tmp_path / "old"
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setitem(sys.modules, "agents.rllib", rllib)
+        patch.setattr(rllib.SB3MlpPPOModule, "__module__", "agents.rllib")
+        module.save_to_path(checkpoint.joinpath(*rllib._MODULE_PATH))
+    assert b"agents.rllib" in checkpoint.joinpath(*rllib._MODULE_PATH, "class_and_ctor_args.pkl").read_bytes()
+    loaded = rllib.load_module(checkpoint)
+    assert "agents.rllib" not in sys.modules
+    assert all(torch.equal(a, b) for a, b in zip(module.parameters(), loaded.parameters()))
