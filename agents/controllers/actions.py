@@ -9,8 +9,8 @@ per force component, and ``ModeActionVecEnv`` maps them to the env's region forc
 to [-1, 1] by the env). The map is linear and fixed: the policy learns nothing more than it
 would on the raw entries, it only searches a smaller, smoother space.
 
-How much the basis gives up: ``python -m agents.evaluation.capacity`` runs the closed-loop oracle with its
-forces restricted to m x m modes on a held-out set (mean final IoU per m).
+How much the basis gives up: ``python -m agents.evaluation.capacity`` runs the closed-loop
+oracle with its forces restricted to m x m modes on a held-out set (mean final IoU per m).
 """
 
 from __future__ import annotations

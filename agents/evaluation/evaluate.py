@@ -1,15 +1,13 @@
-"""Evaluation of SwarmHand controllers on a seeded held-out set: run the episodes, summarise.
+"""The two modes of ``eval.py``: controllers on a run's held-out set, or a hand photo as the target.
 
-Every controller meets the same targets: episode j of the held-out set resets a single
-``SwarmHandEnv`` (configured as in the run's ``config.json``) with ``seed = EvalConfig.seed + j``
-and ``options={"preshape": kind, "aperture": a}``, so targets and starting blocks are
-identical across controllers, and disjoint from training's seeds (train.py seeds from 0).
-The score of an episode is its final IoU (``info["iou"]`` after the last step).
-
-``evaluate_run(cfg)`` runs the controllers and summarises them; ``evaluate_image(cfg)`` runs
-the paper's pipeline on a hand photo (features -> paper MLP class -> the swarm forms that
-class's preshape). Both hand their results to ``agents.evaluation.reporting``, which writes the files
-(report.json, report.md, figures, videos). ``eval.py`` is the command line over both.
+``evaluate_run(cfg)`` runs the controllers on the held-out set (``agents.evaluation.episodes``:
+episode j resets a single ``SwarmHandEnv``, configured as in the run's ``config.json``, with
+``seed = EvalConfig.seed + j``, so targets and starting blocks are identical across
+controllers and disjoint from training's seeds, which start at 0) and summarises them;
+``evaluate_image(cfg)`` runs the paper's pipeline on a hand photo (features -> paper MLP class
+-> the swarm forms that class's preshape). Both hand their results to
+``agents.evaluation.reporting``, which writes the files (report.json, report.md, figures,
+videos). ``eval.py`` is the command line over both.
 """
 
 

@@ -1,12 +1,12 @@
 """How well the vision pipeline generalises: one command, figures as JSON.
 
     python -m agents.evaluation.vision_sweep --json [--set test|dev] [--n 500] [--project-n 500]
-                                     [--seed 0] [--out vision-sweep]
+                                                [--seed 0] [--out vision-sweep]
 
 runs ``analyse`` on two sources and prints, per source: the share of images whose five
 indicator entries follow the paper's pattern (overall, per class, per style), the share the
-paper MLP (``agents.training.paper_mlp.train_paper_mlp``, trained on the project renderer's canonical hands)
-assigns to the right body-force class, the Spearman rank correlation of the aperture feature
+paper MLP (``agents.training.paper_mlp.train_paper_mlp``, trained on the project renderer's
+canonical hands) assigns to the right body-force class, the Spearman rank correlation of the aperture feature
 with the true aperture per class (``line`` has no aperture), the exceptions raised on these
 valid images, and the median milliseconds per 256 x 256 image (the pipeline only, measured in
 this run). The sources:
