@@ -19,9 +19,9 @@ import argparse
 import json
 import time
 
-from agents.evaluation.evaluate import EvalConfig
-from agents.evaluation.episodes import held_out_set, run_episode, summarise
 from agents.controllers.oracle import OracleConfig, OracleController
+from agents.evaluation.episodes import held_out_set, run_episode, summarise
+from agents.evaluation.evaluate import EvalConfig
 from swarm_env.env import SwarmHandEnv
 
 

@@ -14,8 +14,8 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.training.config import DAGGER_SEED_OFFSET, TrainConfig
 from agents.controllers.oracle import OracleController
+from agents.training.config import DAGGER_SEED_OFFSET, TrainConfig
 from swarm_env.env import SwarmHandEnv
 
 

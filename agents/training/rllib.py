@@ -56,9 +56,9 @@ from ray.rllib.utils.metrics import (ENV_RUNNER_RESULTS, ENV_RUNNER_SAMPLING_TIM
                                     SYNCH_WORKER_WEIGHTS_TIMER, TIMERS)
 from ray.tune.registry import register_env
 
-from agents.training.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
 from agents.controllers.policy import PolicyController
 from agents.training.callbacks import FinalIoU
+from agents.training.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
 from swarm_env.env import SwarmHandEnv
 from swarm_env.task import EnvConfig
 from swarm_env.vector import SwarmHandVectorEnv

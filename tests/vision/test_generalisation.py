@@ -5,8 +5,8 @@ sample of the dev and test splits at fixed seeds; the full sweep is
 import numpy as np
 import pytest
 
-from agents.training.paper_mlp import train_paper_mlp
 from agents.evaluation.vision_sweep import independent_samples, measure, project_samples
+from agents.training.paper_mlp import train_paper_mlp
 
 N = 100  # images per split here (20 per class, half masks, half photos)
 

@@ -11,11 +11,11 @@ import pytest
 
 import eval as eval_script
 from agents.controllers.baselines import ZeroController
-from agents.training.config import TrainConfig
-from agents.evaluation.evaluate import CONTROLLERS, EvalConfig
-from agents.evaluation.episodes import evaluate_controller, held_out_set
-from agents.training.paper_mlp import train_paper_mlp
 from agents.controllers.oracle import OracleController
+from agents.evaluation.episodes import evaluate_controller, held_out_set
+from agents.evaluation.evaluate import CONTROLLERS, EvalConfig
+from agents.training.config import TrainConfig
+from agents.training.paper_mlp import train_paper_mlp
 from agents.training.ppo import make_ppo, make_vec_env
 from swarm_env.env import SwarmHandEnv
 from swarm_env.task import EnvConfig
