@@ -1,0 +1,217 @@
+"""The differentiable SwarmHand: the task on the PyTorch twin, observations and a smooth reward
+as tensors that carry gradients to the actions and the state.
+
+    import swarm_env.diff
+    env = swarm_env.diff.make(16, device="cpu")          # any EnvConfig field as a keyword
+    obs = env.reset(seed=0)                              # float64 (16, observation_dim)
+    obs, reward, terminated, truncated, info = env.step(actions)   # actions (16, action_dim)
+    loss = -reward.sum(); loss.backward()                # d reward / d actions, through the SPH
+    env.detach()                                         # cut the graph (short windows)
+
+The Gymnasium env (SwarmHand-v0) stays the benchmark; this module is for gradient-based
+learners and planners. Sub-env i reset with seed s draws the target and starting block of the
+vector env's sub-env i (seed s + i) through the same task functions, and the dynamics are the
+numba engine's equations (swarm_env.physics.twin), so the two agree to rounding.
+
+The smooth reward replaces the benchmark's IoU by a soft IoU (soft_iou): the swarm's number
+density on the IoU raster, with the Gaussian left untruncated (smooth in the positions, unlike
+the engine's raster cut at 2h) and normalised by its own lattice sum, so that it is 1 inside a
+swarm at rest spacing as the hard raster is; the hard "density >= 0.5" is replaced by
+sigmoid(sharpness (density - 0.5)), and the intersection and union by their products and
+probabilistic sums with the binary target. As sharpness grows the soft mask tends to the
+untruncated raster's hard mask; the two rasters differ by the Gaussian's tail beyond 2h
+(e^-4 of its peak there), which moves cells near the 0.5 level only. The reward is then the
+benchmark's terms with the soft IoU: overlap w_o IoU~_t + progress w_p (IoU~_t - IoU~_{t-1}) -
+force w_f mean(a^2) + shaping w_s (Phi_t - Phi_{t-1}); Phi is task.potential (a cell lookup,
+constant between cells: it carries no gradient). info["iou"] (the benchmark's own IoU, from the
+numba raster of the twin's positions) is there to check against.
+Actions are clipped to [-1, 1] as in the benchmark, so a saturated component gets no gradient.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from gymnasium.utils import seeding
+
+from swarm_env import raster, task
+from swarm_env.physics.twin import Twin
+
+DEFAULT_SHARPNESS = 20.0
+"""Slope of the soft threshold per unit density (the mask goes 0.12 -> 0.88 over 0.4 -> 0.6)."""
+# Half-width of the lattice sum normalising the untruncated raster, in kernel lengths h: the
+# Gaussian's weight beyond 6h is e^-36 of its peak.
+_LATTICE_REACH = 6.0
+
+
+def density_raster(pos, cfg: task.EnvConfig):
+    """Number density of each swarm on the IoU raster with the untruncated Gaussian, normalised
+    by its lattice rest value: (B, cells, cells), row 0 at the bottom, differentiable in pos.
+
+    n(c) = sum_j exp(-|c - x_j|^2 / h^2) / n_rest, separable in x and y (one batched matrix
+    product); pos: float64 (B, N, 2) [m].
+    """
+    phys = cfg.physics
+    cells = cfg.iou_cells
+    h = phys.h
+    centres = (torch.arange(cells, dtype=pos.dtype, device=pos.device) + 0.5) * (cfg.box_size / cells)
+    reach = int(_LATTICE_REACH * h / phys.dx) + 1
+    offsets = np.arange(-reach, reach + 1) * phys.dx
+    n_rest = float(np.sum(np.exp(-(offsets / h) ** 2))) ** 2
+    wx = torch.exp(-((centres[None, None, :] - pos[..., 0:1]) / h) ** 2)  # (B, N, cols)
+    wy = torch.exp(-((centres[None, None, :] - pos[..., 1:2]) / h) ** 2)  # (B, N, rows)
+    return torch.bmm(wy.transpose(1, 2), wx) / n_rest
+
+
+def soft_iou(pos, target_masks, cfg: task.EnvConfig, sharpness: float = DEFAULT_SHARPNESS):
+    """Soft IoU of each swarm with its binary target raster: (B,), differentiable in pos.
+
+    sum(m t) / sum(m + t - m t), m = sigmoid(sharpness (density_raster - 0.5)), t the target
+    mask (B, cells, cells) as 0/1; see the module docstring for its relation to the IoU.
+    """
+    m = torch.sigmoid(sharpness * (density_raster(pos, cfg) - 0.5))
+    t = target_masks.to(m.dtype)
+    inter = (m * t).sum(dim=(1, 2))
+    return inter / (m + t - m * t).sum(dim=(1, 2))
+
+
+def benchmark_iou(pos, target_masks, cfg: task.EnvConfig) -> np.ndarray:
+    """The benchmark's IoU (swarm_env.raster's thresholded raster) of positions (B, N, 2), float64 (B,)."""
+    phys = cfg.physics
+    pos = np.ascontiguousarray(pos.detach().cpu().numpy() if isinstance(pos, torch.Tensor) else pos)
+    masks = np.asarray(target_masks.cpu().numpy() if isinstance(target_masks, torch.Tensor) else target_masks)
+    density = np.empty((cfg.iou_cells, cfg.iou_cells))
+    out = np.empty(pos.shape[0])
+    for b in range(pos.shape[0]):
+        raster.number_density_raster(pos[b], phys.dx, phys.h, phys.box_width, phys.box_height, density)
+        out[b] = raster.mask_iou(density >= 0.5, masks[b])
+    return out
+
+
+def observation(pos, vel, features, target_maps, cfg: task.EnvConfig):
+    """The benchmark's observation (swarm_env.raster.summarise_swarm's layout) as float64 (B, dim).
+
+    The occupancy grid is a histogram (no gradient); centroid, spread and mean velocity carry
+    gradients (but where clipped); features and target maps are constants of the episode.
+    """
+    batch, n, _ = pos.shape
+    side = cfg.obs_grid
+    box = cfg.box_size
+    cell = box / side
+    index = (pos.detach() / cell).to(torch.int64).clamp(max=side - 1)
+    flat = index[..., 1] * side + index[..., 0]
+    fill = cfg.dx * cfg.dx / (cell * cell)
+    counts = torch.zeros(batch, side * side, dtype=pos.dtype, device=pos.device)
+    counts.scatter_add_(1, flat, torch.full_like(flat, 1, dtype=pos.dtype))
+    grid = 0.5 * (counts * fill).clamp(max=2.0)
+    centre = pos.mean(dim=1)
+    spread = ((pos - centre[:, None, :]) ** 2).mean(dim=1).sqrt() / (0.5 * box)
+    mean_v = vel.mean(dim=1) / cfg.max_speed
+    parts = [features, grid, 2.0 * centre / box - 1.0, spread.clamp(max=1.0), mean_v.clamp(-1.0, 1.0)]
+    if cfg.observes_target:
+        parts.append(target_maps)
+    return torch.cat(parts, dim=1)
+
+
+class DiffSwarmEnv:
+    """num_envs SwarmHand swarms on the twin (see the module docstring); no autoreset."""
+
+    def __init__(self, num_envs: int, device="cpu", sharpness: float = DEFAULT_SHARPNESS,
+                 config: task.EnvConfig | None = None, **options):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if config is not None and options:
+            raise TypeError("pass either config=EnvConfig(...) or keyword options, not both")
+        if not (isinstance(sharpness, (int, float)) and math.isfinite(sharpness) and sharpness > 0):
+            raise ValueError(f"sharpness must be a finite number > 0, got {sharpness!r}")
+        self.config = config if config is not None else task.EnvConfig.from_kwargs(**options)
+        self.num_envs = int(num_envs)
+        self.device = torch.device(device)
+        self.sharpness = float(sharpness)
+        self.twin = Twin(self.config.physics)
+        self.targets: list[task.Target] = []
+        self.pos = self.vel = None
+        self._steps = 0
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Draw every sub-env's target and starting block (sub-env i from seed + i, as the vector
+        env) and return the observation, float64 (B, observation_dim)."""
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
+            raise ValueError(f"seed must be an int or None, got {seed!r}")
+        cfg = self.config
+        pos, self.targets = [], []
+        for i in range(self.num_envs):
+            rng, _ = seeding.np_random(None if seed is None else int(seed) + i)
+            self.targets.append(task.draw_target(cfg, rng, options))
+            pos.append(task.start_positions(cfg, rng))
+        tensor = lambda a, dtype=torch.float64: torch.as_tensor(np.stack(a), dtype=dtype, device=self.device)
+        self.pos = tensor(pos)
+        self.vel = torch.zeros_like(self.pos)
+        self.masks = tensor([t.mask for t in self.targets], torch.bool)
+        self._mask_array = np.stack([t.mask for t in self.targets])
+        self._distances = np.stack([t.distance for t in self.targets])
+        self.features = tensor([t.features for t in self.targets])
+        self.target_maps = tensor([t.target_map for t in self.targets])
+        self._steps = 0
+        self._soft = soft_iou(self.pos, self.masks, cfg, self.sharpness)
+        self._phi = self._potential()
+        return self.observation()
+
+    def step(self, actions):
+        """One env step: actions (B, action_dim) tensor in [-1, 1] (clipped). Returns (obs, reward,
+        terminated, truncated, info): obs float64 (B, dim) and reward (B,) carry gradients;
+        terminated is all False, truncated True once max_episode_steps are done (then reset);
+        info: "soft_iou" (tensor), "iou" (the benchmark's, numpy) and the reward terms."""
+        if self.pos is None:
+            raise RuntimeError("call reset() before step()")
+        cfg = self.config
+        if not isinstance(actions, torch.Tensor):
+            actions = torch.as_tensor(actions, dtype=torch.float64, device=self.device)
+        if actions.shape != (self.num_envs, cfg.action_dim):
+            raise ValueError(f"actions must have shape ({self.num_envs}, {cfg.action_dim}), got {tuple(actions.shape)}")
+        if not torch.isfinite(actions).all():
+            raise ValueError("actions contain NaN or infinite values")
+        actions = actions.to(torch.float64).clamp(-1.0, 1.0)
+        fields = actions.reshape(-1, cfg.region_rows, cfg.region_cols, 2) * cfg.max_force
+        self.pos, self.vel = self.twin.step(self.pos, self.vel, fields, cfg.substeps)
+        previous, previous_phi = self._soft, self._phi
+        self._soft = soft_iou(self.pos, self.masks, cfg, self.sharpness)
+        self._phi = self._potential()
+        terms = {
+            "overlap": cfg.reward_overlap * self._soft,
+            "progress": cfg.reward_progress * (self._soft - previous),
+            "force": -cfg.reward_force * (actions ** 2).mean(dim=1),
+            "shaping": cfg.reward_shaping * (self._phi - previous_phi),
+        }
+        reward = sum(terms.values())
+        self._steps += 1
+        done = torch.full((self.num_envs,), self._steps >= cfg.max_episode_steps, device=self.device)
+        info = {"soft_iou": self._soft, "iou": self.iou(), **{f"reward_{k}": v for k, v in terms.items()}}
+        return self.observation(), reward, torch.zeros_like(done), done, info
+
+    def observation(self):
+        """The current observation, float64 (B, observation_dim), differentiable (see observation)."""
+        return observation(self.pos, self.vel, self.features, self.target_maps, self.config)
+
+    def iou(self) -> np.ndarray:
+        """The benchmark's IoU of the current positions (numba raster), float64 (B,)."""
+        return benchmark_iou(self.pos, self._mask_array, self.config)
+
+    def detach(self):
+        """Cut the graph: the state (and the last soft IoU, which the next progress term uses)
+        become leaves, so the next backward stops here."""
+        self.pos = self.pos.detach()
+        self.vel = self.vel.detach()
+        self._soft = self._soft.detach()
+
+    def _potential(self):
+        phi = task.potential(self.pos.detach().cpu().numpy(), self._distances, self.config)
+        return torch.as_tensor(phi, device=self.device)
+
+
+def make(num_envs: int = 1, device="cpu", sharpness: float = DEFAULT_SHARPNESS, **env_config) -> DiffSwarmEnv:
+    """A DiffSwarmEnv of num_envs swarms on device ("cpu", "cuda", a torch.device), with any
+    EnvConfig field as a keyword (or config=EnvConfig(...))."""
+    return DiffSwarmEnv(num_envs, device=device, sharpness=sharpness, **env_config)
