@@ -21,6 +21,11 @@ Section "env": SwarmHand-v0 env-steps/s as a single env, as the native vector en
   envs (bench_env). Section "scale": the native vector env at 144, 576 and 2,304 particles
   (64, 16 and 4 envs) with derived substeps, ns per particle-step (bench_scale). Section
   "step_split": where a default single-env step's CPU time goes (bench_step_split).
+
+Section "twin": the differentiable env on the PyTorch twin, forward and forward+backward on the
+  CPU at 16 and 64 envs against the numba vector env (bench_twin). Section "twin_gpu": its
+  forward on CUDA at 1,024-4,096 envs against the numba env on all cores (bench_twin_gpu;
+  without a GPU it reports {"cuda": false}).
 """
 
 import argparse
@@ -455,11 +460,113 @@ def bench_features(repeats=20):
     return result
 
 
+def _twin_rates(env, actions, window, min_seconds, backward):
+    """Env-steps/s of the differentiable env over windows of `window` steps: forward under
+    no_grad, or forward then the backward of the windows' summed smooth reward to the actions
+    (the graph cut after each window, as a short-horizon learner does)."""
+    import torch
+
+    sync = torch.cuda.synchronize if env.device.type == "cuda" else (lambda: None)
+
+    def run():
+        if backward:
+            a = actions.clone().requires_grad_(True)
+            total = sum(env.step(a)[1].sum() for _ in range(window))
+            total.backward()
+            env.detach()
+        else:
+            with torch.no_grad():
+                for _ in range(window):
+                    env.step(actions)
+        sync()
+
+    seconds, cpu = _time(run, min_seconds)
+    return {"env_steps_per_s": env.num_envs * window / seconds,
+            "cpu_seconds_per_env_step": cpu / (env.num_envs * window)}
+
+
+def bench_twin(min_seconds=3.0, counts=(16, 64), window=4, device="cpu"):
+    """Section "twin": the differentiable env (swarm_env.diff on the PyTorch twin, default
+    config, float64) on the CPU: forward and forward+backward env-steps/s at each batch, over
+    windows of `window` env steps (backward of the summed smooth reward to the actions), with
+    the numba vector env's forward in the same run as the reference, both on one thread (on
+    a shared 2-core machine torch's two OpenMP threads ran 10x slower than one under load).
+    time_over_numba_forward is the twin's time per env step over the numba env's (the
+    issue's target for forward+backward at batch 64: at most 4)."""
+    import torch
+
+    threads = (numba.get_num_threads(), torch.get_num_threads())
+    numba.set_num_threads(1)
+    torch.set_num_threads(1)
+    try:
+        return _bench_twin_cpu(min_seconds, counts, window, device)
+    finally:
+        numba.set_num_threads(threads[0])
+        torch.set_num_threads(threads[1])
+
+
+def _bench_twin_cpu(min_seconds, counts, window, device):
+    import torch
+
+    from swarm_env import diff
+    from swarm_env.vector import SwarmHandVectorEnv
+
+    rng = np.random.default_rng(0)
+    result = {"threads": 1, "window": window, "device": device}
+    for n in counts:
+        numba_env = SwarmHandVectorEnv(n)
+        numba_env.reset(seed=0)
+        batch = rng.uniform(-1.0, 1.0, (n, numba_env.single_action_space.shape[0]))
+        numba_env.step(batch)
+        reference = _env_steps_per_s(lambda: numba_env.step(batch), n, min_seconds)
+        env = diff.make(n, device=device)
+        env.reset(seed=0)
+        actions = torch.tensor(batch, device=device)
+        figures = {"numba_forward": reference}
+        for name, backward in (("twin_forward", False), ("twin_forward_backward", True)):
+            figures[name] = _twin_rates(env, actions, window, min_seconds, backward)
+            figures[name]["time_over_numba_forward"] = (reference["env_steps_per_s"]
+                                                        / figures[name]["env_steps_per_s"])
+        result[f"{n}_envs"] = figures
+    return result
+
+
+def bench_twin_gpu(counts=(1024, 2048, 4096), window=2, min_seconds=5.0):
+    """Section "twin_gpu": the twin's forward env-steps/s on CUDA at large batches, against the
+    numba vector env on all CPU cores at the same batch (same run). For a machine with a GPU:
+    `python -m swarm_env.bench --json --only twin_gpu`; without one it returns {"cuda": false}."""
+    import torch
+
+    from swarm_env import diff
+    from swarm_env.vector import SwarmHandVectorEnv
+
+    if not torch.cuda.is_available():
+        return {"cuda": False}
+    rng = np.random.default_rng(0)
+    result = {"cuda": True, "gpu": torch.cuda.get_device_name(0), "cpu_threads": numba.get_num_threads(),
+              "window": window}
+    for n in counts:
+        numba_env = SwarmHandVectorEnv(n)
+        numba_env.reset(seed=0)
+        batch = rng.uniform(-1.0, 1.0, (n, numba_env.single_action_space.shape[0]))
+        numba_env.step(batch)
+        reference = _env_steps_per_s(lambda: numba_env.step(batch), n, min_seconds)
+        env = diff.make(n, device="cuda")
+        env.reset(seed=0)
+        twin = _twin_rates(env, torch.tensor(batch, device="cuda"), window, min_seconds, backward=False)
+        result[f"{n}_envs"] = {"numba_forward_cpu": reference, "twin_forward_cuda": twin,
+                               "twin_over_numba": twin["env_steps_per_s"] / reference["env_steps_per_s"],
+                               "max_memory_gib": torch.cuda.max_memory_allocated() / 2 ** 30}
+    return result
+
+
 SECTIONS = {"sph": bench_sph}
 SECTIONS["env"] = bench_env
 SECTIONS["scale"] = bench_scale
 SECTIONS["step_split"] = bench_step_split
 SECTIONS["features"] = bench_features
+SECTIONS["twin"] = bench_twin
+SECTIONS["twin_gpu"] = bench_twin_gpu
 
 
 def main(argv=None):

@@ -1,0 +1,114 @@
+"""The differentiable env (swarm_env.diff): the benchmark's task on the twin, a smooth reward."""
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from swarm_env import diff, task  # noqa: E402
+from swarm_env.physics import lattice_block  # noqa: E402
+from swarm_env.vector import SwarmHandVectorEnv  # noqa: E402
+
+CFG = task.EnvConfig()
+
+
+def test_reset_and_steps_match_the_vector_env():
+    venv = SwarmHandVectorEnv(2, target_in_obs=True)
+    env = diff.make(2, target_in_obs=True)
+    obs, info = venv.reset(seed=11)
+    twin_obs = env.reset(seed=11)
+    assert twin_obs.shape == obs.shape and twin_obs.dtype == torch.float64
+    # float32 rounding of the numba occupancy sums
+    assert np.abs(twin_obs.numpy() - obs).max() < 1e-6
+    rng = np.random.default_rng(0)
+    with torch.no_grad():
+        for _ in range(3):
+            actions = rng.uniform(-1.2, 1.2, (2, CFG.action_dim))
+            obs, reward, _, _, info = venv.step(actions)
+            twin_obs, twin_reward, terminated, truncated, twin_info = env.step(torch.tensor(actions))
+            assert np.abs(twin_obs.numpy() - obs).max() < 1e-6
+            np.testing.assert_array_equal(twin_info["iou"], info["iou"])
+            # the force term is the benchmark's exactly (same clip, same mean)
+            np.testing.assert_allclose(twin_info["reward_force"].numpy(), info["reward_force"], rtol=1e-12)
+    assert not terminated.any() and not truncated.any()
+
+
+def test_reward_carries_gradients_to_actions_and_detach_cuts_them():
+    env = diff.make(2, n_particles=36, region_grid=(2, 2))
+    env.reset(seed=0)
+    actions = torch.full((2, env.config.action_dim), 0.3, dtype=torch.float64, requires_grad=True)
+    _, reward, _, _, info = env.step(actions)
+    _, reward2, _, _, _ = env.step(actions)
+    (grad,) = torch.autograd.grad((reward + reward2).sum(), actions)
+    assert torch.isfinite(grad).all() and grad.abs().sum() > 0
+    assert env.pos.requires_grad
+    env.detach()
+    assert not env.pos.requires_grad and env.pos.grad_fn is None
+    _, reward3, _, _, _ = env.step(torch.zeros_like(actions))
+    assert not reward3.requires_grad  # nothing upstream of the cut needs a gradient
+
+
+def test_smooth_reward_gradient_matches_central_differences():
+    env = diff.make(1, n_particles=36, region_grid=(2, 2))
+    env.reset(seed=4)
+    start = env.pos.clone(), env.vel.clone(), env._soft.clone()
+    rng = np.random.default_rng(1)
+    base = torch.tensor(rng.uniform(-0.5, 0.5, (3, 1, env.config.action_dim)))
+
+    def total(actions):
+        env.pos, env.vel, env._soft = (t.clone() for t in start)
+        env._steps = 0
+        return sum(env.step(a)[1].sum() for a in actions)
+
+    a = base.clone().requires_grad_(True)
+    (grad,) = torch.autograd.grad(total(a), a)
+    direction = torch.tensor(rng.normal(size=base.shape))
+    eps = 1e-6
+    with torch.no_grad():
+        fd = (float(total(base + eps * direction)) - float(total(base - eps * direction))) / (2 * eps)
+    assert float((grad * direction).sum()) == pytest.approx(fd, rel=1e-4)
+
+
+def test_density_raster_is_one_inside_a_rest_lattice_and_half_on_its_edge():
+    cfg = CFG
+    block = lattice_block(30, 30, cfg.dx, origin=(0.2, 0.2))[None]
+    density = diff.density_raster(torch.tensor(block), cfg)[0].numpy()
+    cell = cfg.box_size / cfg.iou_cells
+    centre = int(0.2 / cell + 15 * cfg.dx / cell)
+    assert density[centre, centre] == pytest.approx(1.0, abs=1e-3)
+    # on the block's straight edge, half a spacing beyond the outer particles (the profile
+    # along a row through the middle, interpolated linearly between cell centres)
+    edge_x = 0.2 + 30 * cfg.dx
+    centres = (np.arange(cfg.iou_cells) + 0.5) * cell
+    at = np.interp(edge_x, centres, density[centre])
+    assert at == pytest.approx(0.5, abs=0.02)
+
+
+def test_soft_iou_of_a_swarm_on_its_own_raster_is_high_and_falls_away_from_it():
+    cfg = CFG
+    pos = torch.tensor(lattice_block(12, 12, cfg.dx, origin=(0.3, 0.3))[None])
+    mask = diff.density_raster(pos, cfg) >= 0.5
+    own = diff.soft_iou(pos, mask, cfg, sharpness=200.0)
+    shifted = diff.soft_iou(pos + 0.1, mask, cfg, sharpness=200.0)
+    side = 12 * cfg.dx  # the raster's square: half a spacing beyond the outer particles
+    overlap = (side - 0.1) ** 2
+    assert float(own[0]) > 0.99
+    assert float(shifted[0]) == pytest.approx(overlap / (2 * side ** 2 - overlap), abs=0.02)
+    assert diff.benchmark_iou(pos, mask, cfg)[0] > 0.9
+
+
+def test_bad_inputs_raise():
+    with pytest.raises(ValueError, match="num_envs"):
+        diff.make(0)
+    with pytest.raises(ValueError, match="sharpness"):
+        diff.make(1, sharpness=-1.0)
+    with pytest.raises(TypeError, match="unknown"):
+        diff.make(1, no_such_option=3)
+    env = diff.make(1, n_particles=16, region_grid=(1, 1))
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(torch.zeros(1, 2, dtype=torch.float64))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(torch.zeros(1, 3, dtype=torch.float64))
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(torch.full((1, 2), float("nan"), dtype=torch.float64))
