@@ -22,8 +22,8 @@ Section "env": SwarmHand-v0 env-steps/s as a single env, as the native vector en
   (64, 16 and 4 envs) with derived substeps, ns per particle-step (bench_scale). Section
   "step_split": where a default single-env step's CPU time goes (bench_step_split).
 
-Section "twin": the differentiable env on the PyTorch twin, forward and forward+backward on the
-  CPU at 16 and 64 envs against the numba vector env (bench_twin). Section "twin_gpu": its
+Section "twin": the differentiable env (numba engine + adjoint, and the PyTorch twin), forward
+  and forward+backward on the CPU at 16 and 64 envs against the numba vector env (bench_twin). Section "twin_gpu": its
   forward on CUDA at 1,024-4,096 envs against the numba env on all cores (bench_twin_gpu;
   without a GPU it reports {"cuda": false}).
 """
@@ -486,8 +486,9 @@ def _twin_rates(env, actions, window, min_seconds, backward):
 
 
 def bench_twin(min_seconds=3.0, counts=(16, 64), window=4, device="cpu"):
-    """Section "twin": the differentiable env (swarm_env.diff on the PyTorch twin, default
-    config, float64) on the CPU: forward and forward+backward env-steps/s at each batch, over
+    """Section "twin": the differentiable env (swarm_env.diff, default config, float64) on the
+    CPU with each backend, "engine" (the numba engine and its adjoint kernels) and "twin" (the
+    PyTorch twin): forward and forward+backward env-steps/s at each batch, over
     windows of `window` env steps (backward of the summed smooth reward to the actions), with
     the numba vector env's forward in the same run as the reference, both on one thread (on
     a shared 2-core machine torch's two OpenMP threads ran 10x slower than one under load).
@@ -519,14 +520,16 @@ def _bench_twin_cpu(min_seconds, counts, window, device):
         batch = rng.uniform(-1.0, 1.0, (n, numba_env.single_action_space.shape[0]))
         numba_env.step(batch)
         reference = _env_steps_per_s(lambda: numba_env.step(batch), n, min_seconds)
-        env = diff.make(n, device=device)
-        env.reset(seed=0)
         actions = torch.tensor(batch, device=device)
         figures = {"numba_forward": reference}
-        for name, backward in (("twin_forward", False), ("twin_forward_backward", True)):
-            figures[name] = _twin_rates(env, actions, window, min_seconds, backward)
-            figures[name]["time_over_numba_forward"] = (reference["env_steps_per_s"]
-                                                        / figures[name]["env_steps_per_s"])
+        for backend in ("engine", "twin"):
+            env = diff.make(n, device=device, backend=backend)
+            env.reset(seed=0)
+            for mode, backward in (("forward", False), ("forward_backward", True)):
+                name = f"{backend}_{mode}"
+                figures[name] = _twin_rates(env, actions, window, min_seconds, backward)
+                figures[name]["time_over_numba_forward"] = (reference["env_steps_per_s"]
+                                                            / figures[name]["env_steps_per_s"])
         result[f"{n}_envs"] = figures
     return result
 
@@ -551,7 +554,7 @@ def bench_twin_gpu(counts=(1024, 2048, 4096), window=2, min_seconds=5.0):
         batch = rng.uniform(-1.0, 1.0, (n, numba_env.single_action_space.shape[0]))
         numba_env.step(batch)
         reference = _env_steps_per_s(lambda: numba_env.step(batch), n, min_seconds)
-        env = diff.make(n, device="cuda")
+        env = diff.make(n, device="cuda", backend="twin")
         env.reset(seed=0)
         twin = _twin_rates(env, torch.tensor(batch, device="cuda"), window, min_seconds, backward=False)
         result[f"{n}_envs"] = {"numba_forward_cpu": reference, "twin_forward_cuda": twin,

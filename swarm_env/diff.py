@@ -11,7 +11,9 @@ as tensors that carry gradients to the actions and the state.
 The Gymnasium env (SwarmHand-v0) stays the benchmark; this module is for gradient-based
 learners and planners. Sub-env i reset with seed s draws the target and starting block of the
 vector env's sub-env i (seed s + i) through the same task functions, and the dynamics are the
-numba engine's equations (swarm_env.physics.twin), so the two agree to rounding.
+numba engine's: on the CPU by default the engine itself, differentiated by its adjoint
+kernels (swarm_env.physics.adjoint), so its states are the benchmark's bit for bit; with
+backend="twin" (and on a GPU) the PyTorch twin (swarm_env.physics.twin), equal to rounding.
 
 The smooth reward replaces the benchmark's IoU by a soft IoU (soft_iou): the swarm's number
 density on the IoU raster, with the Gaussian left untruncated (smooth in the positions, unlike
@@ -37,8 +39,13 @@ import torch
 from gymnasium.utils import seeding
 
 from swarm_env import raster, task
-from swarm_env.physics.twin import Twin
+from swarm_env.physics.twin import Twin, engine_step
 
+BACKENDS = ("auto", "engine", "twin")
+"""Dynamics: "engine", the numba engine itself (the benchmark's bits) with its hand-written
+adjoint (swarm_env.physics.adjoint), CPU only; "twin", the PyTorch twin (any device, autograd);
+"auto": the engine on the CPU, the twin elsewhere. Both give the same numbers and gradients up
+to rounding."""
 DEFAULT_SHARPNESS = 20.0
 """Slope of the soft threshold per unit density (the mask goes 0.12 -> 0.88 over 0.4 -> 0.6)."""
 # Half-width of the lattice sum normalising the untruncated raster, in kernel lengths h: the
@@ -119,7 +126,7 @@ class DiffSwarmEnv:
     """num_envs SwarmHand swarms on the twin (see the module docstring); no autoreset."""
 
     def __init__(self, num_envs: int, device="cpu", sharpness: float = DEFAULT_SHARPNESS,
-                 config: task.EnvConfig | None = None, **options):
+                 backend: str = "auto", config: task.EnvConfig | None = None, **options):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         if config is not None and options:
@@ -130,6 +137,11 @@ class DiffSwarmEnv:
         self.num_envs = int(num_envs)
         self.device = torch.device(device)
         self.sharpness = float(sharpness)
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if backend == "auto":
+            backend = "engine" if self.device.type == "cpu" else "twin"
+        self.backend = backend
         self.twin = Twin(self.config.physics)
         self.targets: list[task.Target] = []
         self.pos = self.vel = None
@@ -175,7 +187,10 @@ class DiffSwarmEnv:
             raise ValueError("actions contain NaN or infinite values")
         actions = actions.to(torch.float64).clamp(-1.0, 1.0)
         fields = actions.reshape(-1, cfg.region_rows, cfg.region_cols, 2) * cfg.max_force
-        self.pos, self.vel = self.twin.step(self.pos, self.vel, fields, cfg.substeps)
+        if self.backend == "engine":
+            self.pos, self.vel = engine_step(self.pos, self.vel, fields, cfg.physics, cfg.substeps)
+        else:
+            self.pos, self.vel = self.twin.step(self.pos, self.vel, fields, cfg.substeps)
         previous, previous_phi = self._soft, self._phi
         self._soft = soft_iou(self.pos, self.masks, cfg, self.sharpness)
         self._phi = self._potential()
@@ -211,7 +226,9 @@ class DiffSwarmEnv:
         return torch.as_tensor(phi, device=self.device)
 
 
-def make(num_envs: int = 1, device="cpu", sharpness: float = DEFAULT_SHARPNESS, **env_config) -> DiffSwarmEnv:
-    """A DiffSwarmEnv of num_envs swarms on device ("cpu", "cuda", a torch.device), with any
-    EnvConfig field as a keyword (or config=EnvConfig(...))."""
-    return DiffSwarmEnv(num_envs, device=device, sharpness=sharpness, **env_config)
+def make(num_envs: int = 1, device="cpu", sharpness: float = DEFAULT_SHARPNESS, backend: str = "auto",
+         **env_config) -> DiffSwarmEnv:
+    """A DiffSwarmEnv of num_envs swarms on device ("cpu", "cuda", a torch.device) with the
+    dynamics of backend (BACKENDS), with any EnvConfig field as a keyword (or
+    config=EnvConfig(...))."""
+    return DiffSwarmEnv(num_envs, device=device, sharpness=sharpness, backend=backend, **env_config)

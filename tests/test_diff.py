@@ -12,9 +12,10 @@ from swarm_env.vector import SwarmHandVectorEnv  # noqa: E402
 CFG = task.EnvConfig()
 
 
-def test_reset_and_steps_match_the_vector_env():
+@pytest.mark.parametrize("backend", ["engine", "twin"])
+def test_reset_and_steps_match_the_vector_env(backend):
     venv = SwarmHandVectorEnv(2, target_in_obs=True)
-    env = diff.make(2, target_in_obs=True)
+    env = diff.make(2, target_in_obs=True, backend=backend)
     obs, info = venv.reset(seed=11)
     twin_obs = env.reset(seed=11)
     assert twin_obs.shape == obs.shape and twin_obs.dtype == torch.float64
@@ -28,6 +29,8 @@ def test_reset_and_steps_match_the_vector_env():
             twin_obs, twin_reward, terminated, truncated, twin_info = env.step(torch.tensor(actions))
             assert np.abs(twin_obs.numpy() - obs).max() < 1e-6
             np.testing.assert_array_equal(twin_info["iou"], info["iou"])
+            if backend == "engine":  # the engine's own bits
+                assert np.array_equal(env.pos.numpy(), venv._pos)
             # the force term is the benchmark's exactly (same clip, same mean)
             np.testing.assert_allclose(twin_info["reward_force"].numpy(), info["reward_force"], rtol=1e-12)
     assert not terminated.any() and not truncated.any()
@@ -48,8 +51,9 @@ def test_reward_carries_gradients_to_actions_and_detach_cuts_them():
     assert not reward3.requires_grad  # nothing upstream of the cut needs a gradient
 
 
-def test_smooth_reward_gradient_matches_central_differences():
-    env = diff.make(1, n_particles=36, region_grid=(2, 2))
+@pytest.mark.parametrize("backend", ["engine", "twin"])
+def test_smooth_reward_gradient_matches_central_differences(backend):
+    env = diff.make(1, n_particles=36, region_grid=(2, 2), backend=backend)
     env.reset(seed=4)
     start = env.pos.clone(), env.vel.clone(), env._soft.clone()
     rng = np.random.default_rng(1)
@@ -100,6 +104,8 @@ def test_soft_iou_of_a_swarm_on_its_own_raster_is_high_and_falls_away_from_it():
 def test_bad_inputs_raise():
     with pytest.raises(ValueError, match="num_envs"):
         diff.make(0)
+    with pytest.raises(ValueError, match="backend"):
+        diff.make(1, backend="jax")
     with pytest.raises(ValueError, match="sharpness"):
         diff.make(1, sharpness=-1.0)
     with pytest.raises(TypeError, match="unknown"):

@@ -39,9 +39,10 @@ and one y image of a pair can be within reach (the engine allows both; no task b
 
 import math
 
+import numpy as np
 import torch
 
-from swarm_env.physics import sph
+from swarm_env.physics import adjoint, sph
 from swarm_env.physics.solver import PhysicsConfig, kernel_args
 
 # Horner coefficients of sph.gaussian: 1/10!, 1/9!, ..., 1/0!
@@ -303,3 +304,43 @@ class Twin:
             raise ValueError("pos must be a float64 torch tensor of shape (B, N, 2)")
         if pos.ndim != 3 or pos.shape[2] != 2 or pos.shape[0] < 1 or pos.shape[1] < 1:
             raise ValueError(f"pos must have shape (B, N, 2) with B, N >= 1, got {tuple(pos.shape)}")
+
+
+class _EngineStep(torch.autograd.Function):
+    """The numba engine's step as an autograd node: forward by the engine itself (its bits),
+    backward by its adjoint (swarm_env.physics.adjoint)."""
+
+    @staticmethod
+    def forward(ctx, pos, vel, field, args):
+        p = np.ascontiguousarray(pos.detach().cpu().numpy(), dtype=np.float64).copy()
+        v = np.ascontiguousarray(vel.detach().cpu().numpy(), dtype=np.float64).copy()
+        f = np.ascontiguousarray(field.detach().cpu().numpy(), dtype=np.float64)
+        substeps = args[12]
+        hist_p = np.empty((p.shape[0], substeps) + p.shape[1:])
+        hist_v = np.empty_like(hist_p)
+        adjoint.step_swarms_recorded(p, v, f, *args, hist_p, hist_v)
+        ctx.saved = (hist_p, hist_v, f, args)
+        return torch.from_numpy(p).to(pos.device), torch.from_numpy(v).to(pos.device)
+
+    @staticmethod
+    def backward(ctx, g_pos, g_vel):
+        hist_p, hist_v, f, args = ctx.saved
+        shape = hist_p.shape[:1] + hist_p.shape[2:]
+        gp = np.zeros(shape) if g_pos is None else np.ascontiguousarray(g_pos.cpu().numpy(), dtype=np.float64).copy()
+        gv = np.zeros(shape) if g_vel is None else np.ascontiguousarray(g_vel.cpu().numpy(), dtype=np.float64).copy()
+        gf = np.empty_like(f)
+        adjoint.step_adjoint_swarms(hist_p, hist_v, f, *args, gp, gv, gf)
+        device = (g_pos if g_pos is not None else g_vel).device
+        return torch.from_numpy(gp).to(device), torch.from_numpy(gv).to(device), torch.from_numpy(gf).to(device), None
+
+
+def engine_step(pos, vel, field, cfg: PhysicsConfig, n_substeps):
+    """The numba engine's step (sph.step_swarm: the benchmark's bits) on tensors, differentiable
+    through its hand-written adjoint: same arguments and result as Twin(cfg).step, gradients
+    equal to the twin's up to rounding. Runs on the CPU (tensors on another device are copied)."""
+    Twin(cfg)._check(pos)
+    if vel.shape != pos.shape or field.ndim != 4 or field.shape[0] != pos.shape[0] or field.shape[3] != 2:
+        raise ValueError(f"vel must have pos's shape {tuple(pos.shape)} and field (B, Gy, Gx, 2)")
+    if isinstance(n_substeps, bool) or not isinstance(n_substeps, int) or n_substeps < 1:
+        raise ValueError(f"n_substeps must be an integer >= 1, got {n_substeps!r}")
+    return _EngineStep.apply(pos, vel, field, kernel_args(cfg, n_substeps))

@@ -12,7 +12,7 @@ torch = pytest.importorskip("torch")
 
 from swarm_env import task  # noqa: E402
 from swarm_env.physics import PhysicsConfig, lattice_block, step_swarms, summation_density  # noqa: E402
-from swarm_env.physics.twin import Twin, gaussian  # noqa: E402
+from swarm_env.physics.twin import Twin, engine_step, gaussian  # noqa: E402
 from swarm_env.physics import sph  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -189,6 +189,31 @@ def test_gradients_match_central_differences(states, k):
                     fd = (values[0] - values[1]) / (2.0 * eps)
                     errors.append(abs(analytic - fd) / abs(fd))
                 assert min(errors) <= 1e-4, (name, analytic, errors)
+
+
+def test_engine_adjoint_equals_the_twins_autograd(states):
+    """The engine's step through swarm_env.physics.adjoint: its states are the engine's bits and
+    its gradients (to positions, velocities and the field) the twin's autograd ones, on the
+    wall, corner and open swarms and the splash, for a loss of positions and velocities."""
+    splash_pos, splash_vel = splash_state()
+    pos_np = np.concatenate([states[0], splash_pos])
+    vel_np = np.concatenate([states[1], splash_vel])
+    rng = np.random.default_rng(5)
+    field_np = _random_fields(rng, pos_np.shape[0]) * 0.6
+    weights = [torch.tensor(rng.normal(size=pos_np.shape)) for _ in range(2)]
+    results = []
+    for step in (lambda p, v, f: Twin(CFG.physics).step(p, v, f, CFG.substeps),
+                 lambda p, v, f: engine_step(p, v, f, CFG.physics, CFG.substeps)):
+        inputs = [torch.tensor(a, requires_grad=True) for a in (pos_np, vel_np, field_np)]
+        pos, vel = step(*inputs)
+        loss = (weights[0] * pos).sum() + (weights[1] * vel).sum()
+        results.append([pos.detach().numpy()] + [g.numpy() for g in torch.autograd.grad(loss, inputs)])
+    expected_pos, expected_vel = pos_np.copy(), vel_np.copy()
+    step_swarms(expected_pos, expected_vel, field_np, CFG.physics, CFG.substeps)
+    assert np.array_equal(results[1][0], expected_pos)
+    for twin_value, engine_value in zip(results[0], results[1]):
+        for b in range(pos_np.shape[0]):
+            assert _rel(engine_value[b], twin_value[b]) < 1e-10
 
 
 def test_bad_inputs_raise():

@@ -1,0 +1,384 @@
+"""Reverse-mode (adjoint) kernels of sph.step_swarm: exact gradients of the engine's own step.
+
+The forward is the engine's (step_swarms_recorded runs sph.step_swarm_in one substep at a
+time and keeps the state at the start of each: the same bits as the env, see step_swarm_in);
+step_adjoint_swarms walks the substeps backwards, recomputes each one's intermediates from
+its recorded start (density, pressure, the pair and image entries, through the engine's own
+density_pass and image_pass) and applies the transpose of its Jacobian. With the state
+after a substep s' = S(s, F) and an adjoint g' = dL/ds', a substep (see sph's module doc) is
+
+    drift:   x1 = R(x + dt/2 v), v1 = R'(v)        (reflection backstop; R, R' piecewise linear)
+    kick:    v2 = v1 + dt (a(x1, v1) + f(x1; F) + spring(x1) - drag v1)
+    drift:   x2 = R(x1 + dt/2 v2), v2' = R'(v2)
+
+and its adjoint runs the other way: through the second reflection, the kick (d/dv1 = 1 -
+dt drag, plus the viscous terms), the body force (bilinear in x1, linear in F), the spring
+(slope -(c0/gap)^2 inside the gap), and the pair forces a(x1, v1). For each real pair or
+image entry e of target a and source b (r = x_a - x_b, or its mirror image),
+
+    a_a += s_e r,  s_e = f_s w (p_a/rho_a^2 + p_b/rho_b^2 + Pi_e),  w = exp(-|r|^2/h^2),
+    Pi_e = (-alpha c0 mu + beta mu^2) 2 / (rho_a + rho_b),  mu = h min(v_ab.r, 0) / (|r|^2 + eps)
+
+gives dL/ds_e = g_a . r (g_a - g_b for a real pair, which acts on both), and from it the
+adjoints of r (through w, mu and the direct factor), of the velocities (through mu), of the
+pressure terms and of the densities; the pressure terms add to the densities through the
+Tait slope (0 where clipped), and the densities rho_a = m/(pi h^2) sum W_s(r_e) return it to
+the positions through dW_s/dr = -2 w r / h^2. An image's r depends on its source's
+coordinate with the sign + where mirrored (x_a + x_b, x_a + x_b - 2W), - otherwise.
+
+The kernel is the gradient of the exact piecewise-smooth map: where a pair crosses 2h (the
+force's cut), a particle meets a wall, the pressure clip switches or a particle crosses a
+region centre, the map is not differentiable and the one-sided value is returned.
+Arrays float64; one swarm's arithmetic never depends on the others (prange over swarms).
+"""
+
+import numpy as np
+from numba import njit, prange
+
+from swarm_env.physics import sph
+
+
+@njit(cache=True)
+def reflect_jacobian(x, v, length):
+    """sph.reflect_into_box(x, v, length) with its slopes: (x', v', dx'/dx, dv'/dv).
+
+    dx'/dx is -1 after a reflection, 1 without, 0 where the final clamp acts; dv'/dv is
+    sign(v) below the box (v' = |v|), -sign(v) above (v' = -|v|), 1 inside.
+    """
+    dx = 1.0
+    dv = 1.0
+    if x < 0.0:
+        x = -x
+        dx = -1.0
+        dv = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
+        v = abs(v)
+    elif x > length:
+        x = 2.0 * length - x
+        dx = -1.0
+        dv = -1.0 if v > 0.0 else (1.0 if v < 0.0 else 0.0)
+        v = -abs(v)
+    clamped = min(max(x, 0.0), length)
+    if clamped != x:
+        dx = 0.0
+    return clamped, v, dx, dv
+
+
+@njit(cache=True)
+def wall_slope(x, length, gap, c0):
+    """d wall_accel / dx [1/s^2]: -(c0/gap)^2 within gap of either wall, else 0."""
+    if x < gap or length - x < gap:
+        return -(c0 / gap) ** 2
+    return 0.0
+
+
+@njit(cache=True)
+def _cell_slope(x, length, cells):
+    # d f / d x of sph.interpolation_cell: cells / length between the end regions' centres
+    if cells == 1:
+        return 0.0
+    u = x * cells / length - 0.5
+    return cells / length if 0.0 < u < cells - 1.0 else 0.0
+
+
+@njit(cache=True)
+def body_accel_adjoint(field, x, y, width, height, gax, gay, gfield):
+    """Adjoint of sph.sample_body_accel at (x, y) for the acceleration adjoint (gax, gay).
+
+    Adds the field's adjoint into gfield (Gy, Gx, 2) (the bilinear weights times g) and
+    returns (dL/dx, dL/dy) through the weights' dependence on the position.
+    """
+    gy = field.shape[0]
+    gx = field.shape[1]
+    i0, i1, fu = sph.interpolation_cell(x, width, gx)
+    j0, j1, fv = sph.interpolation_cell(y, height, gy)
+    w00 = (1.0 - fu) * (1.0 - fv)
+    w10 = fu * (1.0 - fv)
+    w01 = (1.0 - fu) * fv
+    w11 = fu * fv
+    gfield[j0, i0, 0] += w00 * gax
+    gfield[j0, i0, 1] += w00 * gay
+    gfield[j0, i1, 0] += w10 * gax
+    gfield[j0, i1, 1] += w10 * gay
+    gfield[j1, i0, 0] += w01 * gax
+    gfield[j1, i0, 1] += w01 * gay
+    gfield[j1, i1, 0] += w11 * gax
+    gfield[j1, i1, 1] += w11 * gay
+    p00 = gax * field[j0, i0, 0] + gay * field[j0, i0, 1]
+    p10 = gax * field[j0, i1, 0] + gay * field[j0, i1, 1]
+    p01 = gax * field[j1, i0, 0] + gay * field[j1, i0, 1]
+    p11 = gax * field[j1, i1, 0] + gay * field[j1, i1, 1]
+    d_fu = (1.0 - fv) * (p10 - p00) + fv * (p11 - p01)
+    d_fv = (1.0 - fu) * (p01 - p00) + fu * (p11 - p10)
+    return d_fu * _cell_slope(x, width, gx), d_fv * _cell_slope(y, height, gy)
+
+
+@njit(cache=True)
+def tait_slope(rho, rho0, b_const, gamma, clip_negative):
+    """d tait_pressure / d rho [Pa m^3/kg]: B gamma (rho/rho0)^(gamma-1) / rho0, 0 where clipped."""
+    ratio = rho / rho0
+    if clip_negative and ratio ** gamma < 1.0:
+        return 0.0
+    return b_const * gamma * ratio ** (gamma - 1.0) / rho0
+
+
+@njit(cache=True)
+def _entry_adjoint(rx, ry, w, dvx, dvy, pt_sum, rho_a, rho_b, gdx, gdy, h, eps, f_scale, visc, beta, inv_h2):
+    """Adjoint of one pair entry's acceleration s r (see the module doc) for the adjoint
+    (gdx, gdy) of s r. Returns (g_rx, g_ry, g_vr_scale, g_pterm, g_rho): the adjoint of r,
+    the factor c such that the adjoint of v_ab is c r, the adjoint of each pterm and of each
+    density of the pair."""
+    r2 = rx * rx + ry * ry
+    den = r2 + eps
+    vr = dvx * rx + dvy * ry
+    mu = 0.0
+    dmu_dvr = 0.0
+    if vr < 0.0:
+        mu = h * vr / den
+        dmu_dvr = h / den
+    q = 2.0 / (rho_a + rho_b)
+    pi_ab = (visc * mu + beta * mu * mu) * q
+    fw = f_scale * w
+    s = (pt_sum + pi_ab) * fw
+    gs = gdx * rx + gdy * ry
+    g_mu = gs * fw * (visc + 2.0 * beta * mu) * q
+    c = g_mu * dmu_dvr
+    # r enters through w (dw/dr = -2 w r / h^2), through mu's denominator (dmu/dr = -2 mu r /
+    # den) and through v_ab.r (c v_ab), besides the direct factor s
+    coef = gs * (pt_sum + pi_ab) * fw * (-2.0 * inv_h2) - g_mu * 2.0 * mu / den
+    return (s * gdx + coef * rx + c * dvx, s * gdy + coef * ry + c * dvy, c, gs * fw,
+            gs * fw * (-0.5 * pi_ab * q))
+
+
+@njit(cache=True, error_model="numpy")
+def substep_adjoint(xs, ys, vxs, vys, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
+                    c0, drag, dt, clip_negative, no_slip, gap, gx, gy, gvx, gvy, gfield, workspace):
+    """Adjoint of one sph.step_swarm substep of one swarm, from its start state.
+
+    xs, ys, vxs, vys (N,): the state before the substep [m], [m/s]; field (Gy, Gx, 2);
+    the physical arguments as sph.step_swarm. gx, gy, gvx, gvy (N,): the adjoint of the
+    state after the substep, overwritten with the adjoint of the state before it; gfield
+    (Gy, Gx, 2): the field's adjoint, added to. workspace: (meta, built, nbr_start, nbr,
+    wall_i, wall_j) as in sph.new_workspace, holding a Verlet list across calls.
+    """
+    n = xs.shape[0]
+    half = 0.5 * dt
+    support = sph.SUPPORT_RADIUS * h
+    inv_h2 = 1.0 / (h * h)
+    w_scale = mass / (np.pi * h * h)
+    eps = 0.01 * h * h
+    f_scale = 2.0 / (h * h) * mass / (np.pi * h * h)
+    visc = -alpha * c0
+    x1 = np.empty(n)
+    y1 = np.empty(n)
+    vx1 = np.empty(n)
+    vy1 = np.empty(n)
+    jac = np.empty((4, n))  # the first drift's slopes dx1/dx, dvx1/dvx, dy1/dy, dvy1/dvy
+    for i in range(n):
+        x1[i], vx1[i], jac[0, i], jac[1, i] = reflect_jacobian(xs[i] + half * vxs[i], vxs[i], width)
+        y1[i], vy1[i], jac[2, i], jac[3, i] = reflect_jacobian(ys[i] + half * vys[i], vys[i], height)
+    # the substep's pairs: the Verlet list of workspace (reach 2h + SKIN h), rebuilt as
+    # sph.step_swarm_in rebuilds it, whenever a particle has moved SKIN h / 2 since its build
+    meta, built, nbr_start, nbr, wall_i, wall_j = workspace
+    skin = sph.SKIN * h
+    rebuild = meta[0] != 1
+    for i in range(n):
+        if rebuild:
+            break
+        rebuild = (x1[i] - built[0, i]) ** 2 + (y1[i] - built[1, i]) ** 2 > (0.5 * skin) ** 2
+    if rebuild:
+        count, nwall = sph.build_neighbour_list(x1, y1, width, height, support + skin, support + 0.5 * skin,
+                                                nbr_start, nbr, wall_i, wall_j)
+        meta[0] = 1 if count <= nbr.shape[0] else 0
+        if count > nbr.shape[0]:  # a list too long for the workspace: built in scratch, not kept
+            nbr = np.empty(count, dtype=np.int32)
+            wall_i = np.empty(count, dtype=np.int32)
+            wall_j = np.empty(count, dtype=np.int32)
+            count, nwall = sph.build_neighbour_list(x1, y1, width, height, support + skin, support + 0.5 * skin,
+                                                    nbr_start, nbr, wall_i, wall_j)
+        meta[1] = count
+        meta[2] = nwall
+        built[0, :] = x1
+        built[1, :] = y1
+    cap = nbr_start[n]
+    nwall = meta[2]
+    pair_f = np.empty((sph.PAIR_ROWS, cap))
+    rho = np.empty(n)
+    sph.density_pass(x1, y1, h, nbr_start, nbr, rho, pair_f)
+    flags = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        flags[i] = sph.wall_flags(x1[i], y1[i], width, height, support)
+    need = 3 * n + 6 * nwall
+    ghost_ts = np.empty(2 * need, dtype=np.int32)
+    ghost_f = np.empty((need, 5))
+    nghost = sph.image_pass(x1, y1, flags, width, height, h, no_slip, wall_i, wall_j, nwall, rho,
+                            ghost_ts, ghost_f)
+    pterm = np.empty(n)
+    dpterm = np.empty(n)
+    for k in range(n):
+        rho[k] *= w_scale
+        p = sph.tait_pressure(rho[k], rho0, b_const, gamma, clip_negative)
+        pterm[k] = p / (rho[k] * rho[k])
+        dpterm[k] = (tait_slope(rho[k], rho0, b_const, gamma, clip_negative) / (rho[k] * rho[k])
+                     - 2.0 * p / (rho[k] * rho[k] * rho[k]))
+    axs = np.empty(n)
+    ays = np.empty(n)
+    sph.force_pass(vx1, vy1, rho, pterm, h, mass, alpha, beta, c0, nbr_start, nbr, pair_f, nghost, ghost_ts,
+                   ghost_f, axs, ays)
+    # adjoints of x1, v1 and of the total acceleration, back through the second drift and the kick
+    gx1 = np.empty(n)
+    gy1 = np.empty(n)
+    gvx1 = np.empty(n)
+    gvy1 = np.empty(n)
+    gax = np.empty(n)
+    gay = np.empty(n)
+    for k in range(n):
+        fx, fy = sph.sample_body_accel(field, x1[k], y1[k], width, height)
+        fx += sph.wall_accel(x1[k], width, gap, c0)
+        fy += sph.wall_accel(y1[k], height, gap, c0)
+        vx2 = vx1[k] + dt * (axs[k] + fx - drag * vx1[k])
+        vy2 = vy1[k] + dt * (ays[k] + fy - drag * vy1[k])
+        _, _, jx, jvx = reflect_jacobian(x1[k] + half * vx2, vx2, width)
+        _, _, jy, jvy = reflect_jacobian(y1[k] + half * vy2, vy2, height)
+        gxd = jx * gx[k]
+        gyd = jy * gy[k]
+        gvx2 = jvx * gvx[k] + half * gxd
+        gvy2 = jvy * gvy[k] + half * gyd
+        gax[k] = dt * gvx2
+        gay[k] = dt * gvy2
+        gvx1[k] = gvx2 * (1.0 - dt * drag)
+        gvy1[k] = gvy2 * (1.0 - dt * drag)
+        bx, by = body_accel_adjoint(field, x1[k], y1[k], width, height, gax[k], gay[k], gfield)
+        gx1[k] = gxd + bx + gax[k] * wall_slope(x1[k], width, gap, c0)
+        gy1[k] = gyd + by + gay[k] * wall_slope(y1[k], height, gap, c0)
+    g_pt = np.zeros(n)
+    g_rho = np.zeros(n)
+    # the pair forces: real pairs act on both particles, image entries on their target only
+    for i in range(n):
+        for q in range(nbr_start[i], nbr_start[i + 1]):
+            w = pair_f[2, q]
+            if w == 0.0:  # beyond 2h (inside, w >= e^-4)
+                continue
+            j = nbr[q]
+            rx = pair_f[0, q]
+            ry = pair_f[1, q]
+            dvx = vx1[i] - vx1[j]
+            dvy = vy1[i] - vy1[j]
+            grx, gry, c, gpt, grho = _entry_adjoint(rx, ry, w, dvx, dvy, pterm[i] + pterm[j], rho[i], rho[j],
+                                                    gax[i] - gax[j], gay[i] - gay[j], h, eps, f_scale, visc,
+                                                    beta, inv_h2)
+            gx1[i] += grx
+            gx1[j] -= grx
+            gy1[i] += gry
+            gy1[j] -= gry
+            gvx1[i] += c * rx
+            gvx1[j] -= c * rx
+            gvy1[i] += c * ry
+            gvy1[j] -= c * ry
+            g_pt[i] += gpt
+            g_pt[j] += gpt
+            g_rho[i] += grho
+            g_rho[j] += grho
+    for e in range(nghost):
+        a = ghost_ts[2 * e]
+        b = ghost_ts[2 * e + 1]
+        rx = ghost_f[e, 0]
+        ry = ghost_f[e, 1]
+        w = ghost_f[e, 2]
+        sx = ghost_f[e, 3]
+        sy = ghost_f[e, 4]
+        # image_pass stores x_a - x_b where the x coordinate is not mirrored (bit for bit: the
+        # reversed entry's -(x_b - x_a) is the same float), x_a + x_b (- 2W) where it is
+        ssx = -1.0 if rx == x1[a] - x1[b] else 1.0
+        ssy = -1.0 if ry == y1[a] - y1[b] else 1.0
+        dvx = vx1[a] - sx * vx1[b]
+        dvy = vy1[a] - sy * vy1[b]
+        grx, gry, c, gpt, grho = _entry_adjoint(rx, ry, w, dvx, dvy, pterm[a] + pterm[b], rho[a], rho[b],
+                                                gax[a], gay[a], h, eps, f_scale, visc, beta, inv_h2)
+        gx1[a] += grx
+        gx1[b] += ssx * grx
+        gy1[a] += gry
+        gy1[b] += ssy * gry
+        gvx1[a] += c * rx
+        gvx1[b] -= sx * c * rx
+        gvy1[a] += c * ry
+        gvy1[b] -= sy * c * ry
+        g_pt[a] += gpt
+        g_pt[b] += gpt
+        g_rho[a] += grho
+        g_rho[b] += grho
+    # pressure terms into densities, densities into positions (dW_s/dr = -2 w r / h^2)
+    for k in range(n):
+        g_rho[k] += g_pt[k] * dpterm[k]
+    slope = -2.0 * inv_h2 * w_scale
+    for i in range(n):
+        for q in range(nbr_start[i], nbr_start[i + 1]):
+            w = pair_f[2, q]
+            if w == 0.0:
+                continue
+            j = nbr[q]
+            coef = (g_rho[i] + g_rho[j]) * slope * w
+            gx1[i] += coef * pair_f[0, q]
+            gx1[j] -= coef * pair_f[0, q]
+            gy1[i] += coef * pair_f[1, q]
+            gy1[j] -= coef * pair_f[1, q]
+    for e in range(nghost):
+        a = ghost_ts[2 * e]
+        b = ghost_ts[2 * e + 1]
+        rx = ghost_f[e, 0]
+        ry = ghost_f[e, 1]
+        coef = g_rho[a] * slope * ghost_f[e, 2]
+        gx1[a] += coef * rx
+        gx1[b] += (-1.0 if rx == x1[a] - x1[b] else 1.0) * coef * rx
+        gy1[a] += coef * ry
+        gy1[b] += (-1.0 if ry == y1[a] - y1[b] else 1.0) * coef * ry
+    # back through the first drift
+    for i in range(n):
+        gxd = jac[0, i] * gx1[i]
+        gyd = jac[2, i] * gy1[i]
+        gx[i] = gxd
+        gy[i] = gyd
+        gvx[i] = half * gxd + jac[1, i] * gvx1[i]
+        gvy[i] = half * gyd + jac[3, i] * gvy1[i]
+
+
+@njit(cache=True, parallel=True)
+def step_swarms_recorded(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
+                         c0, drag, dt, n_substeps, clip_negative, no_slip, gap, pos_hist, vel_hist):
+    """sph.step_swarms_parallel, keeping the state at the start of every substep.
+
+    pos, vel (B, N, 2), in place, with the same bits as sph.step_swarm (one workspace per
+    swarm, its Verlet list kept across the substeps); pos_hist, vel_hist (B, n_substeps, N, 2),
+    written. Returns nothing.
+    """
+    for b in prange(pos.shape[0]):
+        workspace = sph.new_workspace(pos.shape[1])
+        for s in range(n_substeps):
+            pos_hist[b, s] = pos[b]
+            vel_hist[b, s] = vel[b]
+            sph.step_swarm_in(pos[b], vel[b], field[b], width, height, h, mass, rho0, b_const, gamma, alpha,
+                              beta, c0, drag, dt, 1, clip_negative, no_slip, gap, workspace)
+
+
+@njit(cache=True, parallel=True)
+def step_adjoint_swarms(pos_hist, vel_hist, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
+                        c0, drag, dt, n_substeps, clip_negative, no_slip, gap, gpos, gvel, gfield):
+    """Adjoint of step_swarms_recorded: pos_hist, vel_hist (B, S, N, 2) as it recorded them;
+    gpos, gvel (B, N, 2): dL/d(state after the S substeps), overwritten with dL/d(state before
+    them); gfield (B, Gy, Gx, 2): dL/d field, overwritten. Arguments as sph.step_swarm."""
+    for b in prange(pos_hist.shape[0]):
+        gx = gpos[b, :, 0].copy()
+        gy = gpos[b, :, 1].copy()
+        gvx = gvel[b, :, 0].copy()
+        gvy = gvel[b, :, 1].copy()
+        gfield[b] = 0.0
+        ws = sph.new_workspace(pos_hist.shape[2])
+        workspace = (ws[0], ws[1], ws[2], ws[3], ws[4], ws[5])
+        for s in range(pos_hist.shape[1] - 1, -1, -1):
+            substep_adjoint(pos_hist[b, s, :, 0].copy(), pos_hist[b, s, :, 1].copy(), vel_hist[b, s, :, 0].copy(),
+                            vel_hist[b, s, :, 1].copy(), field[b], width, height, h, mass, rho0, b_const, gamma,
+                            alpha, beta, c0, drag, dt, clip_negative, no_slip, gap, gx, gy, gvx, gvy, gfield[b],
+                            workspace)
+        gpos[b, :, 0] = gx
+        gpos[b, :, 1] = gy
+        gvel[b, :, 0] = gvx
+        gvel[b, :, 1] = gvy
