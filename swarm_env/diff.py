@@ -16,13 +16,14 @@ kernels (swarm_env.physics.adjoint), so its states are the benchmark's bit for b
 backend="twin" (and on a GPU) the PyTorch twin (swarm_env.physics.twin), equal to rounding.
 
 The smooth reward replaces the benchmark's IoU by a soft IoU (soft_iou): the swarm's number
-density on the IoU raster, with the Gaussian left untruncated (smooth in the positions, unlike
-the engine's raster cut at 2h) and normalised by its own lattice sum, so that it is 1 inside a
-swarm at rest spacing as the hard raster is; the hard "density >= 0.5" is replaced by
-sigmoid(sharpness (density - 0.5)), and the intersection and union by their products and
-probabilistic sums with the binary target. As sharpness grows the soft mask tends to the
-untruncated raster's hard mask; the two rasters differ by the Gaussian's tail beyond 2h
-(e^-4 of its peak there), which moves cells near the 0.5 level only. The reward is then the
+density on the IoU raster with the Gaussian cut at 4h instead of 2h (raster.SOFT_REACH, where
+it is e^-16 of its peak, so the density is smooth in the positions to 1e-7, unlike the
+engine's raster whose cut at 2h jumps by e^-4) and normalised by its own lattice sum, so that
+it is 1 inside a swarm at rest spacing as the hard raster is; the hard "density >= 0.5" is
+replaced by sigmoid(sharpness (density - 0.5)), and the intersection and union by their
+products and probabilistic sums with the binary target. As sharpness grows the soft mask
+tends to this raster's hard mask, which differs from the benchmark's by the Gaussian's share
+between 2h and 4h (e^-4 of its peak at 2h) and so moves only cells near the 0.5 level. The reward is then the
 benchmark's terms with the soft IoU: overlap w_o IoU~_t + progress w_p (IoU~_t - IoU~_{t-1}) -
 force w_f mean(a^2) + shaping w_s (Phi_t - Phi_{t-1}); Phi is task.potential (a cell lookup,
 constant between cells: it carries no gradient). info["iou"] (the benchmark's own IoU, from the
@@ -48,36 +49,74 @@ adjoint (swarm_env.physics.adjoint), CPU only; "twin", the PyTorch twin (any dev
 to rounding."""
 DEFAULT_SHARPNESS = 20.0
 """Slope of the soft threshold per unit density (the mask goes 0.12 -> 0.88 over 0.4 -> 0.6)."""
-# Half-width of the lattice sum normalising the untruncated raster, in kernel lengths h: the
-# Gaussian's weight beyond 6h is e^-36 of its peak.
-_LATTICE_REACH = 6.0
+
+
+def soft_rest_density(cfg: task.EnvConfig) -> float:
+    """The soft raster's normaliser: its unnormalised sum at a site of the infinite square lattice
+    of spacing dx, (sum_i exp(-(i dx)^2/h^2))^2 over |i dx| < SOFT_REACH h (separable)."""
+    phys = cfg.physics
+    reach = raster.SOFT_REACH * phys.h
+    offsets = np.arange(-int(reach / phys.dx) - 1, int(reach / phys.dx) + 2) * phys.dx
+    offsets = offsets[np.abs(offsets) < reach]
+    return float(np.sum(np.exp(-(offsets / phys.h) ** 2))) ** 2
 
 
 def density_raster(pos, cfg: task.EnvConfig):
-    """Number density of each swarm on the IoU raster with the untruncated Gaussian, normalised
-    by its lattice rest value: (B, cells, cells), row 0 at the bottom, differentiable in pos.
+    """The soft number density of each swarm on the IoU raster: (B, cells, cells), row 0 at the
+    bottom, differentiable in pos (float64 (B, N, 2) [m]).
 
-    n(c) = sum_j exp(-|c - x_j|^2 / h^2) / n_rest, separable in x and y (one batched matrix
-    product); pos: float64 (B, N, 2) [m].
+    n(c) = sum_j exp(-|c - x_j|^2 / h^2) / soft_rest_density over the square stencil
+    |c - x_j| < SOFT_REACH h in each axis (separable: one batched matrix product); the torch
+    form of raster.soft_iou_swarm's density (any device).
     """
     phys = cfg.physics
     cells = cfg.iou_cells
     h = phys.h
+    reach = raster.SOFT_REACH * h
     centres = (torch.arange(cells, dtype=pos.dtype, device=pos.device) + 0.5) * (cfg.box_size / cells)
-    reach = int(_LATTICE_REACH * h / phys.dx) + 1
-    offsets = np.arange(-reach, reach + 1) * phys.dx
-    n_rest = float(np.sum(np.exp(-(offsets / h) ** 2))) ** 2
-    wx = torch.exp(-((centres[None, None, :] - pos[..., 0:1]) / h) ** 2)  # (B, N, cols)
-    wy = torch.exp(-((centres[None, None, :] - pos[..., 1:2]) / h) ** 2)  # (B, N, rows)
-    return torch.bmm(wy.transpose(1, 2), wx) / n_rest
+
+    def weights(coord):  # (B, N, 1) -> (B, N, cells)
+        d = centres - coord
+        return torch.where(d.abs() < reach, torch.exp(-(d * d) / (h * h)), torch.zeros_like(d))
+
+    wx = weights(pos[..., 0:1])
+    wy = weights(pos[..., 1:2])
+    return torch.bmm(wy.transpose(1, 2), wx) / soft_rest_density(cfg)
+
+
+class _SoftIoU(torch.autograd.Function):
+    """raster.soft_iou_batch as an autograd node (CPU): the kernel returns the gradient with the value."""
+
+    @staticmethod
+    def forward(ctx, pos, masks, cfg, sharpness):
+        p = np.ascontiguousarray(pos.detach().numpy(), dtype=np.float64)
+        iou = np.empty(p.shape[0])
+        grad = np.empty_like(p)
+        phys = cfg.physics
+        raster.soft_iou_batch(p, phys.h, cfg.box_size, cfg.box_size, soft_rest_density(cfg),
+                              np.ascontiguousarray(masks.numpy(), dtype=np.bool_), float(sharpness), iou, grad)
+        ctx.grad = torch.from_numpy(grad)
+        return torch.from_numpy(iou)
+
+    @staticmethod
+    def backward(ctx, g):
+        return g[:, None, None] * ctx.grad, None, None, None
 
 
 def soft_iou(pos, target_masks, cfg: task.EnvConfig, sharpness: float = DEFAULT_SHARPNESS):
     """Soft IoU of each swarm with its binary target raster: (B,), differentiable in pos.
 
     sum(m t) / sum(m + t - m t), m = sigmoid(sharpness (density_raster - 0.5)), t the target
-    mask (B, cells, cells) as 0/1; see the module docstring for its relation to the IoU.
+    mask (B, cells, cells) bool; see the module docstring for its relation to the IoU. On the
+    CPU by the numba kernel raster.soft_iou_batch (value and gradient in one pass), elsewhere
+    in torch; the two agree to rounding.
     """
+    if pos.device.type == "cpu":
+        return _SoftIoU.apply(pos, target_masks.cpu(), cfg, sharpness)
+    return _soft_iou_torch(pos, target_masks, cfg, sharpness)
+
+
+def _soft_iou_torch(pos, target_masks, cfg, sharpness):
     m = torch.sigmoid(sharpness * (density_raster(pos, cfg) - 0.5))
     t = target_masks.to(m.dtype)
     inter = (m * t).sum(dim=(1, 2))

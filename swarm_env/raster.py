@@ -204,3 +204,104 @@ def step_and_summarise_parallel(pos, vel, fields, physics, workspaces, dx, h, wi
     for b in prange(pos.shape[0]):
         step_and_summarise_swarm(b, pos, vel, fields, physics, workspaces, dx, h, width, height, max_speed,
                                  target_masks, density, out, iou, finite)
+
+
+SOFT_REACH = 4.0
+"""Half-width of the soft raster's square stencil in kernel lengths h: a particle adds to the
+cells whose centres are within 4h of it in x and in y, where the Gaussian has fallen to e^-16."""
+
+
+@njit(cache=True)
+def _soft_weights(x, cells, length, h, lo, out, slope):
+    # exp(-(c - x)^2 / h^2) at the cell centres c of [lo, lo + len(out)) within the stencil
+    # (0 elsewhere), and its derivative in x
+    cell = length / cells
+    reach = SOFT_REACH * h
+    for k in range(out.shape[0]):
+        c = lo + k
+        d = (c + 0.5) * cell - x
+        if 0 <= c < cells and abs(d) < reach:
+            out[k] = np.exp(-(d * d) / (h * h))
+            slope[k] = out[k] * 2.0 * d / (h * h)
+        else:
+            out[k] = 0.0
+            slope[k] = 0.0
+
+
+@njit(cache=True)
+def soft_iou_swarm(pos, h, width, height, n_rest, target, sharpness, density, grad):
+    """Soft IoU of one swarm with its target and its gradient in the positions.
+
+    n(c) = sum_j exp(-|c - x_j|^2/h^2) / n_rest, the number density on target's raster over
+    the square stencil |c - x_j| < SOFT_REACH h in x and in y (separable; density, float64
+    (rows, cols), is scratch); m = sigmoid(sharpness (n - 0.5));
+    IoU~ = sum(m t) / sum(m + t - m t) with t the bool target (rows, cols).
+    pos: float64 (N, 2) [m]; grad: float64 (N, 2), written with d IoU~ / d pos [1/m].
+    Returns IoU~ (0 when the union is empty).
+    """
+    rows, cols = target.shape
+    span = int(2.0 * SOFT_REACH * h / min(width / cols, height / rows)) + 3
+    wx = np.empty(span)
+    sx = np.empty(span)
+    wy = np.empty(span)
+    sy = np.empty(span)
+    density[:] = 0.0
+    n = pos.shape[0]
+    reach = SOFT_REACH * h
+    for p in range(n):
+        i_lo = int(np.floor((pos[p, 0] - reach) * cols / width - 0.5))
+        j_lo = int(np.floor((pos[p, 1] - reach) * rows / height - 0.5))
+        _soft_weights(pos[p, 0], cols, width, h, i_lo, wx, sx)
+        _soft_weights(pos[p, 1], rows, height, h, j_lo, wy, sy)
+        for b in range(span):
+            if wy[b] == 0.0:
+                continue
+            for a in range(span):
+                if wx[a] != 0.0:
+                    density[j_lo + b, i_lo + a] += wy[b] * wx[a] / n_rest
+    inter = 0.0
+    union = 0.0
+    for j in range(rows):
+        for i in range(cols):
+            m = 1.0 / (1.0 + np.exp(-sharpness * (density[j, i] - 0.5)))
+            t = 1.0 if target[j, i] else 0.0
+            inter += m * t
+            union += m + t - m * t
+            density[j, i] = m
+    if union <= 0.0:
+        grad[:] = 0.0
+        return 0.0
+    iou = inter / union
+    # d IoU~ / d n per cell, in place of m: (t U - I (1 - t)) / U^2 * sharpness m (1 - m)
+    for j in range(rows):
+        for i in range(cols):
+            m = density[j, i]
+            t = 1.0 if target[j, i] else 0.0
+            density[j, i] = (t - iou * (1.0 - t)) / union * sharpness * m * (1.0 - m) / n_rest
+    for p in range(n):
+        i_lo = int(np.floor((pos[p, 0] - reach) * cols / width - 0.5))
+        j_lo = int(np.floor((pos[p, 1] - reach) * rows / height - 0.5))
+        _soft_weights(pos[p, 0], cols, width, h, i_lo, wx, sx)
+        _soft_weights(pos[p, 1], rows, height, h, j_lo, wy, sy)
+        gx = 0.0
+        gy = 0.0
+        for b in range(span):
+            if wy[b] == 0.0:
+                continue
+            for a in range(span):
+                if wx[a] != 0.0:
+                    g = density[j_lo + b, i_lo + a]
+                    gx += g * wy[b] * sx[a]
+                    gy += g * sy[b] * wx[a]
+        grad[p, 0] = gx
+        grad[p, 1] = gy
+    return iou
+
+
+@njit(cache=True, parallel=True)
+def soft_iou_batch(pos, h, width, height, n_rest, targets, sharpness, iou, grad):
+    """soft_iou_swarm for each of B swarms, one thread per swarm: pos (B, N, 2), targets bool
+    (B, rows, cols); iou (B,) and grad (B, N, 2), written."""
+    for b in prange(pos.shape[0]):
+        density = np.empty(targets.shape[1:])
+        iou[b] = soft_iou_swarm(pos[b], h, width, height, n_rest, targets[b], sharpness, density, grad[b])

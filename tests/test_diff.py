@@ -101,6 +101,24 @@ def test_soft_iou_of_a_swarm_on_its_own_raster_is_high_and_falls_away_from_it():
     assert diff.benchmark_iou(pos, mask, cfg)[0] > 0.9
 
 
+def test_soft_iou_kernel_equals_its_torch_form_in_value_and_gradient():
+    env = diff.make(3)
+    env.reset(seed=2)
+    rng = np.random.default_rng(3)
+    with torch.no_grad():
+        for _ in range(5):
+            env.step(torch.tensor(rng.uniform(-1.0, 1.0, (3, CFG.action_dim))))
+    values, grads = [], []
+    for fn in (diff.soft_iou, diff._soft_iou_torch):
+        pos = env.pos.clone().requires_grad_(True)
+        iou = fn(pos, env.masks, CFG, 20.0)
+        (grad,) = torch.autograd.grad((iou * torch.tensor([1.0, -2.0, 0.5])).sum(), pos)
+        values.append(iou.detach().numpy())
+        grads.append(grad.numpy())
+    np.testing.assert_allclose(values[0], values[1], rtol=1e-12)
+    assert np.abs(grads[0] - grads[1]).max() < 1e-10 * np.abs(grads[1]).max()
+
+
 def test_bad_inputs_raise():
     with pytest.raises(ValueError, match="num_envs"):
         diff.make(0)
