@@ -40,6 +40,7 @@ import torch
 from gymnasium.utils import seeding
 
 from swarm_env import raster, task
+from swarm_env.physics import sph
 from swarm_env.physics.twin import Twin, engine_step
 
 BACKENDS = ("auto", "engine", "twin")
@@ -182,6 +183,7 @@ class DiffSwarmEnv:
             backend = "engine" if self.device.type == "cpu" else "twin"
         self.backend = backend
         self.twin = Twin(self.config.physics)
+        self._workspaces = sph.new_batch_workspace(self.num_envs, self.config.n_particles)
         self.targets: list[task.Target] = []
         self.pos = self.vel = None
         self._steps = 0
@@ -227,7 +229,8 @@ class DiffSwarmEnv:
         actions = actions.to(torch.float64).clamp(-1.0, 1.0)
         fields = actions.reshape(-1, cfg.region_rows, cfg.region_cols, 2) * cfg.max_force
         if self.backend == "engine":
-            self.pos, self.vel = engine_step(self.pos, self.vel, fields, cfg.physics, cfg.substeps)
+            self.pos, self.vel = engine_step(self.pos, self.vel, fields, cfg.physics, cfg.substeps,
+                                             self._workspaces)
         else:
             self.pos, self.vel = self.twin.step(self.pos, self.vel, fields, cfg.substeps)
         previous, previous_phi = self._soft, self._phi

@@ -212,20 +212,32 @@ cells whose centres are within 4h of it in x and in y, where the Gaussian has fa
 
 
 @njit(cache=True)
-def _soft_weights(x, cells, length, h, lo, out, slope):
-    # exp(-(c - x)^2 / h^2) at the cell centres c of [lo, lo + len(out)) within the stencil
-    # (0 elsewhere), and its derivative in x
+def _soft_weights(x, cells, length, h, out, slope):
+    """exp(-(c - x)^2 / h^2) and its derivative in x at the cell centres c within the stencil
+    |c - x| < SOFT_REACH h: written into out[:k], slope[:k] for cells first .. first + k - 1.
+    Returns (first, k). Along the row the Gaussian is a product recurrence (three exp per
+    particle and axis instead of one per cell): w_{k+1} = w_k r_k, r_{k+1} = r_k q with
+    r_k = exp(-(2 d_k dc + dc^2) / h^2) and q = exp(-2 dc^2 / h^2), dc the cell width
+    (relative rounding below 1e-14 over a stencil)."""
     cell = length / cells
     reach = SOFT_REACH * h
-    for k in range(out.shape[0]):
-        c = lo + k
-        d = (c + 0.5) * cell - x
-        if 0 <= c < cells and abs(d) < reach:
-            out[k] = np.exp(-(d * d) / (h * h))
-            slope[k] = out[k] * 2.0 * d / (h * h)
-        else:
-            out[k] = 0.0
-            slope[k] = 0.0
+    first = max(int(np.floor((x - reach) / cell - 0.5)), 0)
+    while first < cells and abs((first + 0.5) * cell - x) >= reach:
+        first += 1
+    inv_h2 = 1.0 / (h * h)
+    d = (first + 0.5) * cell - x
+    w = np.exp(-(d * d) * inv_h2)
+    r = np.exp(-(2.0 * d * cell + cell * cell) * inv_h2)
+    q = np.exp(-2.0 * cell * cell * inv_h2)
+    k = 0
+    while first + k < cells and d < reach:
+        out[k] = w
+        slope[k] = w * 2.0 * d * inv_h2
+        k += 1
+        d = (first + k + 0.5) * cell - x
+        w *= r
+        r *= q
+    return first, k
 
 
 @njit(cache=True)
@@ -241,29 +253,31 @@ def soft_iou_swarm(pos, h, width, height, n_rest, target, sharpness, density, gr
     """
     rows, cols = target.shape
     span = int(2.0 * SOFT_REACH * h / min(width / cols, height / rows)) + 3
-    wx = np.empty(span)
-    sx = np.empty(span)
-    wy = np.empty(span)
-    sy = np.empty(span)
-    density[:] = 0.0
     n = pos.shape[0]
-    reach = SOFT_REACH * h
+    # each particle's stencil weights and slopes, kept for the gradient pass
+    first = np.empty((n, 2), dtype=np.int64)
+    count = np.empty((n, 2), dtype=np.int64)
+    wx = np.empty((n, span))
+    sx = np.empty((n, span))
+    wy = np.empty((n, span))
+    sy = np.empty((n, span))
+    density[:] = 0.0
     for p in range(n):
-        i_lo = int(np.floor((pos[p, 0] - reach) * cols / width - 0.5))
-        j_lo = int(np.floor((pos[p, 1] - reach) * rows / height - 0.5))
-        _soft_weights(pos[p, 0], cols, width, h, i_lo, wx, sx)
-        _soft_weights(pos[p, 1], rows, height, h, j_lo, wy, sy)
-        for b in range(span):
-            if wy[b] == 0.0:
-                continue
-            for a in range(span):
-                if wx[a] != 0.0:
-                    density[j_lo + b, i_lo + a] += wy[b] * wx[a] / n_rest
+        first[p, 0], count[p, 0] = _soft_weights(pos[p, 0], cols, width, h, wx[p], sx[p])
+        first[p, 1], count[p, 1] = _soft_weights(pos[p, 1], rows, height, h, wy[p], sy[p])
+        for b in range(count[p, 1]):
+            row = density[first[p, 1] + b]
+            wyb = wy[p, b] / n_rest
+            for a in range(count[p, 0]):
+                row[first[p, 0] + a] += wyb * wx[p, a]
     inter = 0.0
     union = 0.0
+    # most cells are beyond every particle's stencil: their sigmoid is one constant
+    empty = 1.0 / (1.0 + np.exp(-sharpness * (0.0 - 0.5)))
     for j in range(rows):
         for i in range(cols):
-            m = 1.0 / (1.0 + np.exp(-sharpness * (density[j, i] - 0.5)))
+            n_c = density[j, i]
+            m = empty if n_c == 0.0 else 1.0 / (1.0 + np.exp(-sharpness * (n_c - 0.5)))
             t = 1.0 if target[j, i] else 0.0
             inter += m * t
             union += m + t - m * t
@@ -279,20 +293,14 @@ def soft_iou_swarm(pos, h, width, height, n_rest, target, sharpness, density, gr
             t = 1.0 if target[j, i] else 0.0
             density[j, i] = (t - iou * (1.0 - t)) / union * sharpness * m * (1.0 - m) / n_rest
     for p in range(n):
-        i_lo = int(np.floor((pos[p, 0] - reach) * cols / width - 0.5))
-        j_lo = int(np.floor((pos[p, 1] - reach) * rows / height - 0.5))
-        _soft_weights(pos[p, 0], cols, width, h, i_lo, wx, sx)
-        _soft_weights(pos[p, 1], rows, height, h, j_lo, wy, sy)
         gx = 0.0
         gy = 0.0
-        for b in range(span):
-            if wy[b] == 0.0:
-                continue
-            for a in range(span):
-                if wx[a] != 0.0:
-                    g = density[j_lo + b, i_lo + a]
-                    gx += g * wy[b] * sx[a]
-                    gy += g * sy[b] * wx[a]
+        for b in range(count[p, 1]):
+            row = density[first[p, 1] + b]
+            for a in range(count[p, 0]):
+                g = row[first[p, 0] + a]
+                gx += g * wy[p, b] * sx[p, a]
+                gy += g * sy[p, b] * wx[p, a]
         grad[p, 0] = gx
         grad[p, 1] = gy
     return iou

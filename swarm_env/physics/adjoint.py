@@ -1,10 +1,11 @@
 """Reverse-mode (adjoint) kernels of sph.step_swarm: exact gradients of the engine's own step.
 
 The forward is the engine's (step_swarms_recorded runs sph.step_swarm_in one substep at a
-time and keeps the state at the start of each: the same bits as the env, see step_swarm_in);
-step_adjoint_swarms walks the substeps backwards, recomputes each one's intermediates from
-its recorded start (density, pressure, the pair and image entries, through the engine's own
-density_pass and image_pass) and applies the transpose of its Jacobian. With the state
+time and keeps the state at the start of each and the final one: the same bits as the env,
+see step_swarm_in); step_adjoint_swarms walks the substeps backwards, recomputes each one's
+intermediates from its recorded start (density, pressure, the pair and image entries,
+through the engine's own density_pass and image_pass; the final reflection's branch is read
+off the recorded end state) and applies the transpose of its Jacobian. With the state
 after a substep s' = S(s, F) and an adjoint g' = dL/ds', a substep (see sph's module doc) is
 
     drift:   x1 = R(x + dt/2 v), v1 = R'(v)        (reflection backstop; R, R' piecewise linear)
@@ -149,12 +150,25 @@ def _entry_adjoint(rx, ry, w, dvx, dvy, pt_sum, rho_a, rho_b, gdx, gdy, h, eps, 
             gs * fw * (-0.5 * pi_ab * q))
 
 
+@njit(cache=True)
+def _second_drift_slopes(x1, x_out, v_out, half):
+    """Slopes (dx'/dx, dv'/dv) of the substep's final reflect_into_box(x1 + dt/2 v2, v2), read
+    off its recorded result (x_out, v_out) instead of recomputing the forces for v2: without a
+    reflection v_out = v2 and x_out = x1 + dt/2 v_out bit for bit (the engine's own
+    operations); with one, v_out = -v2 and x_out is the mirror image, and both slopes are -1."""
+    if x1 + half * v_out == x_out:
+        return 1.0, 1.0
+    return -1.0, -1.0
+
+
 @njit(cache=True, error_model="numpy")
-def substep_adjoint(xs, ys, vxs, vys, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
-                    c0, drag, dt, clip_negative, no_slip, gap, gx, gy, gvx, gvy, gfield, workspace):
+def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, width, height, h, mass, rho0,
+                    b_const, gamma, alpha, beta, c0, drag, dt, clip_negative, no_slip, gap, gx, gy, gvx, gvy,
+                    gfield, workspace):
     """Adjoint of one sph.step_swarm substep of one swarm, from its start state.
 
-    xs, ys, vxs, vys (N,): the state before the substep [m], [m/s]; field (Gy, Gx, 2);
+    xs, ys, vxs, vys (N,): the state before the substep [m], [m/s]; xs_out ... vys_out: the
+    state after it (as the engine computed it); field (Gy, Gx, 2);
     the physical arguments as sph.step_swarm. gx, gy, gvx, gvy (N,): the adjoint of the
     state after the substep, overwritten with the adjoint of the state before it; gfield
     (Gy, Gx, 2): the field's adjoint, added to. workspace: (meta, built, nbr_start, nbr,
@@ -220,10 +234,6 @@ def substep_adjoint(xs, ys, vxs, vys, field, width, height, h, mass, rho0, b_con
         pterm[k] = p / (rho[k] * rho[k])
         dpterm[k] = (tait_slope(rho[k], rho0, b_const, gamma, clip_negative) / (rho[k] * rho[k])
                      - 2.0 * p / (rho[k] * rho[k] * rho[k]))
-    axs = np.empty(n)
-    ays = np.empty(n)
-    sph.force_pass(vx1, vy1, rho, pterm, h, mass, alpha, beta, c0, nbr_start, nbr, pair_f, nghost, ghost_ts,
-                   ghost_f, axs, ays)
     # adjoints of x1, v1 and of the total acceleration, back through the second drift and the kick
     gx1 = np.empty(n)
     gy1 = np.empty(n)
@@ -232,13 +242,8 @@ def substep_adjoint(xs, ys, vxs, vys, field, width, height, h, mass, rho0, b_con
     gax = np.empty(n)
     gay = np.empty(n)
     for k in range(n):
-        fx, fy = sph.sample_body_accel(field, x1[k], y1[k], width, height)
-        fx += sph.wall_accel(x1[k], width, gap, c0)
-        fy += sph.wall_accel(y1[k], height, gap, c0)
-        vx2 = vx1[k] + dt * (axs[k] + fx - drag * vx1[k])
-        vy2 = vy1[k] + dt * (ays[k] + fy - drag * vy1[k])
-        _, _, jx, jvx = reflect_jacobian(x1[k] + half * vx2, vx2, width)
-        _, _, jy, jvy = reflect_jacobian(y1[k] + half * vy2, vy2, height)
+        jx, jvx = _second_drift_slopes(x1[k], xs_out[k], vxs_out[k], half)
+        jy, jvy = _second_drift_slopes(y1[k], ys_out[k], vys_out[k], half)
         gxd = jx * gx[k]
         gyd = jy * gy[k]
         gvx2 = jvx * gvx[k] + half * gxd
@@ -258,7 +263,7 @@ def substep_adjoint(xs, ys, vxs, vys, field, width, height, h, mass, rho0, b_con
             w = pair_f[2, q]
             if w == 0.0:  # beyond 2h (inside, w >= e^-4)
                 continue
-            j = nbr[q]
+            j = np.uint64(nbr[q])  # unsigned: no wraparound test (sph.density_pass)
             rx = pair_f[0, q]
             ry = pair_f[1, q]
             dvx = vx1[i] - vx1[j]
@@ -315,7 +320,7 @@ def substep_adjoint(xs, ys, vxs, vys, field, width, height, h, mass, rho0, b_con
             w = pair_f[2, q]
             if w == 0.0:
                 continue
-            j = nbr[q]
+            j = np.uint64(nbr[q])  # unsigned: no wraparound test (sph.density_pass)
             coef = (g_rho[i] + g_rho[j]) * slope * w
             gx1[i] += coef * pair_f[0, q]
             gx1[j] -= coef * pair_f[0, q]
@@ -343,26 +348,29 @@ def substep_adjoint(xs, ys, vxs, vys, field, width, height, h, mass, rho0, b_con
 
 @njit(cache=True, parallel=True)
 def step_swarms_recorded(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
-                         c0, drag, dt, n_substeps, clip_negative, no_slip, gap, pos_hist, vel_hist):
+                         c0, drag, dt, n_substeps, clip_negative, no_slip, gap, pos_hist, vel_hist, workspaces):
     """sph.step_swarms_parallel, keeping the state at the start of every substep.
 
-    pos, vel (B, N, 2), in place, with the same bits as sph.step_swarm (one workspace per
-    swarm, its Verlet list kept across the substeps); pos_hist, vel_hist (B, n_substeps, N, 2),
-    written. Returns nothing.
+    pos, vel (B, N, 2), in place, with the same bits as sph.step_swarm; pos_hist, vel_hist
+    (B, n_substeps + 1, N, 2), written: the state before each substep, and the final one.
+    workspaces: sph.new_batch_workspace(B, N), whose Verlet lists carry over between calls as
+    the env's do (the bits do not depend on them). Returns nothing.
     """
     for b in prange(pos.shape[0]):
-        workspace = sph.new_workspace(pos.shape[1])
+        workspace = sph.swarm_workspace(workspaces, b)
         for s in range(n_substeps):
             pos_hist[b, s] = pos[b]
             vel_hist[b, s] = vel[b]
             sph.step_swarm_in(pos[b], vel[b], field[b], width, height, h, mass, rho0, b_const, gamma, alpha,
                               beta, c0, drag, dt, 1, clip_negative, no_slip, gap, workspace)
+        pos_hist[b, n_substeps] = pos[b]
+        vel_hist[b, n_substeps] = vel[b]
 
 
 @njit(cache=True, parallel=True)
 def step_adjoint_swarms(pos_hist, vel_hist, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
                         c0, drag, dt, n_substeps, clip_negative, no_slip, gap, gpos, gvel, gfield):
-    """Adjoint of step_swarms_recorded: pos_hist, vel_hist (B, S, N, 2) as it recorded them;
+    """Adjoint of step_swarms_recorded: pos_hist, vel_hist (B, S + 1, N, 2) as it recorded them;
     gpos, gvel (B, N, 2): dL/d(state after the S substeps), overwritten with dL/d(state before
     them); gfield (B, Gy, Gx, 2): dL/d field, overwritten. Arguments as sph.step_swarm."""
     for b in prange(pos_hist.shape[0]):
@@ -373,9 +381,11 @@ def step_adjoint_swarms(pos_hist, vel_hist, field, width, height, h, mass, rho0,
         gfield[b] = 0.0
         ws = sph.new_workspace(pos_hist.shape[2])
         workspace = (ws[0], ws[1], ws[2], ws[3], ws[4], ws[5])
-        for s in range(pos_hist.shape[1] - 1, -1, -1):
+        for s in range(pos_hist.shape[1] - 2, -1, -1):
             substep_adjoint(pos_hist[b, s, :, 0].copy(), pos_hist[b, s, :, 1].copy(), vel_hist[b, s, :, 0].copy(),
-                            vel_hist[b, s, :, 1].copy(), field[b], width, height, h, mass, rho0, b_const, gamma,
+                            vel_hist[b, s, :, 1].copy(), pos_hist[b, s + 1, :, 0].copy(),
+                            pos_hist[b, s + 1, :, 1].copy(), vel_hist[b, s + 1, :, 0].copy(),
+                            vel_hist[b, s + 1, :, 1].copy(), field[b], width, height, h, mass, rho0, b_const, gamma,
                             alpha, beta, c0, drag, dt, clip_negative, no_slip, gap, gx, gy, gvx, gvy, gfield[b],
                             workspace)
         gpos[b, :, 0] = gx

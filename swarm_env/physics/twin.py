@@ -311,14 +311,16 @@ class _EngineStep(torch.autograd.Function):
     backward by its adjoint (swarm_env.physics.adjoint)."""
 
     @staticmethod
-    def forward(ctx, pos, vel, field, args):
+    def forward(ctx, pos, vel, field, args, workspaces):
         p = np.ascontiguousarray(pos.detach().cpu().numpy(), dtype=np.float64).copy()
         v = np.ascontiguousarray(vel.detach().cpu().numpy(), dtype=np.float64).copy()
         f = np.ascontiguousarray(field.detach().cpu().numpy(), dtype=np.float64)
         substeps = args[12]
-        hist_p = np.empty((p.shape[0], substeps) + p.shape[1:])
+        hist_p = np.empty((p.shape[0], substeps + 1) + p.shape[1:])
         hist_v = np.empty_like(hist_p)
-        adjoint.step_swarms_recorded(p, v, f, *args, hist_p, hist_v)
+        if workspaces is None:
+            workspaces = sph.new_batch_workspace(p.shape[0], p.shape[1])
+        adjoint.step_swarms_recorded(p, v, f, *args, hist_p, hist_v, workspaces)
         ctx.saved = (hist_p, hist_v, f, args)
         return torch.from_numpy(p).to(pos.device), torch.from_numpy(v).to(pos.device)
 
@@ -331,16 +333,19 @@ class _EngineStep(torch.autograd.Function):
         gf = np.empty_like(f)
         adjoint.step_adjoint_swarms(hist_p, hist_v, f, *args, gp, gv, gf)
         device = (g_pos if g_pos is not None else g_vel).device
-        return torch.from_numpy(gp).to(device), torch.from_numpy(gv).to(device), torch.from_numpy(gf).to(device), None
+        return (torch.from_numpy(gp).to(device), torch.from_numpy(gv).to(device), torch.from_numpy(gf).to(device),
+                None, None)
 
 
-def engine_step(pos, vel, field, cfg: PhysicsConfig, n_substeps):
+def engine_step(pos, vel, field, cfg: PhysicsConfig, n_substeps, workspaces=None):
     """The numba engine's step (sph.step_swarm: the benchmark's bits) on tensors, differentiable
     through its hand-written adjoint: same arguments and result as Twin(cfg).step, gradients
-    equal to the twin's up to rounding. Runs on the CPU (tensors on another device are copied)."""
+    equal to the twin's up to rounding. Runs on the CPU (tensors on another device are copied).
+    workspaces: optional sph.new_batch_workspace(B, N) kept by the caller across calls, so the
+    Verlet lists carry over as in the env (same bits either way)."""
     Twin(cfg)._check(pos)
     if vel.shape != pos.shape or field.ndim != 4 or field.shape[0] != pos.shape[0] or field.shape[3] != 2:
         raise ValueError(f"vel must have pos's shape {tuple(pos.shape)} and field (B, Gy, Gx, 2)")
     if isinstance(n_substeps, bool) or not isinstance(n_substeps, int) or n_substeps < 1:
         raise ValueError(f"n_substeps must be an integer >= 1, got {n_substeps!r}")
-    return _EngineStep.apply(pos, vel, field, kernel_args(cfg, n_substeps))
+    return _EngineStep.apply(pos, vel, field, kernel_args(cfg, n_substeps), workspaces)
