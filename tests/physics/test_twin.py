@@ -113,7 +113,7 @@ def test_default_episode_keeps_the_engines_iou():
 
     env = SwarmHandEnv()
     env.reset(seed=5)
-    twin_env = diff.make(1)
+    twin_env = diff.make(1, backend="twin")
     twin_env.reset(seed=5)
     rng = np.random.default_rng(7)
     # smooth actions that move the swarm across the box and back: a random walk of region forces
