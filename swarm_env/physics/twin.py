@@ -5,6 +5,11 @@
     cfg = PhysicsConfig(dx=0.03)
     engine = twin.Twin(cfg)
     pos, vel = engine.step(pos, vel, field, n_substeps=8)   # (B, N, 2) tensors, gradients flow
+    pos, vel = twin.engine_step(pos, vel, field, cfg, 8)     # the numba engine, same numbers, CPU
+
+engine_step runs the numba engine itself (its bits) as an autograd node whose backward is the
+hand-written adjoint of swarm_env.physics.adjoint; the Twin below is the independent PyTorch
+form of the same equations, for any device and as the reference the adjoint is tested against.
 
 Imported on demand only (``swarm_env.physics`` does not import it), so that neither
 ``import swarm_env`` nor ``import swarm_env.physics`` loads torch.
@@ -214,6 +219,19 @@ class Twin:
             sets.append((rx, ry, src, sx, sy, r2, w, ws))
         return rows, sets
 
+    def _density(self, x, y, index, valid):
+        """Summation density rho (B, N) [kg/m^3] with the real entries (rx, ry, r2, w) over the
+        neighbour rows and the image entries (rows, sets) of _image_entries."""
+        rx = x[:, :, None] - _rows(x, index)
+        ry = y[:, :, None] - _rows(y, index)
+        r2, w, ws = self._pairs(rx, ry, valid)
+        rows, images = self._image_entries(x, y, index, valid)
+        flat = ws.sum(-1).reshape(-1)
+        for entry in images:
+            flat = flat.index_add(0, rows, entry[7].sum(-1))
+        rho = ((1.0 - sph.CUT) + flat.reshape(x.shape)) * (self.mass / (math.pi * self.h * self.h))
+        return rho, (rx, ry, r2, w), (rows, images)
+
     def _accel(self, x, y, vx, vy, index, valid):
         """Pressure and viscous acceleration (ax, ay), each (B, N) [m/s^2]."""
         batch, n = x.shape
@@ -221,15 +239,7 @@ class Twin:
         eps = 0.01 * h * h
         f_scale = 2.0 / (h * h) * self.mass / (math.pi * h * h)
         visc = -self.alpha * self.c0
-        rx = x[:, :, None] - _rows(x, index)
-        ry = y[:, :, None] - _rows(y, index)
-        r2, w, ws = self._pairs(rx, ry, valid)
-        rho_sum = ws.sum(-1)
-        rows, images = self._image_entries(x, y, index, valid)
-        flat = rho_sum.reshape(-1)
-        for entry in images:
-            flat = flat.index_add(0, rows, entry[7].sum(-1))
-        rho = ((1.0 - sph.CUT) + flat.reshape(batch, n)) * (self.mass / (math.pi * h * h))
+        rho, (rx, ry, r2, w), (rows, images) = self._density(x, y, index, valid)
         pterm = tait_pressure(rho, self.rho0, self.b_const, self.gamma, self.clip_negative) / (rho * rho)
 
         def pair_scale(pt_a, pt_b, rho_a, rho_b, vr, r2, w):
@@ -255,14 +265,7 @@ class Twin:
         """Summation density [kg/m^3] of every particle, wall images included: (B, N)."""
         self._check(pos)
         x, y = pos[..., 0], pos[..., 1]
-        index, valid = neighbour_list(x, y, self.support)
-        rx = x[:, :, None] - _rows(x, index)
-        ry = y[:, :, None] - _rows(y, index)
-        flat = self._pairs(rx, ry, valid)[2].sum(-1).reshape(-1)
-        rows, images = self._image_entries(x, y, index, valid)
-        for entry in images:
-            flat = flat.index_add(0, rows, entry[7].sum(-1))
-        return ((1.0 - sph.CUT) + flat.reshape(x.shape)) * (self.mass / (math.pi * self.h * self.h))
+        return self._density(x, y, *neighbour_list(x, y, self.support))[0]
 
     def step(self, pos, vel, field, n_substeps):
         """Advance B swarms by n_substeps drift-kick-drift steps of cfg.dt (sph.step_swarm).
