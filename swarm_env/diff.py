@@ -236,12 +236,7 @@ class DiffSwarmEnv:
         previous, previous_phi = self._soft, self._phi
         self._soft = soft_iou(self.pos, self.masks, cfg, self.sharpness)
         self._phi = self._potential()
-        terms = {
-            "overlap": cfg.reward_overlap * self._soft,
-            "progress": cfg.reward_progress * (self._soft - previous),
-            "force": -cfg.reward_force * (actions ** 2).mean(dim=1),
-            "shaping": cfg.reward_shaping * (self._phi - previous_phi),
-        }
+        terms = task.reward_terms(self._soft, previous, self._phi, previous_phi, actions, cfg)
         reward = sum(terms.values())
         self._steps += 1
         done = torch.full((self.num_envs,), self._steps >= cfg.max_episode_steps, device=self.device)

@@ -487,7 +487,8 @@ REWARD_TERMS = ("overlap", "progress", "force", "shaping")
 
 def reward_terms(iou: np.ndarray, previous_iou: np.ndarray, phi: np.ndarray, previous_phi: np.ndarray,
                  actions: np.ndarray, cfg: EnvConfig) -> dict[str, np.ndarray]:
-    """The named reward terms (each float64 (B,)); the reward is their sum.
+    """The named reward terms (each float64 (B,)); the reward is their sum. Arrays or, for
+    swarm_env.diff, torch tensors (the terms then carry gradients).
 
     overlap = w_overlap IoU_t; progress = w_progress (IoU_t - IoU_{t-1});
     force = -w_force mean(a^2) over the clipped action; shaping = w_shaping (Phi_t - Phi_{t-1})
@@ -499,6 +500,7 @@ def reward_terms(iou: np.ndarray, previous_iou: np.ndarray, phi: np.ndarray, pre
     return {
         "overlap": cfg.reward_overlap * iou,
         "progress": cfg.reward_progress * (iou - previous_iou),
-        "force": -cfg.reward_force * np.mean(actions ** 2, axis=1),
+        # a method call, not np.mean, so that torch tensors (swarm_env.diff) work as well
+        "force": -cfg.reward_force * (actions ** 2).mean(1),
         "shaping": cfg.reward_shaping * (phi - previous_phi),
     }
