@@ -25,7 +25,8 @@ Section "env": SwarmHand-v0 env-steps/s as a single env, as the native vector en
 Section "twin": the differentiable env (numba engine + adjoint, and the PyTorch twin), forward
   and forward+backward on the CPU at 16 and 64 envs against the numba vector env (bench_twin). Section "twin_gpu": its
   forward on CUDA at 1,024-4,096 envs against the numba env on all cores (bench_twin_gpu;
-  without a GPU it reports {"cuda": false}).
+  without a GPU it reports {"cuda": false}). Section "twin_scale": the twin's dense neighbour
+  rows and substep at 144, 576 and 2,304 particles (bench_twin_scale).
 """
 
 import argparse
@@ -534,6 +535,37 @@ def _bench_twin_cpu(min_seconds, counts, window, device):
     return result
 
 
+def bench_twin_scale(cases=((144, 16), (576, 4), (2304, 1)), substeps=4):
+    """Section "twin_scale": where the PyTorch twin's dense neighbour rows stop being sensible: per
+    swarm, the ms of one neighbour-list build (one N x N distance pass) and of one forward substep
+    (list build amortised over `substeps`), at N particles x B swarms with derived physics, no
+    force, one thread."""
+    import torch
+
+    from swarm_env import task
+    from swarm_env.physics.twin import Twin, neighbour_list
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    result = {"threads": 1, "substeps": substeps}
+    try:
+        for n, batch in cases:
+            cfg = task.EnvConfig(n_particles=n)
+            rng = np.random.default_rng(0)
+            pos = torch.tensor(np.stack([task.start_positions(cfg, rng) for _ in range(batch)]))
+            vel = torch.zeros_like(pos)
+            field = torch.zeros(batch, 1, 1, 2, dtype=torch.float64)
+            twin = Twin(cfg.physics)
+            build, _ = _time(lambda: neighbour_list(pos[..., 0], pos[..., 1], twin.support + twin.skin), 1.0)
+            with torch.no_grad():
+                step, _ = _time(lambda: twin.step(pos, vel, field, substeps), 1.0)
+            result[f"{n}_particles"] = {"swarms": batch, "list_build_ms_per_swarm": 1e3 * build / batch,
+                                        "substep_ms_per_swarm": 1e3 * step / (batch * substeps)}
+    finally:
+        torch.set_num_threads(threads)
+    return result
+
+
 def bench_twin_gpu(counts=(1024, 2048, 4096), window=2, min_seconds=5.0):
     """Section "twin_gpu": the twin's forward env-steps/s on CUDA at large batches, against the
     numba vector env on all CPU cores at the same batch (same run). For a machine with a GPU:
@@ -570,6 +602,7 @@ SECTIONS["step_split"] = bench_step_split
 SECTIONS["features"] = bench_features
 SECTIONS["twin"] = bench_twin
 SECTIONS["twin_gpu"] = bench_twin_gpu
+SECTIONS["twin_scale"] = bench_twin_scale
 
 
 def main(argv=None):

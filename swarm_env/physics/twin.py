@@ -131,7 +131,8 @@ def neighbour_list(x, y, reach):
 
     x, y: (B, N) positions [m] (detached inside). Returns (index, valid): int64 and bool
     (B, N, K), K the largest count in the batch (at least 1); row a lists its neighbours in
-    ascending index, padded with entries whose valid is False.
+    ascending index, padded with entries whose valid is False. One dense N x N pass per swarm
+    (a running count places each neighbour in its slot; no sort).
     """
     with torch.no_grad():
         x = x.detach()
@@ -140,9 +141,15 @@ def neighbour_list(x, y, reach):
         dy = y[:, :, None] - y[:, None, :]
         near = dx * dx + dy * dy < reach * reach
         near.diagonal(dim1=1, dim2=2).fill_(False)
-        k = max(1, int(near.sum(-1).max()))
-        order = torch.sort(near.to(torch.uint8), dim=-1, descending=True, stable=True).indices[..., :k]
-        return order, torch.gather(near, -1, order)
+        counts = near.sum(-1)
+        k = max(1, int(counts.max()))
+        # slot of each neighbour in its row; the others go to a spare slot k, dropped below
+        slot = torch.where(near, near.cumsum(-1) - 1, k)
+        batch, n = x.shape
+        order = torch.zeros(batch, n, k + 1, dtype=torch.int64, device=x.device)
+        order.scatter_(2, slot, torch.arange(n, device=x.device).expand(batch, n, n))
+        valid = torch.arange(k, device=x.device) < counts[..., None]
+        return order[..., :k], valid
 
 
 def _rows(values, index):
