@@ -204,3 +204,112 @@ def step_and_summarise_parallel(pos, vel, fields, physics, workspaces, dx, h, wi
     for b in prange(pos.shape[0]):
         step_and_summarise_swarm(b, pos, vel, fields, physics, workspaces, dx, h, width, height, max_speed,
                                  target_masks, density, out, iou, finite)
+
+
+SOFT_REACH = 4.0
+"""Half-width of the soft raster's square stencil in kernel lengths h: a particle adds to the
+cells whose centres are within 4h of it in x and in y, where the Gaussian has fallen to e^-16."""
+
+
+@njit(cache=True)
+def _soft_weights(x, cells, length, h, out, slope):
+    """exp(-(c - x)^2 / h^2) and its derivative in x at the cell centres c within the stencil
+    |c - x| < SOFT_REACH h: written into out[:k], slope[:k] for cells first .. first + k - 1.
+    Returns (first, k). Along the row the Gaussian is a product recurrence (three exp per
+    particle and axis instead of one per cell): w_{k+1} = w_k r_k, r_{k+1} = r_k q with
+    r_k = exp(-(2 d_k dc + dc^2) / h^2) and q = exp(-2 dc^2 / h^2), dc the cell width
+    (relative rounding below 1e-14 over a stencil)."""
+    cell = length / cells
+    reach = SOFT_REACH * h
+    first = max(int(np.floor((x - reach) / cell - 0.5)), 0)
+    while first < cells and abs((first + 0.5) * cell - x) >= reach:
+        first += 1
+    inv_h2 = 1.0 / (h * h)
+    d = (first + 0.5) * cell - x
+    w = np.exp(-(d * d) * inv_h2)
+    r = np.exp(-(2.0 * d * cell + cell * cell) * inv_h2)
+    q = np.exp(-2.0 * cell * cell * inv_h2)
+    k = 0
+    while first + k < cells and d < reach:
+        out[k] = w
+        slope[k] = w * 2.0 * d * inv_h2
+        k += 1
+        d = (first + k + 0.5) * cell - x
+        w *= r
+        r *= q
+    return first, k
+
+
+@njit(cache=True)
+def soft_iou_swarm(pos, h, width, height, n_rest, target, sharpness, density, grad):
+    """Soft IoU of one swarm with its target and its gradient in the positions.
+
+    n(c) = sum_j exp(-|c - x_j|^2/h^2) / n_rest, the number density on target's raster over
+    the square stencil |c - x_j| < SOFT_REACH h in x and in y (separable; density, float64
+    (rows, cols), is scratch); m = sigmoid(sharpness (n - 0.5));
+    IoU~ = sum(m t) / sum(m + t - m t) with t the bool target (rows, cols).
+    pos: float64 (N, 2) [m]; grad: float64 (N, 2), written with d IoU~ / d pos [1/m].
+    Returns IoU~ (0 when the union is empty).
+    """
+    rows, cols = target.shape
+    span = int(2.0 * SOFT_REACH * h / min(width / cols, height / rows)) + 3
+    n = pos.shape[0]
+    # each particle's stencil weights and slopes, kept for the gradient pass
+    first = np.empty((n, 2), dtype=np.int64)
+    count = np.empty((n, 2), dtype=np.int64)
+    wx = np.empty((n, span))
+    sx = np.empty((n, span))
+    wy = np.empty((n, span))
+    sy = np.empty((n, span))
+    density[:] = 0.0
+    for p in range(n):
+        first[p, 0], count[p, 0] = _soft_weights(pos[p, 0], cols, width, h, wx[p], sx[p])
+        first[p, 1], count[p, 1] = _soft_weights(pos[p, 1], rows, height, h, wy[p], sy[p])
+        for b in range(count[p, 1]):
+            row = density[first[p, 1] + b]
+            wyb = wy[p, b] / n_rest
+            for a in range(count[p, 0]):
+                row[first[p, 0] + a] += wyb * wx[p, a]
+    inter = 0.0
+    union = 0.0
+    # most cells are beyond every particle's stencil: their sigmoid is one constant
+    empty = 1.0 / (1.0 + np.exp(-sharpness * (0.0 - 0.5)))
+    for j in range(rows):
+        for i in range(cols):
+            n_c = density[j, i]
+            m = empty if n_c == 0.0 else 1.0 / (1.0 + np.exp(-sharpness * (n_c - 0.5)))
+            t = 1.0 if target[j, i] else 0.0
+            inter += m * t
+            union += m + t - m * t
+            density[j, i] = m
+    if union <= 0.0:
+        grad[:] = 0.0
+        return 0.0
+    iou = inter / union
+    # d IoU~ / d n per cell, in place of m: (t U - I (1 - t)) / U^2 * sharpness m (1 - m)
+    for j in range(rows):
+        for i in range(cols):
+            m = density[j, i]
+            t = 1.0 if target[j, i] else 0.0
+            density[j, i] = (t - iou * (1.0 - t)) / union * sharpness * m * (1.0 - m) / n_rest
+    for p in range(n):
+        gx = 0.0
+        gy = 0.0
+        for b in range(count[p, 1]):
+            row = density[first[p, 1] + b]
+            for a in range(count[p, 0]):
+                g = row[first[p, 0] + a]
+                gx += g * wy[p, b] * sx[p, a]
+                gy += g * sy[p, b] * wx[p, a]
+        grad[p, 0] = gx
+        grad[p, 1] = gy
+    return iou
+
+
+@njit(cache=True, parallel=True)
+def soft_iou_batch(pos, h, width, height, n_rest, targets, sharpness, iou, grad):
+    """soft_iou_swarm for each of B swarms, one thread per swarm: pos (B, N, 2), targets bool
+    (B, rows, cols); iou (B,) and grad (B, N, 2), written."""
+    for b in prange(pos.shape[0]):
+        density = np.empty(targets.shape[1:])
+        iou[b] = soft_iou_swarm(pos[b], h, width, height, n_rest, targets[b], sharpness, density, grad[b])
