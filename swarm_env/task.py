@@ -15,6 +15,7 @@ from dataclasses import dataclass, fields
 
 import cv2
 import numpy as np
+from scipy.ndimage import distance_transform_edt
 
 from swarm_env import DEFAULT_MAX_EPISODE_STEPS
 from swarm_env.physics import PhysicsConfig, lattice_block, sph
@@ -315,9 +316,12 @@ def draw_target(cfg: EnvConfig, rng: np.random.Generator, options: dict | None =
 
 def distance_to_mask(mask: np.ndarray, cfg: EnvConfig) -> np.ndarray:
     """Euclidean distance of every raster cell's centre to the nearest True cell's centre, in
-    rest spacings: float32 (cells, cells), 0 on the mask (exact distance transform)."""
-    outside = np.ascontiguousarray(~mask, dtype=np.uint8)
-    cells = cv2.distanceTransform(outside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    rest spacings: float32 (cells, cells), 0 on the mask (exact distance transform).
+
+    scipy's transform, not cv2.distanceTransform(DIST_MASK_PRECISE): cv2's output bits depend
+    on the output buffer's address modulo 32 (a SIMD path), so the same mask gave rewards that
+    differed run to run in the last bits and training was not reproducible."""
+    cells = distance_transform_edt(~np.asarray(mask, dtype=bool))
     return (cells * (cfg.box_size / mask.shape[0] / cfg.dx)).astype(np.float32)
 
 
