@@ -186,6 +186,23 @@ def test_shaping_term_is_the_difference_of_the_distance_potential():
     assert plain.step(np.full(128, 0.5, np.float32))[4]["reward_shaping"] == 0.0
 
 
+def test_distance_map_is_exact_whatever_the_heap():
+    """Target.distance is the exact Euclidean distance (brute force over the mask's cells), the
+    same bits wherever the arrays land in memory (cv2's precise transform was off by up to an
+    ulp, differently at each output alignment: issue 19)."""
+    cfg = task.EnvConfig()
+    for seed in range(3):
+        mask = task.draw_target(cfg, np.random.default_rng(seed)).mask
+        ys, xs = np.nonzero(mask)
+        rows, cols = np.indices(mask.shape)
+        exact = np.sqrt(((rows[..., None] - ys) ** 2 + (cols[..., None] - xs) ** 2).min(axis=-1))
+        expected = (exact * (cfg.box_size / mask.shape[0] / cfg.dx)).astype(np.float32)
+        for size in range(0, 64, 4):
+            shift = np.empty(size, np.uint8)  # alive during the call: later arrays land elsewhere
+            np.testing.assert_array_equal(task.distance_to_mask(mask, cfg), expected)
+            del shift
+
+
 def test_make_vec_gives_the_native_vector_env():
     venv = gym.make_vec("SwarmHand-v0", num_envs=4, max_episode_steps=5, n_particles=36)
     assert isinstance(venv, SwarmHandVectorEnv) and isinstance(venv, VectorEnv)
