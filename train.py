@@ -26,7 +26,8 @@ Run folder ``<out>/<name>/`` (default ``runs/<algo>_seed<seed>``):
     mlp.pt, mlp_table.json   the paper's MLP and its test table (algo mlp / all)
     ppo/model.zip, ppo/vecnormalize.pkl   the final PPO policy and its observation statistics
     dagger/model.zip, dagger/vecnormalize.pkl   the DAgger policy (algo dagger)
-    checkpoints/        ppo_<steps>_steps.zip + ppo_vecnormalize_<steps>_steps.pkl
+    checkpoints/        ppo_<steps>_steps.zip + ppo_vecnormalize_<steps>_steps.pkl (+ ppo_resume_<steps>_steps.pkl
+                        at a rollout boundary: what --resume needs to go on bit-identically)
     eval/evaluations.npz   EvalCallback's returns per evaluation
     tb/                 TensorBoard logs (eval/mean_final_iou, rollout/ep_final_iou_mean, ...)
     metrics.json        steps done, wall time, speed, final eval IoU (overall and per class),
@@ -35,9 +36,9 @@ Run folder ``<out>/<name>/`` (default ``runs/<algo>_seed<seed>``):
 An existing run folder is never overwritten: a fresh run into one raises FileExistsError.
 Ctrl-C during PPO saves a checkpoint (model + VecNormalize) and returns; ``--resume`` continues
 from the latest checkpoint with the step count going on (Ctrl-C before PPO's first step, in
-the MLP or DAgger stage, leaves no checkpoint: start a new run). Same seed, same machine, CPU: the
-same uninterrupted run gives the same policy (torch on CPU, one thread, seeded by SB3); a
-resumed run is not bit-identical to an uninterrupted one (fresh env draws, new rollout).
+the MLP or DAgger stage, leaves no checkpoint: start a new run). Same seed, config and machine:
+the same bits (README, "Reproducibility"), resumed from a periodic or end-of-budget checkpoint
+too; resumed from a Ctrl-C checkpoint, not (it drops the unfinished rollout, fresh episodes).
 """
 
 from __future__ import annotations

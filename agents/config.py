@@ -162,8 +162,9 @@ class TrainConfig:
     dagger_lr: float = 1e-3
     """Adam step size of the DAgger fit."""
     checkpoint_every: int = 100_000
-    """Save model + VecNormalize to checkpoints/ every this many env steps (0: only at the
-    end and on Ctrl-C)."""
+    """Save model + VecNormalize + the resume state to checkpoints/ at the first rollout boundary
+    at or after every multiple of this many env steps (0: only at the end and on Ctrl-C); resumed
+    from such a checkpoint, a run goes on bit-identically (agents.training)."""
     eval_every: int = 50_000
     """Evaluate the deterministic policy every this many env steps (0: only at the end)."""
     eval_episodes: int = 25

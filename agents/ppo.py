@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import json
 import pickle
+import random
 import re
 from pathlib import Path
 
 import numpy as np
 import torch
 from stable_baselines3 import PPO
-from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor, VecNormalize
 
 from agents.actions import ModeActionVecEnv, force_modes, region_forces
 from agents.config import TrainConfig, read_run_config
@@ -77,6 +78,68 @@ def checkpoint_paths(checkpoint_dir: Path, steps: int) -> tuple[Path, Path]:
     CheckpointCallback(name_prefix="ppo", save_vecnormalize=True) names them."""
     return (checkpoint_dir / f"{_CHECKPOINT_PREFIX}_{steps}_steps.zip",
             checkpoint_dir / f"{_CHECKPOINT_PREFIX}_vecnormalize_{steps}_steps.pkl")
+
+
+def resume_state_path(checkpoint_dir: Path, steps: int) -> Path:
+    """The resume state (``resume_state``) that goes with the checkpoint at ``steps``."""
+    return checkpoint_dir / f"{_CHECKPOINT_PREFIX}_resume_{steps}_steps.pkl"
+
+
+def _env_layers(venv) -> list:
+    """The vector env and every env it wraps, outermost first."""
+    layers = [venv]
+    while isinstance(layers[-1], VecEnvWrapper):
+        layers.append(layers[-1].venv)
+    return layers
+
+
+def resume_state(model: PPO, venv: VecNormalize, noise_drawn: bool) -> dict:
+    """What, besides the model and VecNormalize's statistics, PPO needs to go on from a rollout
+    boundary bit for bit: the RNG states (torch: action sampling; numpy: minibatches; random),
+    the running envs (the native envs' particles, targets, step counts and generators; VecMonitor's
+    episode sums; VecNormalize's discounted returns), the next rollout's first observation and,
+    with gSDE, the exploration matrix when this rollout's is drawn (noise_drawn: at a rollout's
+    start, not after an update)."""
+    layers = _env_layers(venv)
+    monitor = next(layer for layer in layers if isinstance(layer, VecMonitor))
+    state = {"rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "random": random.getstate()},
+             "model": {k: getattr(model, k) for k in ("_last_obs", "_last_episode_starts", "_last_original_obs")},
+             "vecnormalize": {k: getattr(venv, k) for k in ("returns", "old_obs", "old_reward")},
+             "monitor": {k: getattr(monitor, k) for k in ("episode_returns", "episode_lengths", "episode_count")},
+             "env": vars(layers[-1])}
+    if model.use_sde and noise_drawn:
+        dist = model.policy.action_dist
+        state["sde"] = {k: getattr(dist, k).detach().clone() for k in ("exploration_mat", "exploration_matrices")}
+    return state
+
+
+def restore_resume_state(model: PPO, venv: VecNormalize, state: dict) -> None:
+    """Put a ``resume_state`` back, at a rollout's start (after SB3 drew its gSDE noise: without
+    saved noise, the noise is drawn again from the restored torch state, as the first run did)."""
+    torch.set_rng_state(state["rng"]["torch"])
+    np.random.set_state(state["rng"]["numpy"])
+    random.setstate(state["rng"]["random"])
+    layers = _env_layers(venv)
+    monitor = next(layer for layer in layers if isinstance(layer, VecMonitor))
+    for target, values in ((model, state["model"]), (venv, state["vecnormalize"]), (monitor, state["monitor"]),
+                           (layers[-1], state["env"])):
+        vars(target).update(values)
+    if model.use_sde:
+        if "sde" in state:
+            vars(model.policy.action_dist).update(state["sde"])
+        else:
+            model.policy.reset_noise(venv.num_envs)
+
+
+def load_resume_state(path: Path) -> dict | None:
+    """The resume state at path, or None when there is none (a checkpoint taken mid-rollout)."""
+    if not path.is_file():
+        return None
+    try:
+        with path.open("rb") as f:
+            return pickle.load(f)
+    except Exception as err:  # pickle raises many types on a damaged file
+        raise ValueError(f"corrupt resume state {path}: {err}") from err
 
 
 def latest_checkpoint(checkpoint_dir: Path) -> tuple[int, Path, Path] | None:

@@ -8,28 +8,33 @@ imported only then).
 An existing run folder is never overwritten: a fresh run into one raises FileExistsError.
 Ctrl-C during PPO saves a checkpoint (model + VecNormalize) and returns; ``resume`` continues
 from the latest checkpoint with the step count going on (Ctrl-C before PPO's first step, in
-the MLP or DAgger stage, leaves no checkpoint: start a new run). Same seed, same machine, CPU: the
-same uninterrupted run gives the same policy (torch on CPU, one thread, seeded by SB3); a
-resumed run is not bit-identical to an uninterrupted one (fresh env draws, new rollout).
+the MLP or DAgger stage, leaves no checkpoint: start a new run). Same seed, config and machine
+(CPU): the same run gives the same bits (torch on CPU, one thread, seeded by SB3). Checkpoints
+taken at a rollout boundary (the periodic ones and the one at the end of a budget) also keep
+the resume state (agents.ppo.resume_state): resumed from one, a run goes on bit-identically to
+an uninterrupted run. A Ctrl-C checkpoint lands mid-rollout or mid-update and has none: resumed
+from it, a run drops the unfinished rollout and starts fresh episodes (seed + steps done).
 """
 
 from __future__ import annotations
 
 import json
+import pickle
 import time
 from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
 import torch
-from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
+from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import sync_envs_normalization
 
 from agents.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
 from agents.dagger import dagger_imitation
-from agents.ppo import (checkpoint_paths, latest_checkpoint, load_ppo_model, load_vecnormalize, make_ppo,
-                        make_vec_env, policy_paths)
+from agents.ppo import (checkpoint_paths, latest_checkpoint, load_ppo_model, load_resume_state, load_vecnormalize,
+                        make_ppo, make_vec_env, policy_paths, restore_resume_state, resume_state,
+                        resume_state_path)
 from agents.throughput import ThroughputCallback, find_env_timer
 
 
@@ -119,12 +124,46 @@ def save_policy(model, venv, run_dir: Path, algo: str) -> None:
     venv.save(str(stats_path))
 
 
-def save_checkpoint(model, venv, checkpoint_dir: Path) -> Path:
+def save_checkpoint(model, venv, checkpoint_dir: Path, resume: dict | None = None) -> Path:
+    """Model and VecNormalize at model.num_timesteps, with the resume state when given (only at a
+    rollout boundary: agents.ppo.resume_state)."""
     model_path, stats_path = checkpoint_paths(checkpoint_dir, model.num_timesteps)
     checkpoint_dir.mkdir(parents=True, exist_ok=True)
     model.save(model_path)
     venv.save(stats_path)
+    if resume is not None:
+        with resume_state_path(checkpoint_dir, model.num_timesteps).open("wb") as f:
+            pickle.dump(resume, f)
     return model_path
+
+
+class RolloutCheckpoints(BaseCallback):
+    """Checkpoints with their resume state at the first rollout start at or after every multiple
+    of ``every`` env steps (0: none), where nothing of a rollout or an update is half done; given
+    a resume state (``restore``), puts it back at the first rollout start, before any env step."""
+
+    def __init__(self, venv, checkpoint_dir: Path, every: int, restore: dict | None = None):
+        super().__init__()
+        self.venv = venv
+        self.checkpoint_dir = checkpoint_dir
+        self.every = every
+        self.restore = restore
+        self._saved = 0
+
+    def _on_training_start(self) -> None:
+        self._saved = self.model.num_timesteps // self.every if self.every else 0
+
+    def _on_rollout_start(self) -> None:
+        if self.restore is not None:
+            restore_resume_state(self.model, self.venv, self.restore)
+            self.restore = None
+        elif self.every and self.model.num_timesteps // self.every > self._saved:
+            self._saved = self.model.num_timesteps // self.every
+            save_checkpoint(self.model, self.venv, self.checkpoint_dir,
+                            resume_state(self.model, self.venv, noise_drawn=True))
+
+    def _on_step(self) -> bool:
+        return True
 
 
 def train_mlp(cfg: TrainConfig, run_dir: Path) -> dict:
@@ -180,26 +219,26 @@ def train_ppo(cfg: TrainConfig, run_dir: Path, previous: dict | None) -> dict:
             raise FileNotFoundError(f"--resume: no checkpoint (ppo_<steps>_steps.zip with its "
                                     f"vecnormalize .pkl) in {checkpoint_dir}")
         start_steps, model_path, stats_path = latest
-        # Fresh episodes after a resume, not a replay of the first run's draws.
+        restore = load_resume_state(resume_state_path(checkpoint_dir, start_steps))
+        # Without a resume state: fresh episodes, not a replay of the first run's draws.
         venv = make_vec_env(cfg, seed=cfg.seed + start_steps, stats=load_vecnormalize(stats_path))
         model = load_ppo_model(model_path, env=venv)
         model.tensorboard_log = str(run_dir / "tb")
         print(f"resuming from {model_path} at {model.num_timesteps} steps")
     else:
+        restore = None
         venv = make_vec_env(cfg)
         model = make_ppo(cfg, venv, tensorboard_log=str(run_dir / "tb"))
         history.append({"timesteps": 0, "wall_s": 0.0, **final_evaluation(model, venv, eval_env, cfg)})
     throughput = ThroughputCallback(find_env_timer(venv))
-    callbacks = [throughput, IoULogCallback()]
-    if cfg.checkpoint_every:
-        callbacks.append(CheckpointCallback(save_freq=max(cfg.checkpoint_every // cfg.num_envs, 1),
-                                            save_path=str(checkpoint_dir), name_prefix="ppo",
-                                            save_vecnormalize=True))
+    callbacks = [RolloutCheckpoints(venv, checkpoint_dir, cfg.checkpoint_every, restore), throughput,
+                 IoULogCallback()]
     wall_before = sum(s["wall_s"] for s in sessions)
     evaluator = IoUEvalCallback(eval_env, cfg.seed + EVAL_SEED_OFFSET, start, wall_before,
                                 n_eval_episodes=cfg.eval_episodes,
                                 eval_freq=max(cfg.eval_every // cfg.num_envs, 1) if cfg.eval_every else 0,
                                 log_path=str(run_dir / "eval"), deterministic=True, verbose=0)
+    evaluator.n_calls = start_steps // cfg.num_envs  # evaluations at the uninterrupted run's steps
     callbacks.append(evaluator)
     remaining = cfg.total_timesteps - model.num_timesteps
     interrupted = False
@@ -210,7 +249,9 @@ def train_ppo(cfg: TrainConfig, run_dir: Path, previous: dict | None) -> dict:
         except KeyboardInterrupt:
             interrupted = True
     wall = time.perf_counter() - start
-    path = save_checkpoint(model, venv, checkpoint_dir)
+    # A finished learn() stops at a rollout boundary, before the next rollout draws anything.
+    path = save_checkpoint(model, venv, checkpoint_dir,
+                           None if interrupted else resume_state(model, venv, noise_drawn=False))
     done = model.num_timesteps - start_steps
     session = {"from_timesteps": start_steps, "to_timesteps": int(model.num_timesteps),
                "wall_s": wall, "steps_per_s": done / wall if wall > 0 else None,

@@ -1,11 +1,15 @@
 """Same seed, same config, same machine: PPO training gives the same bits (issue 19)."""
 
+from dataclasses import replace
+
 import numpy as np
+import pytest
 import torch
 
 import train
+from agents import training
 from agents.config import TrainConfig
-from agents.ppo import load_ppo_model, load_vecnormalize, policy_paths
+from agents.ppo import latest_checkpoint, load_ppo_model, load_vecnormalize, policy_paths, resume_state_path
 
 # The issue's env (every 4 default step durations, distance shaping): with the shaping
 # potential's distance map from cv2's precise transform (bits that depended on the heap), two
@@ -50,3 +54,40 @@ def test_two_runs_give_the_same_bits(tmp_path):
     assert first[0] == second[0]
     assert_same_bits(first[1], second[1])
     assert_same_bits(first[2], second[2])
+
+
+@pytest.mark.parametrize("use_sde", [False, True])
+def test_resumed_runs_go_on_bit_identically(tmp_path, monkeypatch, use_sde):
+    """Resumed from a checkpoint at a rollout boundary (the end of a budget, a periodic one), a
+    run ends with the bits of the uninterrupted run."""
+    small = dict(num_envs=4, total_timesteps=256, eval_every=128, use_sde=use_sde, sde_sample_freq=8)
+    whole_cfg = shaped(tmp_path, "whole", checkpoint_every=128, **small)
+    whole = outcome(train.main(whole_cfg), whole_cfg)
+    assert [h.get("timesteps") for h in whole[0]] == [0, 128, 256, None]  # the final eval last
+
+    # A budget of 128 steps, then --resume to 256.
+    part_cfg = shaped(tmp_path, "part", **{**small, "total_timesteps": 128})
+    train.main(part_cfg)
+    assert resume_state_path(part_cfg.run_dir / "checkpoints", 128).is_file()
+    resumed = train.main(replace(part_cfg, resume=True, total_timesteps=256))
+    resumed = outcome(resumed, part_cfg)
+    assert resumed[0] == whole[0]
+    assert_same_bits(resumed[1], whole[1])
+    assert_same_bits(resumed[2], whole[2])
+
+    # A crash after the periodic checkpoint at 128 steps (no metrics.json yet), then --resume.
+    crash_cfg = shaped(tmp_path, "crash", checkpoint_every=128, **small)
+
+    def crash(self):
+        if self.model.num_timesteps > 128:
+            raise RuntimeError("crash")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(training.IoULogCallback, "_on_rollout_end", crash)
+        with pytest.raises(RuntimeError, match="crash"):
+            train.main(crash_cfg)
+    assert latest_checkpoint(crash_cfg.run_dir / "checkpoints")[0] == 128
+    recovered = outcome(train.main(replace(crash_cfg, resume=True)), crash_cfg)
+    assert recovered[0] == whole[0][2:]
+    assert_same_bits(recovered[1], whole[1])
+    assert_same_bits(recovered[2], whole[2])
