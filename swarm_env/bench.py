@@ -20,7 +20,8 @@ Section "env": SwarmHand-v0 env-steps/s as a single env, as the native vector en
   gymnasium's SyncVectorEnv at 16 and 64 envs, against SB3's SubprocVecEnv over 16 single
   envs (bench_env). Section "scale": the native vector env at 144, 576 and 2,304 particles
   (64, 16 and 4 envs) with derived substeps, ns per particle-step (bench_scale). Section
-  "step_split": where a default single-env step's CPU time goes (bench_step_split).
+  "step_split": where a default single-env step's CPU time goes (bench_step_split). Section
+  "distance_map": the shaping potential's distance transform per reset (bench_distance_map).
 """
 
 import argparse
@@ -455,11 +456,44 @@ def bench_features(repeats=20):
     return result
 
 
+def bench_distance_map(repeats=200):
+    """Section "distance_map": task.distance_to_mask (scipy's exact transform, reproducible) per
+    call in microseconds against cv2's precise transform (the reference it replaced, whose bits
+    depended on the output's address: issue 19) on 8 drawn targets' masks, and both beside a
+    whole task.draw_target (what an episode reset spends); per_env_step_us spreads the added
+    cost over a default-length episode."""
+    import cv2
+
+    from swarm_env import task
+
+    cfg = task.EnvConfig()
+    masks = [task.draw_target(cfg, np.random.default_rng(seed)).mask for seed in range(8)]
+
+    def per_call(fn):
+        start = time.perf_counter()
+        for _ in range(repeats):
+            for mask in masks:
+                fn(mask)
+        return 1e6 * (time.perf_counter() - start) / (repeats * len(masks))
+
+    scipy_us = per_call(lambda mask: task.distance_to_mask(mask, cfg))
+    cv2_us = per_call(lambda mask: cv2.distanceTransform(np.ascontiguousarray(~mask, dtype=np.uint8),
+                                                         cv2.DIST_L2, cv2.DIST_MASK_PRECISE))
+    start = time.perf_counter()
+    for seed in range(20):
+        task.draw_target(cfg, np.random.default_rng(seed))
+    draw_us = 1e6 * (time.perf_counter() - start) / 20
+    return {"cells": list(masks[0].shape), "distance_to_mask_us": scipy_us, "cv2_precise_us": cv2_us,
+            "ratio_to_cv2": scipy_us / cv2_us, "draw_target_us": draw_us,
+            "per_env_step_us": (scipy_us - cv2_us) / cfg.max_episode_steps}
+
+
 SECTIONS = {"sph": bench_sph}
 SECTIONS["env"] = bench_env
 SECTIONS["scale"] = bench_scale
 SECTIONS["step_split"] = bench_step_split
 SECTIONS["features"] = bench_features
+SECTIONS["distance_map"] = bench_distance_map
 
 
 def main(argv=None):

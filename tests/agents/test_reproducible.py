@@ -4,7 +4,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-import torch
 
 import train
 from agents import training
@@ -43,14 +42,12 @@ def assert_same_bits(a: dict, b: dict) -> None:
 
 
 def test_two_runs_give_the_same_bits(tmp_path):
-    threads = torch.get_num_threads()
     first_cfg, second_cfg = shaped(tmp_path, "first"), shaped(tmp_path, "second")
     # Something allocated in between moves the heap, as another process's history would.
     filler = [np.empty(n) for n in range(1, 300, 7)]
     first = outcome(train.main(first_cfg), first_cfg)
     del filler
     second = outcome(train.main(second_cfg), second_cfg)
-    torch.set_num_threads(threads)
     assert first[0] == second[0]
     assert_same_bits(first[1], second[1])
     assert_same_bits(first[2], second[2])

@@ -11,7 +11,7 @@ import pytest
 import train
 from agents import training
 from agents.config import TrainConfig, read_run_config
-from agents.ppo import latest_checkpoint, load_policy_controller, make_vec_env
+from agents.ppo import latest_checkpoint, load_policy_controller, make_vec_env, resume_state_path
 from swarm_env.env import SwarmHandEnv
 
 TINY_ENV = {"n_particles": 36, "max_episode_steps": 16}
@@ -173,6 +173,8 @@ def test_interrupt_saves_checkpoint_and_resume_continues(tmp_path, monkeypatch):
     run = tmp_path / "tiny"
     assert metrics["ppo"]["interrupted"] and metrics["ppo"]["timesteps"] == 64
     assert latest_checkpoint(run / "checkpoints")[0] == 64
+    # mid-rollout: no resume state, the resumed run starts fresh episodes
+    assert not resume_state_path(run / "checkpoints", 64).exists()
     assert not (run / "ppo" / "model.zip").exists()
     load_policy_controller(run)  # an interrupted run is evaluated from its latest checkpoint
     resumed = train.main(replace(cfg, resume=True, total_timesteps=192))
