@@ -99,7 +99,7 @@ def resume_state(model: PPO, venv: VecNormalize, noise_drawn: bool) -> dict:
     the running envs (the native envs' particles, targets, step counts and generators; VecMonitor's
     episode sums; VecNormalize's discounted returns), the next rollout's first observation and,
     with gSDE, the exploration matrix when this rollout's is drawn (noise_drawn: at a rollout's
-    start, not after an update)."""
+    start, not after an update). It refers to the live objects: pickle it at once."""
     layers = _env_layers(venv)
     monitor = next(layer for layer in layers if isinstance(layer, VecMonitor))
     state = {"rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "random": random.getstate()},

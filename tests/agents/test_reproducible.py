@@ -88,3 +88,7 @@ def test_resumed_runs_go_on_bit_identically(tmp_path, monkeypatch, use_sde):
     assert recovered[0] == whole[0][2:]
     assert_same_bits(recovered[1], whole[1])
     assert_same_bits(recovered[2], whole[2])
+
+    resume_state_path(crash_cfg.run_dir / "checkpoints", 256).write_bytes(b"garbage")
+    with pytest.raises(ValueError, match="corrupt resume state.*ppo_resume_256_steps.pkl"):
+        train.main(replace(crash_cfg, resume=True, total_timesteps=512))
