@@ -12,12 +12,12 @@ from agents.ppo import latest_checkpoint, load_ppo_model, load_vecnormalize, pol
 
 # The issue's env (every 4 default step durations, distance shaping): with the shaping
 # potential's distance map from cv2's precise transform (bits that depended on the heap), two
-# such runs differed in 5 of 5 tries (parameters and VecNormalize statistics).
+# such runs of 1,024 steps differed in 7 of 8 tries, of 2,048 steps in 8 of 8.
 ISSUE_ENV = {"reward_shaping": 2.0, "step_duration": 0.0212, "max_episode_steps": 50}
 
 
 def shaped(tmp_path, name: str, **overrides) -> TrainConfig:
-    base = dict(out=str(tmp_path), name=name, algo="ppo", total_timesteps=1024, num_envs=16, n_steps=16,
+    base = dict(out=str(tmp_path), name=name, algo="ppo", total_timesteps=2048, num_envs=16, n_steps=16,
                 batch_size=32, n_epochs=2, net_arch=(32, 32), action_modes=6, checkpoint_every=0,
                 eval_every=512, eval_episodes=2, progress_bar=False, env=ISSUE_ENV)
     return TrainConfig(**{**base, **overrides})
