@@ -75,7 +75,8 @@ def make_ppo(cfg: TrainConfig, venv: VecNormalize, tensorboard_log: str | None =
 
 def checkpoint_paths(checkpoint_dir: Path, steps: int) -> tuple[Path, Path]:
     """(model .zip, VecNormalize .pkl) of the checkpoint at ``steps``, named as SB3's
-    CheckpointCallback(name_prefix="ppo", save_vecnormalize=True) names them."""
+    CheckpointCallback(name_prefix="ppo", save_vecnormalize=True) named them (the run folders
+    written with it resume too)."""
     return (checkpoint_dir / f"{_CHECKPOINT_PREFIX}_{steps}_steps.zip",
             checkpoint_dir / f"{_CHECKPOINT_PREFIX}_vecnormalize_{steps}_steps.pkl")
 
