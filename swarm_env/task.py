@@ -262,6 +262,10 @@ class Target:
 IMAGE_KIND = "image"
 """Target.kind (and info["preshape"]) of a target given as an image."""
 RESET_OPTIONS = ("preshape", "aperture", "target_image")
+RENDER_ATTEMPTS = 8
+"""Hands drawn for one target before a reset gives up: where the vision pipeline cannot read a
+rendering (the fuzz met one photo in about 10^4 resets), the next one of the same class and
+aperture is drawn from the same generator, so the reset stays deterministic."""
 
 
 def draw_target(cfg: EnvConfig, rng: np.random.Generator, options: dict | None = None) -> Target:
@@ -275,7 +279,9 @@ def draw_target(cfg: EnvConfig, rng: np.random.Generator, options: dict | None =
     scaled so its area equals the swarm's, N dx^2, and centred (canonical pose) or placed at a
     random position (randomize_pose); where the matched area would not fit in 90 % of the box
     it is scaled down to fit, and a perfect imitation then covers all of it. The scale is then
-    refined so the binary target raster holds as many cells as the swarm covers.
+    refined so the binary target raster holds as many cells as the swarm covers. A drawn hand
+    whose rendering the vision pipeline cannot read is replaced by the next one the generator
+    draws (RENDER_ATTEMPTS).
     """
     options = dict(options or {})
     unknown = sorted(set(options) - set(RESET_OPTIONS))
@@ -298,16 +304,24 @@ def draw_target(cfg: EnvConfig, rng: np.random.Generator, options: dict | None =
         if not 0.0 <= aperture <= 1.0:
             raise ValueError(f"aperture must be in [0, 1], got {options['aperture']!r}")
     canonical = not cfg.randomize_pose
-    # render_preshape draws the hand's geometry first, whatever the style: a copy of the
-    # generator gives the photo of the very hand whose mask is the target.
-    photo_rng = copy.deepcopy(rng)
-    mask_img = render_preshape(kind, aperture, size=cfg.image_size, style="mask", rng=rng,
-                               canonical=canonical)
-    image = mask_img
-    if cfg.target_style == "photo":
-        image = render_preshape(kind, aperture, size=cfg.image_size, style="photo", rng=photo_rng,
-                                canonical=canonical)
-    features = extract_features(image)
+    for _ in range(RENDER_ATTEMPTS):
+        # render_preshape draws the hand's geometry first, whatever the style: a copy of the
+        # generator gives the photo of the very hand whose mask is the target.
+        photo_rng = copy.deepcopy(rng)
+        mask_img = render_preshape(kind, aperture, size=cfg.image_size, style="mask", rng=rng,
+                                   canonical=canonical)
+        image = mask_img
+        if cfg.target_style == "photo":
+            image = render_preshape(kind, aperture, size=cfg.image_size, style="photo", rng=photo_rng,
+                                    canonical=canonical)
+        try:
+            features = extract_features(image)
+            break
+        except ValueError as err:  # a drawn hand the pipeline cannot read: draw another one
+            unreadable = err
+    else:
+        raise RuntimeError(f"the vision pipeline read none of {RENDER_ATTEMPTS} {cfg.target_style} "
+                           f"renderings of {kind!r} at aperture {aperture:.3f}: {unreadable}")
     transform, mask = _placement(mask_img, cfg, rng)
     target_map = rasterise_target(mask_img, transform, cfg.box_size, cfg.obs_grid)
     return Target(kind, aperture, image, mask_img, features, mask, target_map.astype(np.float32).ravel(),

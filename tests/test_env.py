@@ -510,3 +510,29 @@ def test_random_valid_configs_survive_extreme_actions():
     assert result["non_finite"] == 0 and result["outside_box"] == 0
     assert result["outside_observation_space"] == 0
     assert set(result["configs_per_action_pattern"]) == set(FUZZ_ACTIONS)
+
+
+def test_a_rendering_the_pipeline_cannot_read_is_redrawn(monkeypatch):
+    """A valid config never fails to reset because the vision pipeline could not read a photo
+    the env drew itself (the fuzz met one in about 10^4 resets): the next hand is drawn, the
+    same way on every run."""
+    calls = []
+    real = task.extract_features
+
+    def unreadable_first(image):
+        calls.append(image)
+        if len(calls) % 2 == 1:  # the first rendering of each target
+            raise ValueError("no hand-like shape in the image: the region has no elongated stroke")
+        return real(image)
+
+    monkeypatch.setattr(task, "extract_features", unreadable_first)
+    cfg = task.EnvConfig(target_style="photo", randomize_pose=True)
+    first = task.draw_target(cfg, np.random.default_rng(5), {"preshape": "u", "aperture": 0.5})
+    again = task.draw_target(cfg, np.random.default_rng(5), {"preshape": "u", "aperture": 0.5})
+    assert len(calls) == 4 and not np.array_equal(calls[0], calls[1])
+    np.testing.assert_array_equal(first.mask, again.mask)
+    np.testing.assert_array_equal(first.features, again.features)
+    assert (first.kind, first.aperture) == ("u", 0.5)
+    monkeypatch.setattr(task, "extract_features", lambda image: (_ for _ in ()).throw(ValueError("nothing")))
+    with pytest.raises(RuntimeError, match="read none of 8 photo renderings of 'u'"):
+        task.draw_target(cfg, np.random.default_rng(5), {"preshape": "u", "aperture": 0.5})
