@@ -137,6 +137,11 @@ class SwarmHandEnv(gym.Env):
         return self._observe()[0][0]
 
     @property
+    def elapsed_steps(self) -> int:
+        """Env steps since the last reset (0 right after it)."""
+        return self._elapsed_steps
+
+    @property
     def particles(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of the particle positions and velocities, float64 (N, 2) [m], [m/s]."""
         return self._pos[0].copy(), self._vel[0].copy()

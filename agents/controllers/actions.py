@@ -9,6 +9,10 @@ per force component, and ``ModeActionVecEnv`` maps them to the env's region forc
 to [-1, 1] by the env). The map is linear and fixed: the policy learns nothing more than it
 would on the raw entries, it only searches a smaller, smoother space.
 
+``ActionRepeatVecEnv`` lets a policy decide every k env steps instead (a learner-side decision
+interval: the benchmark's env and its step are unchanged, as with Atari's frame skip);
+``PolicyController`` holds its actions the same way when it is evaluated.
+
 How much the basis gives up: ``python -m agents.evaluation.capacity`` runs the closed-loop oracle with its
 forces restricted to m x m modes on a held-out set (mean final IoU per m).
 """
@@ -62,6 +66,43 @@ class ModeActionVecEnv(VecEnvWrapper):
 
     def step_wait(self):
         return self.venv.step_wait()
+
+
+class ActionRepeatVecEnv(VecEnvWrapper):
+    """An SB3 VecEnv whose every step holds the action for ``repeat`` steps of the wrapped one.
+
+    The step's reward is the undiscounted sum of the held steps' rewards (so a potential-based
+    shaping term still telescopes), its observation the last one. A hold ends early at the step
+    where any env's episode ends: that step's dones and infos (``terminal_observation``,
+    ``"TimeLimit.truncated"``) come back as they are, and no env is stepped on into a new
+    episode with the action chosen in the old one. SwarmHand's envs all end together, at
+    max_episode_steps, so a hold is only cut short when max_episode_steps is not a multiple of
+    repeat (the last decision of an episode is then shorter), for every env at once: decisions
+    fall on env steps 0, repeat, 2 repeat, ... of each episode, where PolicyController
+    decides too.
+    """
+
+    def __init__(self, venv: VecEnv, repeat: int):
+        if isinstance(repeat, bool) or not isinstance(repeat, (int, np.integer)) or repeat < 1:
+            raise ValueError(f"repeat must be an integer >= 1, got {repeat!r}")
+        super().__init__(venv)
+        self.repeat = int(repeat)
+        self._actions = None
+
+    def reset(self):
+        return self.venv.reset()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        total = np.zeros(self.num_envs, np.float32)
+        for _ in range(self.repeat):
+            obs, rewards, dones, infos = self.venv.step(self._actions)
+            total += rewards
+            if dones.any():
+                break
+        return obs, total, dones, infos
 
 
 def mode_fields(rows: int, cols: int, modes: int) -> np.ndarray:

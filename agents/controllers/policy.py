@@ -1,6 +1,8 @@
 """A policy saved by stable-baselines3 as a controller: ``PolicyController`` acts with a PPO
 model's mean action on observations normalised by its frozen VecNormalize statistics, mapped
-to region forces when the policy acts with force modes (``agents.controllers.actions``).
+to region forces when the policy acts with force modes (``agents.controllers.actions``), and
+held for ``action_repeat`` env steps when it was trained to decide that seldom
+(``ActionRepeatVecEnv``).
 
 ``load_ppo_model`` and ``load_vecnormalize`` read the two files, naming a missing or corrupt
 one; where a run folder keeps them is ``agents.training.ppo``'s business
@@ -55,19 +57,28 @@ class PolicyController:
 
     ``name`` is the algo ("ppo", "dagger"); ``trained_from`` what it learned from;
     ``env_config`` the EnvConfig it was trained on, where eval should run it; ``basis`` the
-    force-mode basis its actions are coefficients of (None: raw region entries).
+    force-mode basis its actions are coefficients of (None: raw region entries);
+    ``action_repeat`` the env steps each decision is held for. It decides at env steps 0, k,
+    2k, ... of each episode (the env's ``elapsed_steps``, as ActionRepeatVecEnv does in
+    training) and returns the held action in between, so a new episode, or another env,
+    always starts with a fresh decision.
     """
 
     backend = "sb3"
 
     def __init__(self, name: str, model: PPO, stats: VecNormalize, env_config: EnvConfig,
-                 basis: np.ndarray | None, trained_from: str):
+                 basis: np.ndarray | None, trained_from: str, action_repeat: int = 1):
+        if isinstance(action_repeat, bool) or not isinstance(action_repeat, (int, np.integer)) or action_repeat < 1:
+            raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat!r}")
         self.name = name
         self.model = model
         self.stats = stats
         self.env_config = env_config
         self.basis = basis
         self.trained_from = trained_from
+        self.action_repeat = int(action_repeat)
+        self._held = None
+        """(env, env step decided at, action) of the decision being held."""
         if model.observation_space.shape != (env_config.observation_dim,):
             raise ValueError(f"the model observes {model.observation_space.shape}, its env config "
                              f"{env_config.observation_dim} entries")
@@ -77,7 +88,18 @@ class PolicyController:
                              f"config implies {actions} (action_modes)")
 
     def act(self, env) -> np.ndarray:
-        obs = env.unwrapped.observation()
+        env = env.unwrapped
+        t = env.elapsed_steps
+        if t % self.action_repeat and self._held is not None:
+            held_env, decided, action = self._held
+            if held_env is env and decided < t < decided + self.action_repeat:
+                return action.copy()
+        action = self._decide(env)
+        self._held = (env, t, action)
+        return action.copy()
+
+    def _decide(self, env) -> np.ndarray:
+        obs = env.observation()
         if obs.shape != self.model.observation_space.shape:
             raise ValueError(f"this {self.name} policy was trained on {self.model.observation_space.shape[0]}-"
                              f"entry observations, the env gives {obs.shape[0]}; use the run's env config")

@@ -159,7 +159,10 @@ def _policy_description(name: str, train: dict | None, trained_from: str) -> str
                 "actions: the raw region forces")
     else:
         modes = train.get("action_modes", 0)
-        text = (f"PPO from the reward alone, {train.get('total_timesteps')} env steps, "
+        repeat = train.get("action_repeat", 1)
+        steps = (f"{train.get('total_timesteps')} env steps" if repeat == 1 else
+                 f"{train.get('total_timesteps')} decisions, each held for {repeat} env steps")
+        text = (f"PPO from the reward alone, {steps}, "
                 f"{train.get('num_envs')} envs, " + (f"actions: {modes} x {modes} force modes per component"
                                                       if modes else "actions: the raw region forces"))
     if train.get("use_sde"):

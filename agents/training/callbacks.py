@@ -37,11 +37,14 @@ class FinalIoU:
 class IoUEvalCallback(EvalCallback):
     """SB3's EvalCallback that re-seeds its env before each evaluation (the same held-out
     targets every time), logs the mean final IoU as ``eval/mean_final_iou`` and keeps each
-    evaluation's summary with the env steps and the training wall time (seconds since
+    evaluation's summary with SB3's step count (policy decisions), the env steps (decisions x
+    ``action_repeat``) and the training wall time (seconds since
     ``wall_start`` plus ``wall_offset``, the earlier sessions' time) in ``history``."""
 
-    def __init__(self, eval_env, eval_seed: int, wall_start: float, wall_offset: float = 0.0, **kwargs):
+    def __init__(self, eval_env, eval_seed: int, wall_start: float, wall_offset: float = 0.0,
+                 action_repeat: int = 1, **kwargs):
         super().__init__(eval_env, **kwargs)
+        self.action_repeat = action_repeat
         self.eval_seed = eval_seed
         self.wall_start = wall_start
         self.wall_offset = wall_offset
@@ -66,6 +69,7 @@ class IoUEvalCallback(EvalCallback):
         keep_going = super()._on_step()
         if due:
             self.history.append({"timesteps": int(self.num_timesteps),
+                                 "env_steps": int(self.num_timesteps) * self.action_repeat,
                                  "wall_s": self.wall_offset + time.perf_counter() - self.wall_start,
                                  **self._recorder.summary()})
             self.seconds += time.perf_counter() - start

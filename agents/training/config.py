@@ -136,6 +136,15 @@ class TrainConfig:
     128 region entries); 0: on the raw region entries. The oracle restricted to 4 x 4 modes
     still reaches 0.84 mean final IoU (3 x 3: 0.51, 6 x 6: 0.92, unrestricted: 0.93;
     ``python -m agents.controllers.actions --modes 0,3,4,6``, 10 episodes): the basis can form the shapes."""
+    action_repeat: int = 1
+    """The policy's decision interval in env steps: each PPO action is held for this many steps
+    of the benchmark's unchanged env, their rewards summed (agents.controllers.actions.
+    ActionRepeatVecEnv, training and eval envs alike; PolicyController holds its actions the
+    same way in eval.py). SB3's step counts (total_timesteps, eval_every, checkpoint_every,
+    checkpoint names, eval_history's "timesteps") then count decisions: the env runs
+    action_repeat times as many steps (eval_history's "env_steps"). gamma discounts per
+    decision. sb3 PPO only: DAgger imitates the oracle's per-step actions, and the rllib
+    backend steps its own env runners."""
     use_sde: bool = False
     """Generalised state-dependent exploration (SB3's gSDE) instead of independent Gaussian
     noise per step."""
@@ -196,7 +205,7 @@ class TrainConfig:
                           ("batch_size", 2), ("n_epochs", 1), ("checkpoint_every", 0),
                           ("eval_every", 0), ("eval_episodes", 1), ("torch_threads", 1),
                           ("dagger_rounds", 0), ("dagger_episodes", 1), ("dagger_epochs", 1),
-                          ("num_env_runners", 0), ("action_modes", 0)):
+                          ("num_env_runners", 0), ("action_modes", 0), ("action_repeat", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
@@ -225,6 +234,9 @@ class TrainConfig:
         if isinstance(self.sde_sample_freq, bool) or not isinstance(self.sde_sample_freq, (int, np.integer)) \
                 or self.sde_sample_freq == 0 or self.sde_sample_freq < -1:
             raise ValueError(f"sde_sample_freq must be -1 or an integer >= 1, got {self.sde_sample_freq!r}")
+        if self.algo == "dagger" and self.action_repeat != 1:
+            raise ValueError(f"action_repeat applies to PPO; DAgger fits the oracle's every-step actions "
+                             f"(algo 'dagger' needs action_repeat 1, got {self.action_repeat})")
         if self.algo == "dagger" and self.dagger_rounds < 1:
             raise ValueError(f"dagger_rounds must be >= 1 for algo 'dagger', got {self.dagger_rounds}")
         if self.resume and self.algo in ("mlp", "dagger"):
@@ -268,6 +280,9 @@ class TrainConfig:
                              f"action_modes must be 0 and use_sde False, got {self.action_modes}, {self.use_sde}")
         if self.norm_obs:
             raise ValueError("backend 'rllib' does not normalise observations: norm_obs must be False")
+        if self.action_repeat != 1:
+            raise ValueError("backend 'rllib' decides every env step (its env runners step the env "
+                             f"directly): action_repeat must be 1, got {self.action_repeat}")
 
     @property
     def runner_envs(self) -> int:
@@ -288,9 +303,9 @@ class TrainConfig:
 
     def policy_config(self, algo: str) -> "TrainConfig":
         """The config the policy of ``algo`` ("ppo" or "dagger") is built with: DAgger's acts on
-        the raw region entries, the oracle's labels, with plain Gaussian noise."""
+        the raw region entries, the oracle's labels, every env step, with plain Gaussian noise."""
         if algo == "dagger":
-            return replace(self, action_modes=0, use_sde=False)
+            return replace(self, action_modes=0, action_repeat=1, use_sde=False)
         if algo == "ppo":
             return self
         raise ValueError(f"no policy for algo {algo!r}; choose 'ppo' or 'dagger'")

@@ -54,11 +54,19 @@ def group_runs(runs) -> dict[str, list[Path]]:
 
 def group_curve(histories: list[list[dict]], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(x, mean IoU, std IoU) over seeds at the evaluations all of them have (by index), x =
-    the mean of ``key`` ("timesteps" or "wall_s") there."""
+    the mean of ``key`` ("env_steps", "timesteps" or "wall_s") there."""
     length = min(len(h) for h in histories)
-    x = np.array([[h[i].get(key, np.nan) for i in range(length)] for h in histories], dtype=float)
+    x = np.array([[_x(h[i], key) for i in range(length)] for h in histories], dtype=float)
     iou = np.array([[h[i]["mean_final_iou"] for i in range(length)] for h in histories])
     return x.mean(axis=0), iou.mean(axis=0), iou.std(axis=0)
+
+
+def _x(entry: dict, key: str) -> float:
+    """An evaluation's ``key``; "env_steps" falls back to "timesteps", which counts env steps in
+    runs without an action repeat (and in the entry at 0 steps)."""
+    if key == "env_steps":
+        return entry.get("env_steps", entry.get("timesteps", np.nan))
+    return entry.get(key, np.nan)
 
 
 def read_references(report: str | None, given: dict[str, float]) -> dict[str, float]:
@@ -82,7 +90,7 @@ def learning_curves(runs, out, references: dict[str, float] | None = None) -> Pa
     histories = {label: [read_history(p) for p in paths] for label, paths in groups.items()}
     fig = Figure(figsize=(11, 4.2), dpi=110)
     axes = fig.subplots(1, 2)
-    for ax, key, xlabel, scale in ((axes[0], "timesteps", "env steps", 1.0),
+    for ax, key, xlabel, scale in ((axes[0], "env_steps", "env steps", 1.0),
                                    (axes[1], "wall_s", "training wall time [min]", 1 / 60)):
         for label, hist in histories.items():
             x, mean, std = group_curve(hist, key)

@@ -117,7 +117,7 @@ def train_ppo(cfg: TrainConfig, run_dir: Path, previous: dict | None) -> dict:
                                             save_path=str(checkpoint_dir), name_prefix="ppo",
                                             save_vecnormalize=True))
     wall_before = sum(s["wall_s"] for s in sessions)
-    evaluator = IoUEvalCallback(eval_env, cfg.seed + EVAL_SEED_OFFSET, start, wall_before,
+    evaluator = IoUEvalCallback(eval_env, cfg.seed + EVAL_SEED_OFFSET, start, wall_before, cfg.action_repeat,
                                 n_eval_episodes=cfg.eval_episodes,
                                 eval_freq=max(cfg.eval_every // cfg.num_envs, 1) if cfg.eval_every else 0,
                                 log_path=str(run_dir / "eval"), deterministic=True, verbose=0)

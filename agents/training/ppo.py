@@ -18,7 +18,7 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-from agents.controllers.actions import ModeActionVecEnv, force_modes
+from agents.controllers.actions import ActionRepeatVecEnv, ModeActionVecEnv, force_modes
 from agents.controllers.policy import PolicyController, load_ppo_model, load_vecnormalize
 from agents.training.config import TrainConfig, read_run_config
 from agents.training.throughput import EnvTimer
@@ -31,7 +31,8 @@ _CHECKPOINT_PREFIX = "ppo"
 
 def make_vec_env(cfg: TrainConfig, *, num_envs: int | None = None, seed: int | None = None,
                  training: bool = True, stats: VecNormalize | None = None) -> VecNormalize:
-    """SwarmHandSB3VecEnv -> EnvTimer (agents.training.throughput: the env's own time) [-> ModeActionVecEnv
+    """SwarmHandSB3VecEnv -> EnvTimer (agents.training.throughput: the env's own time) [-> ActionRepeatVecEnv
+    when cfg.action_repeat > 1] [-> ModeActionVecEnv
     when cfg.action_modes] -> VecMonitor (episode IoU in ``info["episode"]["iou"]``) -> VecNormalize.
 
     num_envs, seed default to cfg's; training=False gives the eval flavour (statistics frozen,
@@ -42,6 +43,8 @@ def make_vec_env(cfg: TrainConfig, *, num_envs: int | None = None, seed: int | N
     venv = SwarmHandSB3VecEnv(num_envs=n, **cfg.env)
     venv.seed(cfg.seed if seed is None else seed)
     venv = EnvTimer(venv)
+    if cfg.action_repeat > 1:
+        venv = ActionRepeatVecEnv(venv, cfg.action_repeat)
     if cfg.action_modes:
         venv = ModeActionVecEnv(venv, *cfg.env_config.region_grid, cfg.action_modes)
     venv = VecMonitor(venv, info_keywords=("iou",))
@@ -130,7 +133,7 @@ def load_policy_controller(run_dir, algo: str = "ppo") -> PolicyController:
             trained_from = "oracle"
     basis = force_modes(*cfg.env_config.region_grid, cfg.action_modes) if cfg.action_modes else None
     return PolicyController(algo, load_ppo_model(model_path), load_vecnormalize(stats_path), cfg.env_config,
-                            basis, trained_from)
+                            basis, trained_from, cfg.action_repeat)
 
 
 def _warm_started_by_dagger(run_dir: Path) -> bool:

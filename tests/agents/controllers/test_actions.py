@@ -1,9 +1,10 @@
-"""The force-mode action basis, its VecEnv wrapper, and the oracle restricted to it."""
+"""The force-mode action basis, its VecEnv wrapper, the action-repeat wrapper, and the oracle
+restricted to the basis."""
 
 import numpy as np
 import pytest
 
-from agents.controllers.actions import ModeActionVecEnv, force_modes, mode_fields, region_forces
+from agents.controllers.actions import ActionRepeatVecEnv, ModeActionVecEnv, force_modes, mode_fields, region_forces
 from agents.controllers.oracle import OracleConfig, OracleController
 from swarm_env.env import SwarmHandEnv
 from swarm_env.sb3 import SwarmHandSB3VecEnv
@@ -55,3 +56,47 @@ def test_oracle_restricted_to_modes_acts_within_their_span():
     free = OracleController(gentle).act(env).reshape(64, 2)
     coefficients, *_ = np.linalg.lstsq(fields, free, rcond=None)
     assert np.abs(fields @ coefficients - free).max() > 1e-2  # the unrestricted oracle is not smooth
+
+
+def test_action_repeat_matches_a_hand_rolled_loop():
+    """Every wrapped step = the same action held on an identical raw env until `repeat` steps
+    or an episode end, rewards summed; 10-step episodes with repeat 4: holds of 4, 4, 2."""
+    options = {"n_particles": 36, "max_episode_steps": 10}
+    raw, wrapped = (SwarmHandSB3VecEnv(num_envs=2, **options) for _ in range(2))
+    for venv in (raw, wrapped):
+        venv.seed(5)
+    repeated = ActionRepeatVecEnv(wrapped, 4)
+    np.testing.assert_array_equal(repeated.reset(), raw.reset())
+    rng = np.random.default_rng(0)
+    holds = []
+    for _ in range(6):  # two episodes
+        action = rng.uniform(-1, 1, (2, raw.action_space.shape[0])).astype(np.float32)
+        total, held = np.zeros(2, np.float32), 0
+        while held < 4:
+            obs, rewards, dones, infos = raw.step(action)
+            total += rewards
+            held += 1
+            if dones.any():
+                break
+        holds.append(held)
+        got_obs, got_rewards, got_dones, got_infos = repeated.step(action)
+        np.testing.assert_array_equal(got_obs, obs)
+        np.testing.assert_array_equal(got_rewards, total)
+        np.testing.assert_array_equal(got_dones, dones)
+        for got, want in zip(got_infos, infos):
+            assert set(got) == set(want) and got["iou"] == want["iou"]
+            if "terminal_observation" in want:
+                np.testing.assert_array_equal(got["terminal_observation"], want["terminal_observation"])
+                assert got["TimeLimit.truncated"] is want["TimeLimit.truncated"] is True
+    assert holds == [4, 4, 2, 4, 4, 2]
+    assert got_dones.all() and all("terminal_observation" in info for info in got_infos)
+    raw.close()
+    repeated.close()
+
+
+@pytest.mark.parametrize("repeat", [0, -2, 1.5, True])
+def test_bad_repeats_are_named(repeat):
+    venv = SwarmHandSB3VecEnv(num_envs=1, **SMALL)
+    with pytest.raises(ValueError, match="repeat"):
+        ActionRepeatVecEnv(venv, repeat)
+    venv.close()

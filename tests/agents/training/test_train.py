@@ -133,6 +133,48 @@ def test_gsde_and_raw_actions_are_honoured(tmp_path):
     assert controller.model.action_space.shape == (cfg.env_config.action_dim,)
 
 
+def test_action_repeat_is_trained_saved_and_held_at_evaluation(tmp_path):
+    """A policy trained with action_repeat 2 decides at env steps 0, 2, 4, ... of every episode,
+    in training (the wrapper), in train.py's eval env and through load_policy_controller."""
+    from agents.controllers.actions import ActionRepeatVecEnv
+    from agents.evaluation.episodes import EpisodeSpec, run_episode
+
+    cfg = tiny(tmp_path, action_repeat=2, total_timesteps=64, eval_every=32, checkpoint_every=0)
+    metrics = train.main(cfg)
+    assert read_run_config(cfg.run_dir).action_repeat == 2
+    history = metrics["ppo"]["eval_history"]
+    assert [(h["timesteps"], h.get("env_steps", 0)) for h in history] == [(0, 0), (32, 64), (64, 128)]
+    assert metrics["ppo"]["sessions"][0]["throughput"]["env_steps"] == 128  # 64 decisions held twice
+    venv = make_vec_env(cfg)
+    wrapper = venv
+    while not isinstance(wrapper, ActionRepeatVecEnv):
+        wrapper = wrapper.venv
+    assert wrapper.repeat == 2
+    venv.close()
+    controller = load_policy_controller(cfg.run_dir)
+    assert controller.action_repeat == 2
+    actions = rollout_actions(controller, cfg, steps=6)
+    np.testing.assert_array_equal(actions[0::2], actions[1::2])  # held for two env steps
+    assert not np.array_equal(actions[0], actions[2])  # and then decided afresh
+
+    env = SwarmHandEnv(config=cfg.env_config, render_mode="rgb_array")
+    run_episode(env, controller, EpisodeSpec("u", 0.5, 7))
+    env.reset(seed=9)
+    controller.act(env)  # one decision more: a per-controller step counter would now be out of phase
+    second = run_episode(env, controller, EpisodeSpec("u", 0.5, 8), record=True).states[2][1:]
+    # A new episode starts with a decision on its own first observation, not the old hold.
+    fresh = load_policy_controller(cfg.run_dir)
+    env.reset(seed=8, options={"preshape": "u", "aperture": 0.5})
+    np.testing.assert_allclose(second[0], fresh.act(env), rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(second[0::2], second[1::2])
+    with pytest.raises(ValueError, match="action_repeat"):
+        tiny(tmp_path, action_repeat=0)
+    with pytest.raises(ValueError, match="action_repeat"):
+        tiny(tmp_path, algo="dagger", action_repeat=2)
+    with pytest.raises(ValueError, match="rllib.*action_repeat"):
+        tiny(tmp_path, backend="rllib", action_modes=0, action_repeat=2)
+
+
 def test_legacy_warm_started_ppo_is_reported_as_imitation(trained, tmp_path):
     cfg, run = copy_run(trained, tmp_path)
     metrics = json.loads((run / "metrics.json").read_text())
