@@ -57,7 +57,11 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
                         help="mlp, ppo (from reward alone), dagger (imitation of the oracle), "
                              "all (mlp then ppo)")
     parser.add_argument("--timesteps", type=int, default=defaults.total_timesteps,
-                        help="PPO budget in env steps (with --resume: the new total)")
+                        help="PPO budget in policy decisions, each held for --action-repeat env steps "
+                             "(with --resume: the new total)")
+    parser.add_argument("--action-repeat", type=int, default=None,
+                        help="env steps each PPO decision is held for (default 4 on sb3, 1 on rllib and "
+                             "for dagger)")
     parser.add_argument("--num-envs", type=int, default=None,
                         help=f"parallel training envs, all runners together (default {defaults.num_envs}, "
                              "or runners x --envs-per-runner)")
@@ -86,6 +90,7 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
                     else max(args.num_env_runners, 1) * args.envs_per_runner)
     try:
         return TrainConfig(algo=args.algo, total_timesteps=args.timesteps, num_envs=num_envs,
+                           action_repeat=args.action_repeat,
                            seed=args.seed, out=args.out, name=args.name, resume=args.resume,
                            progress_bar=not args.no_progress, backend=args.backend,
                            ray_address=args.ray_address, num_env_runners=args.num_env_runners,

@@ -49,8 +49,10 @@ ALGOS = ("mlp", "ppo", "dagger", "all")
 """What train.py can train: the paper MLP, PPO from reward alone, DAgger imitation of the
 oracle, or "all" (the MLP, then PPO)."""
 BACKENDS = ("sb3", "rllib")
-DEFAULT_ACTION_MODES = 4
+DEFAULT_ACTION_MODES = 6
 """TrainConfig.action_modes on backend "sb3" (the notes above)."""
+DEFAULT_ACTION_REPEAT = 4
+"""TrainConfig.action_repeat of sb3 PPO (the notes above)."""
 """Where PPO runs: stable-baselines3 in this process, or Ray RLlib (agents.training.rllib) on a Ray cluster."""
 ACTIVATIONS = ("tanh", "relu")
 """Hidden activations of the PPO networks (agents.training.ppo maps them to torch modules)."""
@@ -65,7 +67,8 @@ DAGGER_SEED_OFFSET = 1_000_000
 class TrainConfig:
     """Everything ``train.py`` needs; ``python train.py`` runs ``TrainConfig()``.
 
-    Step counts are env steps summed over all parallel envs (SB3's ``num_timesteps``).
+    Step counts are SB3's ``num_timesteps``: policy decisions summed over all parallel envs,
+    each held for ``action_repeat`` env steps (env steps themselves at action_repeat 1).
     """
 
     name: str | None = None
@@ -96,8 +99,9 @@ class TrainConfig:
     resume: bool = False
     """Continue the run folder's PPO from its latest checkpoint (its saved config is used;
     only total_timesteps is taken from this config). PPO only: DAgger has no checkpoints."""
-    total_timesteps: int = 1_500_000
-    """PPO's budget in env steps (with resume: the total, counting the steps already done)."""
+    total_timesteps: int = 375_000
+    """PPO's budget in SB3 steps, policy decisions summed over the envs (with resume: the total,
+    counting the steps already done): 1.5M env steps at the default action_repeat 4."""
     num_envs: int = 16
     """Parallel training envs (one batched SPH kernel call steps them all; rllib: all env runners
     together, each stepping its share in one call)."""
@@ -136,8 +140,10 @@ class TrainConfig:
     128 region entries); 0: on the raw region entries. The oracle restricted to 4 x 4 modes
     still reaches 0.84 mean final IoU (3 x 3: 0.51, 6 x 6: 0.92, unrestricted: 0.93;
     ``python -m agents.controllers.actions --modes 0,3,4,6``, 10 episodes): the basis can form the shapes."""
-    action_repeat: int = 1
-    """The policy's decision interval in env steps: each PPO action is held for this many steps
+    action_repeat: int | None = None
+    """None: 4 for sb3 PPO, 1 for DAgger and on backend "rllib" (resolved at construction; a
+    saved config without the field, written before it existed, reads back as 1). The policy's
+    decision interval in env steps: each PPO action is held for this many steps
     of the benchmark's unchanged env, their rewards summed (agents.controllers.actions.
     ActionRepeatVecEnv, training and eval envs alike; PolicyController holds its actions the
     same way in eval.py). SB3's step counts (total_timesteps, eval_every, checkpoint_every,
@@ -170,11 +176,12 @@ class TrainConfig:
     """Passes over the labelled data after each round (mean squared action error, Adam)."""
     dagger_lr: float = 1e-3
     """Adam step size of the DAgger fit."""
-    checkpoint_every: int = 100_000
-    """Save model + VecNormalize to checkpoints/ every this many env steps (0: only at the
-    end and on Ctrl-C)."""
-    eval_every: int = 50_000
-    """Evaluate the deterministic policy every this many env steps (0: only at the end)."""
+    checkpoint_every: int = 25_000
+    """Save model + VecNormalize to checkpoints/ every this many SB3 steps (decisions; 100k env
+    steps at action_repeat 4; 0: only at the end and on Ctrl-C)."""
+    eval_every: int = 12_500
+    """Evaluate the deterministic policy every this many SB3 steps (decisions; 50k env steps at
+    action_repeat 4; 0: only at the end)."""
     eval_episodes: int = 25
     """Episodes of each evaluation (run in parallel on as many eval envs)."""
     torch_threads: int = 1
@@ -195,6 +202,9 @@ class TrainConfig:
             raise ValueError(f"out must be a non-empty path, got {self.out!r}")
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
+        if self.action_repeat is None:
+            every_step = self.backend == "rllib" or self.algo == "dagger"
+            object.__setattr__(self, "action_repeat", 1 if every_step else DEFAULT_ACTION_REPEAT)
         if self.action_modes is None:
             object.__setattr__(self, "action_modes", 0 if self.backend == "rllib" else DEFAULT_ACTION_MODES)
         if self.backend not in BACKENDS:
@@ -321,6 +331,7 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"unknown TrainConfig field(s) {unknown}")
         data = dict(data)
+        data.setdefault("action_repeat", 1)
         if "net_arch" in data:
             data["net_arch"] = tuple(data["net_arch"])
         if "env" in data:

@@ -29,7 +29,7 @@ MARGIN = 0.08
 def learned(tmp_path_factory):
     cfg = TrainConfig(out=str(tmp_path_factory.mktemp("learn")), name="line_seed0", algo="ppo", seed=0,
                       total_timesteps=30_000, num_envs=8, n_steps=64, batch_size=256, n_epochs=5,
-                      net_arch=(64, 64), action_modes=2, eval_every=10_000, eval_episodes=8,
+                      net_arch=(64, 64), action_modes=2, action_repeat=1, eval_every=10_000, eval_episodes=8,
                       checkpoint_every=0, progress_bar=False, env=LINE_ENV)
     metrics = train.main(cfg)
     report = eval_script.main(EvalConfig(run=str(cfg.run_dir), controllers="zero,ppo", episodes=8, video=False))

@@ -19,7 +19,7 @@ TINY_ENV = {"n_particles": 36, "max_episode_steps": 16}
 
 def tiny(tmp_path, **overrides) -> TrainConfig:
     base = dict(out=str(tmp_path), name="tiny", algo="ppo", total_timesteps=128, num_envs=2,
-                n_steps=32, batch_size=32, n_epochs=1, net_arch=(32, 32), checkpoint_every=64,
+                n_steps=32, batch_size=32, n_epochs=1, net_arch=(32, 32), checkpoint_every=64, action_repeat=1,
                 eval_every=64, eval_episodes=2, dagger_rounds=0, progress_bar=False, env=TINY_ENV)
     return TrainConfig(**{**base, **overrides})
 
