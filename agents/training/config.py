@@ -21,8 +21,30 @@ training loop, evaluations included, on the shared 2-core machine, +-30 %):
 | action_modes=4, env={"reward_shaping": 2.0} (the defaults) | 0.171 / 0.316 / 0.339 | 523 |
 | the same, log_std_init=-1.6 (stopped at 150k: 0.256 against 0.336) | 0.171 / 0.256 / - | 629 |
 
-Budget, on the final engine (Verlet list; the lead's runs on the otherwise idle 2-core machine,
-seed 0): 500k steps (``python train.py --timesteps 500000``, 5.1 min, 1,664 env-steps/s) reach
+The decision interval (issue 16; the default since): PPO deciding every 4 env steps of the
+unchanged env (action_repeat 4: ActionRepeatVecEnv, rewards summed) with 6 x 6 force modes
+against the default before (every step, 4 x 4 modes), at equal env steps (401,408 per run,
+seeds 0-2, everything else default; eval.py's held-out set, 8 episodes per class; IQM over
+the (seeds x classes) per-class means with a 95 % stratified-bootstrap CI,
+``python -m agents.evaluation.study RUN ...``):
+
+| arm | mean final IoU per seed | IQM [95 % CI] | wall per run, 2 side by side |
+|---|---|---|---|
+| action_repeat 1, 4 x 4 modes (the default before) | 0.387 / 0.384 / 0.370 | 0.339 [0.324, 0.352] | 739 / 718 s |
+| action_repeat 4, 4 x 4 modes | 0.417 / 0.436 / 0.426 | 0.359 [0.349, 0.368] | 416 / 401 s |
+| action_repeat 4, 6 x 6 modes (the default) | 0.446 / 0.482 / 0.440 | 0.441 [0.428, 0.452] | 405 / 416 s |
+
+(Walls of seeds 0 and 1, run side by side on the shared machine at a load of about 12; seed 2
+ran later on a quieter one.) A decision costs the policy forward and update that a step did,
+so at equal env steps the repeat nearly halves the wall time: PPO as a whole ran 1,041 and
+1,002 env-steps/s against 550 and 567. The default ``python train.py`` (seed 0; MLP, then PPO
+375k decisions = 1.5M env steps) took 16.8 min on that loaded machine (PPO 1,525 env-steps/s)
+and reaches 0.553 on eval.py's held-out set (line 0.73, u 0.55, v 0.49, two_curves 0.51,
+line_curve 0.49), against 0.497-0.527 for the default before at the same 1.5M env steps (the
+lead's runs, 9.5-14.0 min on the idle machine; below).
+
+Budget of the default before (action_repeat 1, 4 x 4 modes), on the final engine (Verlet list;
+the lead's runs on the otherwise idle 2-core machine, seed 0): 500k steps (``python train.py --timesteps 500000``, 5.1 min, 1,664 env-steps/s) reach
 0.371 mean final IoU on eval.py's held-out set (line 0.52, u 0.37, v 0.24, two_curves 0.41,
 line_curve 0.32; the paper MLP 0.428); the default 1.5M steps (``python train.py``, 14.0 min,
 1,799 env-steps/s) reach 0.497 (line 0.81, u 0.45, v 0.38, two_curves 0.45, line_curve 0.40),
@@ -101,7 +123,8 @@ class TrainConfig:
     only total_timesteps is taken from this config). PPO only: DAgger has no checkpoints."""
     total_timesteps: int = 375_000
     """PPO's budget in SB3 steps, policy decisions summed over the envs (with resume: the total,
-    counting the steps already done): 1.5M env steps at the default action_repeat 4."""
+    counting the steps already done): 1.5M env steps at the default action_repeat 4 (on
+    backend "rllib", which decides every step, 375k env steps)."""
     num_envs: int = 16
     """Parallel training envs (one batched SPH kernel call steps them all; rllib: all env runners
     together, each stepping its share in one call)."""
@@ -134,9 +157,9 @@ class TrainConfig:
     log_std_init: float = -1.0
     """Initial log std of the Gaussian policy (std 0.37 of the [-1, 1] action range per entry)."""
     action_modes: int | None = None
-    """None: 4 on backend "sb3", 0 on "rllib" (resolved at construction). PPO acts with the
+    """None: 6 on backend "sb3", 0 on "rllib" (resolved at construction). PPO acts with the
     coefficients of the action_modes x action_modes smoothest force fields
-    per force component (agents.controllers.actions.force_modes: 2 * 4^2 = 32 actions instead of the env's
+    per force component (agents.controllers.actions.force_modes: 2 * 6^2 = 72 actions instead of the env's
     128 region entries); 0: on the raw region entries. The oracle restricted to 4 x 4 modes
     still reaches 0.84 mean final IoU (3 x 3: 0.51, 6 x 6: 0.92, unrestricted: 0.93;
     ``python -m agents.controllers.actions --modes 0,3,4,6``, 10 episodes): the basis can form the shapes."""
