@@ -21,8 +21,30 @@ training loop, evaluations included, on the shared 2-core machine, +-30 %):
 | action_modes=4, env={"reward_shaping": 2.0} (the defaults) | 0.171 / 0.316 / 0.339 | 523 |
 | the same, log_std_init=-1.6 (stopped at 150k: 0.256 against 0.336) | 0.171 / 0.256 / - | 629 |
 
-Budget, on the final engine (Verlet list; the lead's runs on the otherwise idle 2-core machine,
-seed 0): 500k steps (``python train.py --timesteps 500000``, 5.1 min, 1,664 env-steps/s) reach
+The decision interval (issue 16; the default since): PPO deciding every 4 env steps of the
+unchanged env (action_repeat 4: ActionRepeatVecEnv, rewards summed) with 6 x 6 force modes
+against the default before (every step, 4 x 4 modes), at equal env steps (401,408 per run,
+seeds 0-2, everything else default; eval.py's held-out set, 8 episodes per class; IQM over
+the (seeds x classes) per-class means with a 95 % stratified-bootstrap CI,
+``python -m agents.evaluation.study RUN ...``):
+
+| arm | mean final IoU per seed | IQM [95 % CI] | wall per run, 2 side by side |
+|---|---|---|---|
+| action_repeat 1, 4 x 4 modes (the default before) | 0.387 / 0.384 / 0.370 | 0.339 [0.324, 0.352] | 739 / 718 s |
+| action_repeat 4, 4 x 4 modes | 0.417 / 0.436 / 0.426 | 0.359 [0.349, 0.368] | 416 / 401 s |
+| action_repeat 4, 6 x 6 modes (the default) | 0.446 / 0.482 / 0.440 | 0.441 [0.428, 0.452] | 405 / 416 s |
+
+(Walls of seeds 0 and 1, run side by side on the shared machine at a load of about 12; seed 2
+ran later on a quieter one.) A decision costs the policy forward and update that a step did,
+so at equal env steps the repeat nearly halves the wall time: PPO as a whole ran 1,041 and
+1,002 env-steps/s against 550 and 567. The default ``python train.py`` (seed 0; MLP, then PPO
+375k decisions = 1.5M env steps) took 16.8 min on that loaded machine (PPO 1,525 env-steps/s)
+and reaches 0.553 on eval.py's held-out set (line 0.73, u 0.55, v 0.49, two_curves 0.51,
+line_curve 0.49), against 0.497-0.527 for the default before at the same 1.5M env steps (the
+lead's runs, 9.5-14.0 min on the idle machine; below).
+
+Budget of the default before (action_repeat 1, 4 x 4 modes), on the final engine (Verlet list;
+the lead's runs on the otherwise idle 2-core machine, seed 0): 500k steps (``python train.py --timesteps 500000``, 5.1 min, 1,664 env-steps/s) reach
 0.371 mean final IoU on eval.py's held-out set (line 0.52, u 0.37, v 0.24, two_curves 0.41,
 line_curve 0.32; the paper MLP 0.428); the default 1.5M steps (``python train.py``, 14.0 min,
 1,799 env-steps/s) reach 0.497 (line 0.81, u 0.45, v 0.38, two_curves 0.45, line_curve 0.40),
@@ -49,8 +71,10 @@ ALGOS = ("mlp", "ppo", "dagger", "all")
 """What train.py can train: the paper MLP, PPO from reward alone, DAgger imitation of the
 oracle, or "all" (the MLP, then PPO)."""
 BACKENDS = ("sb3", "rllib")
-DEFAULT_ACTION_MODES = 4
+DEFAULT_ACTION_MODES = 6
 """TrainConfig.action_modes on backend "sb3" (the notes above)."""
+DEFAULT_ACTION_REPEAT = 4
+"""TrainConfig.action_repeat of sb3 PPO (the notes above)."""
 """Where PPO runs: stable-baselines3 in this process, or Ray RLlib (agents.training.rllib) on a Ray cluster."""
 ACTIVATIONS = ("tanh", "relu")
 """Hidden activations of the PPO networks (agents.training.ppo maps them to torch modules)."""
@@ -65,7 +89,8 @@ DAGGER_SEED_OFFSET = 1_000_000
 class TrainConfig:
     """Everything ``train.py`` needs; ``python train.py`` runs ``TrainConfig()``.
 
-    Step counts are env steps summed over all parallel envs (SB3's ``num_timesteps``).
+    Step counts are SB3's ``num_timesteps``: policy decisions summed over all parallel envs,
+    each held for ``action_repeat`` env steps (env steps themselves at action_repeat 1).
     """
 
     name: str | None = None
@@ -96,8 +121,10 @@ class TrainConfig:
     resume: bool = False
     """Continue the run folder's PPO from its latest checkpoint (its saved config is used;
     only total_timesteps is taken from this config). PPO only: DAgger has no checkpoints."""
-    total_timesteps: int = 1_500_000
-    """PPO's budget in env steps (with resume: the total, counting the steps already done)."""
+    total_timesteps: int = 375_000
+    """PPO's budget in SB3 steps, policy decisions summed over the envs (with resume: the total,
+    counting the steps already done): 1.5M env steps at the default action_repeat 4 (on
+    backend "rllib", which decides every step, 375k env steps)."""
     num_envs: int = 16
     """Parallel training envs (one batched SPH kernel call steps them all; rllib: all env runners
     together, each stepping its share in one call)."""
@@ -130,12 +157,23 @@ class TrainConfig:
     log_std_init: float = -1.0
     """Initial log std of the Gaussian policy (std 0.37 of the [-1, 1] action range per entry)."""
     action_modes: int | None = None
-    """None: 4 on backend "sb3", 0 on "rllib" (resolved at construction). PPO acts with the
+    """None: 6 on backend "sb3", 0 on "rllib" (resolved at construction). PPO acts with the
     coefficients of the action_modes x action_modes smoothest force fields
-    per force component (agents.controllers.actions.force_modes: 2 * 4^2 = 32 actions instead of the env's
+    per force component (agents.controllers.actions.force_modes: 2 * 6^2 = 72 actions instead of the env's
     128 region entries); 0: on the raw region entries. The oracle restricted to 4 x 4 modes
     still reaches 0.84 mean final IoU (3 x 3: 0.51, 6 x 6: 0.92, unrestricted: 0.93;
     ``python -m agents.controllers.actions --modes 0,3,4,6``, 10 episodes): the basis can form the shapes."""
+    action_repeat: int | None = None
+    """None: 4 for sb3 PPO, 1 for DAgger and on backend "rllib" (resolved at construction; a
+    saved config without the field, written before it existed, reads back as 1). The policy's
+    decision interval in env steps: each PPO action is held for this many steps
+    of the benchmark's unchanged env, their rewards summed (agents.controllers.actions.
+    ActionRepeatVecEnv, training and eval envs alike; PolicyController holds its actions the
+    same way in eval.py). SB3's step counts (total_timesteps, eval_every, checkpoint_every,
+    checkpoint names, eval_history's "timesteps") then count decisions: the env runs
+    action_repeat times as many steps (eval_history's "env_steps"). gamma discounts per
+    decision. sb3 PPO only: DAgger imitates the oracle's per-step actions, and the rllib
+    backend steps its own env runners."""
     use_sde: bool = False
     """Generalised state-dependent exploration (SB3's gSDE) instead of independent Gaussian
     noise per step."""
@@ -161,12 +199,14 @@ class TrainConfig:
     """Passes over the labelled data after each round (mean squared action error, Adam)."""
     dagger_lr: float = 1e-3
     """Adam step size of the DAgger fit."""
-    checkpoint_every: int = 100_000
+    checkpoint_every: int = 25_000
     """Save model + VecNormalize + the resume state to checkpoints/ at the first rollout boundary
-    at or after every multiple of this many env steps (0: only at the end and on Ctrl-C); resumed
-    from such a checkpoint, a run goes on bit-identically (agents.training.pipeline)."""
-    eval_every: int = 50_000
-    """Evaluate the deterministic policy every this many env steps (0: only at the end)."""
+    at or after every multiple of this many SB3 steps (decisions; 100k env steps at action_repeat
+    4; 0: only at the end and on Ctrl-C); resumed from such a checkpoint, a run goes on
+    bit-identically (agents.training.pipeline)."""
+    eval_every: int = 12_500
+    """Evaluate the deterministic policy every this many SB3 steps (decisions; 50k env steps at
+    action_repeat 4; 0: only at the end)."""
     eval_episodes: int = 25
     """Episodes of each evaluation (run in parallel on as many eval envs)."""
     torch_threads: int = 1
@@ -187,6 +227,9 @@ class TrainConfig:
             raise ValueError(f"out must be a non-empty path, got {self.out!r}")
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
+        if self.action_repeat is None:
+            every_step = self.backend == "rllib" or self.algo == "dagger"
+            object.__setattr__(self, "action_repeat", 1 if every_step else DEFAULT_ACTION_REPEAT)
         if self.action_modes is None:
             object.__setattr__(self, "action_modes", 0 if self.backend == "rllib" else DEFAULT_ACTION_MODES)
         if self.backend not in BACKENDS:
@@ -197,7 +240,7 @@ class TrainConfig:
                           ("batch_size", 2), ("n_epochs", 1), ("checkpoint_every", 0),
                           ("eval_every", 0), ("eval_episodes", 1), ("torch_threads", 1),
                           ("dagger_rounds", 0), ("dagger_episodes", 1), ("dagger_epochs", 1),
-                          ("num_env_runners", 0), ("action_modes", 0)):
+                          ("num_env_runners", 0), ("action_modes", 0), ("action_repeat", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
@@ -226,6 +269,9 @@ class TrainConfig:
         if isinstance(self.sde_sample_freq, bool) or not isinstance(self.sde_sample_freq, (int, np.integer)) \
                 or self.sde_sample_freq == 0 or self.sde_sample_freq < -1:
             raise ValueError(f"sde_sample_freq must be -1 or an integer >= 1, got {self.sde_sample_freq!r}")
+        if self.algo == "dagger" and self.action_repeat != 1:
+            raise ValueError(f"action_repeat applies to PPO; DAgger fits the oracle's every-step actions "
+                             f"(algo 'dagger' needs action_repeat 1, got {self.action_repeat})")
         if self.algo == "dagger" and self.dagger_rounds < 1:
             raise ValueError(f"dagger_rounds must be >= 1 for algo 'dagger', got {self.dagger_rounds}")
         if self.resume and self.algo in ("mlp", "dagger"):
@@ -269,6 +315,9 @@ class TrainConfig:
                              f"action_modes must be 0 and use_sde False, got {self.action_modes}, {self.use_sde}")
         if self.norm_obs:
             raise ValueError("backend 'rllib' does not normalise observations: norm_obs must be False")
+        if self.action_repeat != 1:
+            raise ValueError("backend 'rllib' decides every env step (its env runners step the env "
+                             f"directly): action_repeat must be 1, got {self.action_repeat}")
 
     @property
     def runner_envs(self) -> int:
@@ -289,9 +338,9 @@ class TrainConfig:
 
     def policy_config(self, algo: str) -> "TrainConfig":
         """The config the policy of ``algo`` ("ppo" or "dagger") is built with: DAgger's acts on
-        the raw region entries, the oracle's labels, with plain Gaussian noise."""
+        the raw region entries, the oracle's labels, every env step, with plain Gaussian noise."""
         if algo == "dagger":
-            return replace(self, action_modes=0, use_sde=False)
+            return replace(self, action_modes=0, action_repeat=1, use_sde=False)
         if algo == "ppo":
             return self
         raise ValueError(f"no policy for algo {algo!r}; choose 'ppo' or 'dagger'")
@@ -307,6 +356,7 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"unknown TrainConfig field(s) {unknown}")
         data = dict(data)
+        data.setdefault("action_repeat", 1)
         if "net_arch" in data:
             data["net_arch"] = tuple(data["net_arch"])
         if "env" in data:

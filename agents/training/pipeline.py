@@ -155,7 +155,7 @@ def train_ppo(cfg: TrainConfig, run_dir: Path, previous: dict | None) -> dict:
     callbacks = [RolloutCheckpoints(venv, checkpoint_dir, cfg.checkpoint_every, restore), throughput,
                  IoULogCallback()]
     wall_before = sum(s["wall_s"] for s in sessions)
-    evaluator = IoUEvalCallback(eval_env, cfg.seed + EVAL_SEED_OFFSET, start, wall_before,
+    evaluator = IoUEvalCallback(eval_env, cfg.seed + EVAL_SEED_OFFSET, start, wall_before, cfg.action_repeat,
                                 n_eval_episodes=cfg.eval_episodes,
                                 eval_freq=max(cfg.eval_every // cfg.num_envs, 1) if cfg.eval_every else 0,
                                 log_path=str(run_dir / "eval"), deterministic=True, verbose=0)

@@ -19,7 +19,7 @@ ISSUE_ENV = {"reward_shaping": 2.0, "step_duration": 0.0212, "max_episode_steps"
 
 def shaped(tmp_path, name: str, **overrides) -> TrainConfig:
     base = dict(out=str(tmp_path), name=name, algo="ppo", total_timesteps=2048, num_envs=16, n_steps=16,
-                batch_size=32, n_epochs=2, net_arch=(32, 32), action_modes=6, checkpoint_every=0,
+                batch_size=32, n_epochs=2, net_arch=(32, 32), action_modes=6, action_repeat=1, checkpoint_every=0,
                 eval_every=512, eval_episodes=2, progress_bar=False, env=ISSUE_ENV)
     return TrainConfig(**{**base, **overrides})
 
@@ -54,11 +54,12 @@ def test_two_runs_give_the_same_bits(tmp_path):
     assert_same_bits(first[2], second[2])
 
 
-@pytest.mark.parametrize("use_sde", [False, True])
-def test_resumed_runs_go_on_bit_identically(tmp_path, monkeypatch, use_sde):
+@pytest.mark.parametrize("use_sde, action_repeat", [(False, 1), (True, 1), (False, 4)])
+def test_resumed_runs_go_on_bit_identically(tmp_path, monkeypatch, use_sde, action_repeat):
     """Resumed from a checkpoint at a rollout boundary (the end of a budget, a periodic one), a
-    run ends with the bits of the uninterrupted run."""
-    small = dict(num_envs=4, total_timesteps=256, eval_every=128, use_sde=use_sde, sde_sample_freq=8)
+    run ends with the bits of the uninterrupted run, with or without a decision interval."""
+    small = dict(num_envs=4, total_timesteps=256, eval_every=128, use_sde=use_sde, sde_sample_freq=8,
+                 action_repeat=action_repeat)
     whole_cfg = shaped(tmp_path, "whole", checkpoint_every=128, **small)
     whole = outcome(train.main(whole_cfg), whole_cfg)
     assert [h.get("timesteps") for h in whole[0]] == [0, 128, 256, None]  # the final eval last
