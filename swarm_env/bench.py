@@ -563,6 +563,18 @@ def bench_fuzz(steps: int = 20_000, seed: int = 0) -> dict:
             "configs_per_action_pattern": per_pattern, "failures": failures}
 
 
+def _numba_reference(n, rng, min_seconds):
+    """A random action batch for n envs, and the numba vector env's env-steps/s under it (the
+    reference of the twin sections)."""
+    from swarm_env.vector import SwarmHandVectorEnv
+
+    numba_env = SwarmHandVectorEnv(n)
+    numba_env.reset(seed=0)
+    batch = rng.uniform(-1.0, 1.0, (n, numba_env.single_action_space.shape[0]))
+    numba_env.step(batch)
+    return batch, _env_steps_per_s(lambda: numba_env.step(batch), n, min_seconds)
+
+
 def _twin_rates(env, actions, window, min_seconds, backward):
     """Env-steps/s of the differentiable env over windows of `window` steps: forward under
     no_grad, or forward then the backward of the windows' summed smooth reward to the actions
@@ -613,16 +625,11 @@ def _bench_twin_cpu(min_seconds, counts, window, device):
     import torch
 
     from swarm_env import diff
-    from swarm_env.vector import SwarmHandVectorEnv
 
     rng = np.random.default_rng(0)
     result = {"threads": 1, "window": window, "device": device}
     for n in counts:
-        numba_env = SwarmHandVectorEnv(n)
-        numba_env.reset(seed=0)
-        batch = rng.uniform(-1.0, 1.0, (n, numba_env.single_action_space.shape[0]))
-        numba_env.step(batch)
-        reference = _env_steps_per_s(lambda: numba_env.step(batch), n, min_seconds)
+        batch, reference = _numba_reference(n, rng, min_seconds)
         actions = torch.tensor(batch, device=device)
         figures = {"numba_forward": reference}
         for backend in ("engine", "twin"):
@@ -675,7 +682,6 @@ def bench_twin_gpu(counts=(1024, 2048, 4096), window=2, min_seconds=5.0):
     import torch
 
     from swarm_env import diff
-    from swarm_env.vector import SwarmHandVectorEnv
 
     if not torch.cuda.is_available():
         return {"cuda": False}
@@ -683,11 +689,7 @@ def bench_twin_gpu(counts=(1024, 2048, 4096), window=2, min_seconds=5.0):
     result = {"cuda": True, "gpu": torch.cuda.get_device_name(0), "cpu_threads": numba.get_num_threads(),
               "window": window}
     for n in counts:
-        numba_env = SwarmHandVectorEnv(n)
-        numba_env.reset(seed=0)
-        batch = rng.uniform(-1.0, 1.0, (n, numba_env.single_action_space.shape[0]))
-        numba_env.step(batch)
-        reference = _env_steps_per_s(lambda: numba_env.step(batch), n, min_seconds)
+        batch, reference = _numba_reference(n, rng, min_seconds)
         env = diff.make(n, device="cuda", backend="twin")
         env.reset(seed=0)
         twin = _twin_rates(env, torch.tensor(batch, device="cuda"), window, min_seconds, backward=False)
