@@ -94,6 +94,14 @@ LINE_SAG = 0.1  # whole stroke: sagitta / length below this -> one straight line
 LINE_SAG_WIDTH = 0.015
 BRANCH_SAG = 0.05  # one branch: sagitta / length below this -> straight
 BRANCH_SAG_WIDTH = 0.01
+# Palm-less base (the fingers meet bare at a corner): a straight stretch from one tip that holds
+# (every point within BRANCH_SAG of its length, or STRAIGHT_FLOOR widths, of its chord) over
+# at least CORNER_REACH of the stroke and then turns by at least CORNER_TURN within
+# CORNER_SPAN widths is a straight finger; the base is where it stops.
+STRAIGHT_FLOOR = 0.2
+CORNER_REACH = 0.25
+CORNER_TURN = math.radians(60.0)
+CORNER_SPAN = 1.5
 # Total turning along the stroke above this -> the tips bend toward each other (a U's parallel
 # or flaring arms turn by 180 degrees or less).
 INWARD_TURN = math.radians(190.0)
@@ -430,6 +438,31 @@ def _sagitta(pts: np.ndarray) -> float:
     return float(dist.max()) / max(length, 1e-9)
 
 
+def _straight_reach(pts: np.ndarray, width: float):
+    """The longest straight stretch of a stroke from its first point, and the corner after it.
+
+    pts: (n, 2) stroke points, pixels; width: the stroke width [px]. The stretch pts[:k+1]
+    is straight while every point lies within max(BRANCH_SAG * its arc length, STRAIGHT_FLOOR *
+    width) of its chord. Returns (k, its arc length, the turn in radians between its chord and
+    the stroke's direction over the next CORNER_SPAN widths)."""
+    n = len(pts)
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    chord = pts[1:] - pts[0]  # chord of pts[:k+1] is chord[k-1]
+    norm = np.maximum(np.hypot(chord[:, 0], chord[:, 1]), 1e-9)
+    rel = pts - pts[0]
+    # dev[k-1, j]: distance of point j from the chord of pts[:k+1]; only j <= k counts.
+    dev = np.abs(rel[None, :, 0] * chord[:, 1, None] - rel[None, :, 1] * chord[:, 0, None]) / norm[:, None]
+    dev[np.arange(1, n)[:, None] < np.arange(n)[None, :]] = 0.0
+    holds = dev.max(1) <= np.maximum(BRANCH_SAG * arc[1:], STRAIGHT_FLOOR * width)
+    k = n - 1 if holds.all() else max(1, int(np.argmin(holds)))
+    ahead = min(n - 1, int(np.searchsorted(arc, arc[k] + CORNER_SPAN * width)))
+    if ahead <= k:
+        return k, float(arc[k]), 0.0
+    d0, d1 = pts[k] - pts[0], pts[ahead] - pts[k]
+    cos = float(d0 @ d1) / max(float(np.hypot(*d0) * np.hypot(*d1)), 1e-9)
+    return k, float(arc[k]), math.acos(max(-1.0, min(1.0, cos)))
+
+
 def analyse(image) -> dict:
     """Run the pipeline; returns the features and every intermediate (for debugging)."""
     img = _load(image)
@@ -470,6 +503,20 @@ def analyse(image) -> dict:
                (PATH_POINTS - 1 - k) // 2)
     sag_total = _sagitta(pts)
     sag_a, sag_b = _sagitta(pts[: k + 1 - skip]), _sagitta(pts[k + skip:])
+    if not palm and min(sag_a, sag_b) > BRANCH_SAG:
+        # Both branches read curved, with no palm to anchor the base: a straight finger that
+        # meets a curved one at a sharp corner fits no parabola, so the split above can land
+        # inside the curve. Where a straight stretch from either tip ends at such a corner,
+        # that is the base, and each part is judged on its own, one stroke width (the
+        # corner's rounding) away from it.
+        reaches = [_straight_reach(pts, width), _straight_reach(pts[::-1], width)]
+        end = int(reaches[1][1] > reaches[0][1])
+        reach_k, reach_len, corner = reaches[end]
+        if reach_len >= CORNER_REACH * length and corner >= CORNER_TURN:
+            k = reach_k if end == 0 else PATH_POINTS - 1 - reach_k
+            skip = min(int(math.ceil(width * (PATH_POINTS - 1) / max(length, 1e-9))), k // 2,
+                       (PATH_POINTS - 1 - k) // 2)
+            sag_a, sag_b = _sagitta(pts[: k + 1 - skip]), _sagitta(pts[k + skip:])
     heading = np.arctan2(np.diff(pts[:, 1]), np.diff(pts[:, 0]))
     turn = np.diff(heading)
     turning = abs(float(np.sum((turn + np.pi) % (2 * np.pi) - np.pi)))

@@ -5,7 +5,9 @@ which the feature extractor's thresholds and the paper MLP were built on): a han
 articulated model. Each finger is a chain of three phalanges (proximal, middle, distal) drawn
 as tapered capsules; its pose is its base point, its base heading and the flexion of its
 three joints (MCP, PIP, DIP). The fingers meet on an elliptical palm, a wrist and forearm may
-enter from the image border, and the whole hand is rotated, mirrored (left / right hand),
+enter from the image border (or, in a share ``NO_PALM_SHARE`` of the hands of every class, no
+palm shows: the fingers meet bare at their base, a corner between a straight and a curved
+finger, and no forearm), and the whole hand is rotated, mirrored (left / right hand),
 stretched, scaled and placed at random.
 
 The five classes of the paper, each with a true aperture ``a`` in [0, 1] that widens the tip
@@ -48,6 +50,7 @@ _PHALANGES = np.array([0.45, 0.30, 0.25])
 _SKIN_RGB = np.array([[250, 224, 205], [236, 192, 160], [224, 172, 135], [198, 140, 100],
                       [160, 105, 70], [120, 75, 48], [88, 54, 36], [58, 38, 28]], np.float64)
 _SUB = 16  # sub-pixel precision of the drawing calls (coordinates * 2**4)
+NO_PALM_SHARE = 1.0 / 3.0  # hands drawn without a palm (fingers only: cropped or occluded)
 
 
 @dataclass(frozen=True)
@@ -187,8 +190,8 @@ def _ellipse(canvas, centre, axes, angle_deg, value):
 
 
 def _geometry(kind, a, rng, size):
-    """Pixel geometry of one hand: a list of (points, radii) finger chains, the palm outline,
-    the forearm polygon or None, and the drawn parameters."""
+    """Pixel geometry of one hand: a list of (points, radii) finger chains, the palm outline
+    or None, the forearm polygon or None, and the drawn parameters."""
     radius = 0.5 * float(rng.uniform(0.09, 0.24))  # finger radius in hand units (length ~ 1)
     fingers = _fingers(kind, a, rng, radius)
     palm_r = radius * float(rng.uniform(2.0, 3.2))
@@ -201,6 +204,8 @@ def _geometry(kind, a, rng, size):
     mirror = bool(rng.random() < 0.5)
     rotation = math.radians(float(rng.uniform(-30.0, 30.0)))
     stretch = float(rng.uniform(0.8, 1.25))  # aspect of the camera pixels
+    palm = bool(rng.random() >= NO_PALM_SHARE)
+    forearm = forearm and palm  # a forearm ends in a palm
 
     # Hand frame -> pixels: mirror, rotate, stretch, flip y; then scale and place.
     def frame(p):
@@ -211,7 +216,7 @@ def _geometry(kind, a, rng, size):
 
     t = np.linspace(0, 2 * math.pi, 32, endpoint=False)
     ring = palm_c + np.stack([palm_r * np.cos(t), palm_r * palm_aspect * np.sin(t)], 1)
-    outline = np.vstack([frame(ring)] + [frame(p) for p, _ in fingers])
+    outline = np.vstack(([frame(ring)] if palm else []) + [frame(p) for p, _ in fingers])
     pad = 1.05 * radius * max(stretch, 1.0 / stretch)
     lo, hi = outline.min(0) - pad, outline.max(0) + pad
     extent = float((hi - lo).max())
@@ -227,7 +232,7 @@ def _geometry(kind, a, rng, size):
         return frame(p) * px + origin
 
     chains = [(to_px(p), r * px) for p, r in fingers]
-    palm_ring = to_px(ring)
+    palm_ring = to_px(ring) if palm else None
     arm = None
     if forearm:
         start = palm_c + np.array([0.0, -0.3 * palm_r * palm_aspect])
@@ -239,7 +244,7 @@ def _geometry(kind, a, rng, size):
                               far - normal * arm_r * 1.2, start - normal * wrist]))
     params = {"finger_width_px": 2.0 * radius * px, "hand_extent_px": extent * px,
               "rotation_deg": math.degrees(rotation), "mirror": mirror, "stretch": stretch,
-              "palm_ratio": palm_r / radius}
+              "palm": palm, "palm_ratio": palm_r / radius if palm else 0.0}
     return chains, palm_ring, arm, params
 
 
@@ -247,7 +252,8 @@ def _silhouettes(chains, palm_ring, arm, size):
     hand = np.zeros((size, size), np.uint8)
     for points, radii in chains:
         _capsules(hand, points, radii, 255)
-    cv2.fillPoly(hand, [np.round(palm_ring * _SUB).astype(np.int32)], 255, cv2.LINE_AA, 4)
+    if palm_ring is not None:
+        cv2.fillPoly(hand, [np.round(palm_ring * _SUB).astype(np.int32)], 255, cv2.LINE_AA, 4)
     whole = hand.copy()
     if arm is not None:
         cv2.fillConvexPoly(whole, np.round(arm * _SUB).astype(np.int32), 255, cv2.LINE_AA, 4)

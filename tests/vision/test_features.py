@@ -4,7 +4,8 @@ import cv2
 import numpy as np
 import pytest
 
-from swarm_env.vision.features import FEATURE_NAMES, INDICATOR_PATTERN, analyse, extract_features, main
+from swarm_env.vision.features import (FEATURE_NAMES, INDICATOR_PATTERN, analyse, extract_features, main,
+                                      pattern_class)
 from swarm_env.vision.preshapes import PRESHAPES, render_preshape
 
 # The paper's pattern (Fig. 4 / matrix P) of the five indicator entries per class.
@@ -264,3 +265,15 @@ def test_16_bit_and_rgba_read_as_their_8_bit_picture():
     f = extract_features(photo)
     np.testing.assert_array_equal(extract_features(photo.astype(np.uint16) * 257), f)
     np.testing.assert_array_equal(extract_features(cv2.cvtColor(photo, cv2.COLOR_BGR2BGRA)), f)
+
+
+
+@pytest.mark.parametrize("name", ["bare_line_curve_240.png", "bare_line_curve_246.png"])
+def test_line_meets_curve_at_a_bare_corner(name):
+    """A short straight finger meeting a curled one at a bare corner (no palm; drawn by a crude
+    third renderer): the two-parabola split lands inside the curve and reads two curves; the
+    straight stretch from the tip finds the corner."""
+    from pathlib import Path
+
+    info = analyse(str(Path(__file__).parent / "data" / name))
+    assert pattern_class(info["features"]) == "line_curve", (info["sagitta"], info["turning_deg"])

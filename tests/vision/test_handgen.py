@@ -74,3 +74,12 @@ def test_tip_gap_grows_with_the_aperture():
 def test_bad_arguments(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+@pytest.mark.parametrize("split", ["dev", "test"])
+def test_every_class_comes_with_and_without_a_palm(split):
+    hands = list(handgen.sample_set(split, 60))
+    for kind in PRESHAPES:
+        palms = {h.params["palm"] for h in hands if h.kind == kind}
+        assert palms == {True, False}, (kind, palms)
+    assert not any(h.forearm for h in hands if not h.params["palm"])
