@@ -8,8 +8,9 @@ indicator entries follow the paper's pattern (overall, per class, per style), th
 paper MLP (``agents.mlp.train_paper_mlp``, trained on the project renderer's canonical hands)
 assigns to the right body-force class, the Spearman rank correlation of the aperture feature
 with the true aperture per class (``line`` has no aperture), the exceptions raised on these
-valid images, and the median milliseconds per 256 x 256 image (the pipeline only, measured in
-this run). The sources:
+valid images, the median milliseconds per 256 x 256 image (the pipeline only, measured in
+this run), and how well ``analyse(...)["confidence"]`` ranks the misread images (the AUROC,
+and the misread share below and above ``LOW_CONFIDENCE``). The sources:
 
 - ``independent``: ``swarm_env.vision.handgen`` (a renderer sharing no geometry with the one
   the pipeline was built on), split ``--set`` (``test`` by default; tune on ``dev`` only);
@@ -35,7 +36,7 @@ import numpy as np
 from agents.mlp import train_paper_mlp
 from swarm_env.vision import handgen
 from swarm_env.vision.features import INDICATOR_PATTERN as PATTERN
-from swarm_env.vision.features import analyse, debug_picture, pattern_class
+from swarm_env.vision.features import LOW_CONFIDENCE, analyse, debug_picture, pattern_class
 from swarm_env.vision.preshapes import PRESHAPES, STYLES, render_preshape
 
 PROJECT_KEY = 0x9E0
@@ -71,6 +72,29 @@ def _spearman(x, y) -> float | None:
     return float(np.corrcoef(rx, ry)[0, 1])
 
 
+def _misread_auroc(records) -> float | None:
+    """How well the confidence ranks misreads below right readings: the probability that a
+    misread image has the lower confidence of a (misread, right) pair, ties counting half."""
+    wrong = np.array([r["confidence"] for r in records if r["read"] != r["kind"]])
+    right = np.array([r["confidence"] for r in records if r["read"] == r["kind"]])
+    if not wrong.size or not right.size:
+        return None
+    lower = (wrong[:, None] < right[None]).mean() + 0.5 * (wrong[:, None] == right[None]).mean()
+    return float(lower)
+
+
+def _low_confidence(records) -> dict:
+    """The share of images below LOW_CONFIDENCE, and the misread share below and above it."""
+    low = [r for r in records if r["confidence"] < LOW_CONFIDENCE]
+    high = [r for r in records if r["confidence"] >= LOW_CONFIDENCE]
+
+    def misread(rows):
+        return float(np.mean([r["read"] != r["kind"] for r in rows])) if rows else None
+
+    return {"threshold": LOW_CONFIDENCE, "share": len(low) / max(1, len(records)),
+            "misread_below": misread(low), "misread_above": misread(high)}
+
+
 def measure(samples, model=None, keep_failures: int = GALLERY_ROWS) -> dict:
     """Run the pipeline on (image, kind, aperture, style) samples; returns the figures (see the
     module docstring) and, under "failures", up to keep_failures misread samples."""
@@ -92,6 +116,7 @@ def measure(samples, model=None, keep_failures: int = GALLERY_ROWS) -> dict:
         records.append({"kind": kind, "style": style, "aperture": aperture, "read": read,
                         "ms": None if info is None else 1e3 * times[-1],
                         "mlp": mlp, "aperture_feature": None if feats is None else float(feats[5]),
+                        "confidence": 0.0 if info is None else info["confidence"],
                         "error": error})
         if (read != kind or (model is not None and mlp != kind)) and len(failures) < keep_failures:
             failures.append((image, info, records[-1]))
@@ -134,6 +159,8 @@ def measure(samples, model=None, keep_failures: int = GALLERY_ROWS) -> dict:
                                     if any(r["ms"] is not None for r in v) else None)
                                 for s, v in per_style.items()},
         "confusion_pattern": confusion,
+        "confidence_auroc": _misread_auroc(records),
+        "low_confidence": _low_confidence(records),
     }
     if model is not None:
         result["mlp_class_right"] = share(records, "mlp")
@@ -165,7 +192,7 @@ def failure_gallery(failures, path: Path) -> Path | None:
             right = cv2.resize(debug_picture(info), (4 * TILE, TILE), interpolation=cv2.INTER_AREA)
         row = np.hstack([left, right])
         text = (f"true {record['kind']} a={record['aperture']:.2f} ({record['style']}) | "
-                f"pattern {record['read']} | mlp {record['mlp']}")
+                f"pattern {record['read']} | mlp {record['mlp']} | conf {record['confidence']:.2f}")
         if record["error"]:
             text += f" | {record['error'][:60]}"
         cv2.rectangle(row, (0, 0), (row.shape[1], 16), (0, 0, 0), -1)

@@ -19,6 +19,7 @@ _PUBLIC = {
     "debug_picture": "swarm_env.vision.features",
     "extract_features": "swarm_env.vision.features",
     "INDICATOR_PATTERN": "swarm_env.vision.features",
+    "LOW_CONFIDENCE": "swarm_env.vision.features",
     "pattern_class": "swarm_env.vision.features",
     "render_hand": "swarm_env.vision.handgen",
 }

@@ -25,13 +25,18 @@ Pipeline (every stage is in ``analyse``, which the debugging CLI draws):
    each tip, smoothed on the scale of w and resampled to ``PATH_POINTS`` points.
 5. Finger base: where the stroke passes a palm (its inscribed radius clearly above the
    stroke's median) the base is the palm; else the corner no smooth branch fits (two
-   least-squares parabolas). Each branch's sagitta (largest distance from its chord, over its
+   least-squares parabolas), or, where both branches then read curved, the corner where a
+   straight stretch from a tip stops (a straight finger meeting a curled one bare). Each branch's sagitta (largest distance from its chord, over its
    length), judged beyond the base (the palm's radius), says whether it is straight or curved.
 6. Scores: the stroke is one straight line, or two straight branches (V), one straight and
    one curved (line + curve), or two curved branches whose total turning tells a U (tips
    parallel or flaring, 180 degrees or less) from two curves bending toward each other (more).
    Each test is a logistic of its margin, so entries are near 0 or 1 when the shape is clear.
    The aperture is the tip gap over the stroke length.
+7. Confidence (``analyse(...)["confidence"]``, in [0, 1]): how sure the segmentation is
+   (for a photo: the chosen region's margin over the runner-up times the share of its
+   outline on image edges) times how decided the least decided indicator entry is
+   (2 |entry - 0.5|). Below ``LOW_CONFIDENCE`` the reading is unsure.
 """
 
 from __future__ import annotations
@@ -85,6 +90,11 @@ EDGE_THRESHOLDS = (20, 50)  # Canny's hysteresis thresholds (L2 gradient of the 
 CORE_DEPTH = 2.5
 COLOUR_K = 4.0
 COLOUR_FLOOR = (0.02, 0.012, 0.35)
+RIVAL_OVERLAP = 0.5  # a photo region overlapping the chosen one this much (IoU) is no rival
+LOW_CONFIDENCE = 0.3
+"""Below this ``analyse(...)["confidence"]`` the reading is unsure: on the dev split of
+``handgen`` 10 % of the images fall below it and 64 % of those are misread, against 11 % of
+the rest (``python -m agents.vision_sweep --set dev`` reports the split's figures)."""
 PALM_WIDENING = 1.45  # the stroke is this much wider than its median at a palm
 MIN_HAND_SHARE = 0.3  # the hand keeps at least this share of the skeleton when an arm is cut off
 WRIST_DROP = 0.62  # the forearm ends where the stroke narrows below this share of its width
@@ -258,8 +268,13 @@ def _skin_likeness(labels, n, r, g, in_box):
     return skin_like, area
 
 
-def _segment_photo(img: np.ndarray) -> np.ndarray | None:
-    """Hand region of a colour photo (uint8 {0, 1}), or None when no skin-coloured region is found.
+def _segment_photo(img: np.ndarray):
+    """Hand region of a colour photo (uint8 {0, 1}) and how sure it is, in [0, 1]: the margin
+    of its choice, 1 - (the runner-up's score) / (its score), the runner-up being the best other
+    region (overlapping it by less than RIVAL_OVERLAP), times the share of its outline that
+    runs along an image edge (the hand lies over everything, so all its outline is an edge; a
+    region that ends inside the hand or fades into the background is not all of it); (None,
+    0.0) when no skin-coloured region is found.
 
     Candidate seeds come from two partitions of the photo: the regions its Canny edges bound
     (the hand is drawn over everything, so its outline is an edge; this separates a hand from
@@ -285,7 +300,7 @@ def _segment_photo(img: np.ndarray) -> np.ndarray | None:
                 seeds.append(((labels == i).astype(np.uint8), float(skin_like[i])))
     # Each seed grows by the hand's colour model; the most hand-like result is the hand
     # (a seed that is one fragment of the hand grows into all of it).
-    best, best_score = None, 0.0
+    results = []
     grown_from = []
     for seed, skin_like in seeds:
         size = np.count_nonzero(seed)
@@ -298,20 +313,32 @@ def _segment_photo(img: np.ndarray) -> np.ndarray | None:
         grown = np.count_nonzero(region)
         if grown > MAX_GROWTH * size or grown > MAX_HAND_FRACTION * region.size:
             region = seed  # the colour model leaked into a background of the hand's colour
-        score = skin_like * _hand_score(region)
-        if score > best_score:
-            best, best_score = region, score
-    if best is None:
-        return None
-    return cv2.dilate(best, _DISK3)
+        results.append((skin_like * _hand_score(region), region))
+    if not results:
+        return None, 0.0
+    results.sort(key=lambda item: -item[0])
+    best_score, best = results[0]
+    if best_score <= 0.0:
+        return None, 0.0
+    # The runner-up is the best region that is not mostly the winner again.
+    rival = next((score for score, region in results[1:]
+                  if np.count_nonzero(region & best) < RIVAL_OVERLAP * np.count_nonzero(region | best)), 0.0)
+    best = cv2.dilate(best, _DISK3)
+    rim = cv2.morphologyEx(best, cv2.MORPH_GRADIENT, _DISK3) > 0
+    support = np.count_nonzero(rim & (cv2.dilate(edges, _DISK5) > 0)) / max(1, np.count_nonzero(rim))
+    return best, (1.0 - rival / best_score) * support
 
 
-def _segment(img: np.ndarray) -> np.ndarray:
-    """Hand mask, uint8 {0, 1}: one component, pinholes filled."""
+def _segment(img: np.ndarray):
+    """Hand mask, uint8 {0, 1}: one component, pinholes filled; and how sure the segmentation
+    is, in [0, 1]: for a photo that of its region (``_segment_photo``; 0 when
+    no skin-coloured region was found and Otsu's threshold stood in), for a grayscale or binary
+    image 1 less the share of MAX_NOISE_FLIPS its noise fills."""
     binary = None
+    margin = 1.0
     if img.ndim == 3 and not (np.array_equal(img[..., 0], img[..., 1])
                               and np.array_equal(img[..., 1], img[..., 2])):
-        piece = _segment_photo(img)
+        piece, margin = _segment_photo(img)
         if piece is not None:
             binary = piece * 255
         else:
@@ -319,8 +346,11 @@ def _segment(img: np.ndarray) -> np.ndarray:
     else:
         binary = _otsu_figure(img if img.ndim == 2 else img[..., 0])
     smooth = cv2.medianBlur(binary, 5)
-    if np.count_nonzero(smooth != binary) > MAX_NOISE_FLIPS * binary.size:
+    flips = np.count_nonzero(smooth != binary) / (MAX_NOISE_FLIPS * binary.size)
+    if flips > 1.0:
         raise ValueError("no hand in the image: it looks like noise (no coherent region)")
+    if img.ndim == 2:
+        margin = 1.0 - flips
     opened = cv2.morphologyEx(smooth, cv2.MORPH_OPEN, _DISK3)
     contours, hierarchy = cv2.findContours(opened, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
@@ -340,7 +370,7 @@ def _segment(img: np.ndarray) -> np.ndarray:
         if cv2.contourArea(contours[child]) >= PINHOLE_FRACTION * area:
             cv2.drawContours(mask, contours, child, 0, cv2.FILLED)
         child = hierarchy[0, child, 0]
-    return mask
+    return mask, margin
 
 
 def _largest_component(binary: np.ndarray) -> np.ndarray:
@@ -466,7 +496,7 @@ def _straight_reach(pts: np.ndarray, width: float):
 def analyse(image) -> dict:
     """Run the pipeline; returns the features and every intermediate (for debugging)."""
     img = _load(image)
-    mask = _segment(img)
+    mask, segmentation_margin = _segment(img)
     ys, xs = np.nonzero(mask)
     r0, r1, c0, c1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
     crop = np.zeros((r1 - r0 + 4, c1 - c0 + 4), np.uint8)
@@ -532,10 +562,14 @@ def analyse(image) -> dict:
     both_curved = bent * (1 - straight_a) * (1 - straight_b)
     p_tc = both_curved * inward
     p_u = both_curved * (1 - inward)
-    features = np.array([p_line + p_lc, p_u, p_v, p_tc, p_tc + p_lc, bent * min(1.0, gap)],
-                        dtype=np.float32)
+    features = np.clip(np.array([p_line + p_lc, p_u, p_v, p_tc, p_tc + p_lc, bent * min(1.0, gap)],
+                                dtype=np.float32), 0.0, 1.0)
+    # The reading is only as sure as its segmentation and its least decided indicator entry.
+    decision_margin = float(2.0 * np.min(np.abs(features[:5] - 0.5)))
     return {
-        "features": np.clip(features, 0.0, 1.0),
+        "features": features,
+        "confidence": float(segmentation_margin * decision_margin),
+        "segmentation_margin": float(segmentation_margin), "decision_margin": decision_margin,
         "image": img, "mask": mask, "offset": (int(r0) - 2, int(c0) - 2), "edges": edges,
         "skeleton": skel, "path": pts, "split": k, "width": width, "length": length,
         "sagitta": (sag_total, sag_a, sag_b), "turning_deg": math.degrees(turning), "gap": gap,

@@ -277,3 +277,25 @@ def test_line_meets_curve_at_a_bare_corner(name):
 
     info = analyse(str(Path(__file__).parent / "data" / name))
     assert pattern_class(info["features"]) == "line_curve", (info["sagitta"], info["turning_deg"])
+
+
+def test_confidence():
+    """In [0, 1]; every canonical preshape reads sure; a shape between two classes (a V whose
+    arms bend a little: straight or curved?) reads less sure than the clear V."""
+    from swarm_env.vision.features import LOW_CONFIDENCE
+
+    for kind in PRESHAPES:
+        for a in (0.0, 0.5, 1.0):
+            info = analyse(render_preshape(kind, a, canonical=True))
+            assert LOW_CONFIDENCE < info["confidence"] <= 1.0, (kind, a, info["confidence"])
+    clear = analyse(render_preshape("v", 0.5, canonical=True))["confidence"]
+    rng = np.random.default_rng(0)
+    photo = analyse(render_preshape("v", 0.5, style="photo", rng=rng))
+    assert 0.0 <= photo["confidence"] <= 1.0
+    assert 0.0 <= photo["segmentation_margin"] <= 1.0 and 0.0 <= photo["decision_margin"] <= 1.0
+    img = np.zeros((256, 256), np.uint8)
+    for end in ((60, 60), (196, 60)):  # two arms that bend by about the straight/curved margin
+        pts = np.array([(128 + t * (end[0] - 128), 200 + t * (end[1] - 200) + 14 * math.sin(math.pi * t))
+                        for t in np.linspace(0, 1, 30)])
+        cv2.polylines(img, [np.round(pts).astype(np.int32)], False, 255, 14)
+    assert analyse(img)["confidence"] < clear

@@ -59,3 +59,11 @@ def test_project_renderer_stays_right(model):
     assert result["exceptions"] == 0, result["exception_messages"]
     assert result["pattern_right"] >= 0.99, result["confusion_pattern"]
     assert result["mlp_class_right"] >= 0.97
+
+
+def test_confidence_ranks_misreads(figures):
+    """The confidence ranks misread images below right ones (the full test split: see the
+    README); at this size a coarse floor."""
+    assert figures["confidence_auroc"] is not None and figures["confidence_auroc"] >= 0.65
+    low = figures["low_confidence"]
+    assert low["misread_below"] is not None and low["misread_below"] > low["misread_above"]
