@@ -77,13 +77,19 @@ SKIN_CB = (77, 127)
 # Gaussian of its mean's distance in these units).
 SKIN_RG = (0.44, 0.315)
 SKIN_RG_HALF = (0.095, 0.035)
-SEED_OVERLAP = 0.7  # a seed this much inside an already grown region is not grown again
 MAX_SEED_FRACTION = 0.5  # a photo region larger than this share of the image is background
 MAX_GROWTH = 5.0  # the colour model may grow the seed region to at most this multiple
 MAX_CANDIDATES = 4  # edge-bounded photo regions that seed the colour model, by colour and size
 BOX_CANDIDATES = 2  # skin-box components that seed it
+CLUSTER_CANDIDATES = 3  # single-colour regions (see _chroma_regions) that seed it
+CLUSTERS = 8
+CLUSTER_GRID = 48
+CLUSTER_INTENSITY_WEIGHT = 0.03  # log intensity against chromaticity in the clustering
+SPREAD_SCALE = 0.01  # chromaticity spread (MAD) of a region that costs a factor e in its score
 EDGE_SIGMA = 1.2  # Gaussian smoothing before the Canny edges of a photo [px]
 EDGE_THRESHOLDS = (20, 50)  # Canny's hysteresis thresholds (L2 gradient of the smoothed photo)
+# A photo whose Canny edges cover more than this share is noise (cluttered scenes: <= 0.08).
+MAX_EDGE_DENSITY = 0.2
 # The hand's colour model (see _hand_colour_region): core pixels lie this deep in the seed
 # region [px]; a pixel is hand within COLOUR_K robust standard deviations of the model in r,
 # g and log intensity, or within the floors.
@@ -95,6 +101,10 @@ LOW_CONFIDENCE = 0.3
 """Below this ``analyse(...)["confidence"]`` the reading is unsure: on the dev split of
 ``handgen`` 10 % of the images fall below it and 64 % of those are misread, against 11 % of
 the rest (``python -m agents.vision_sweep --set dev`` reports the split's figures)."""
+# GrabCut's refinement of the chosen photo region (see _grabcut_refine).
+GRABCUT_CORE = 0.25
+GRABCUT_BAND = 0.04
+GRABCUT_ITERATIONS = 1
 PALM_WIDENING = 1.45  # the stroke is this much wider than its median at a palm
 MIN_HAND_SHARE = 0.3  # the hand keeps at least this share of the skeleton when an arm is cut off
 WRIST_DROP = 0.62  # the forearm ends where the stroke narrows below this share of its width
@@ -268,65 +278,143 @@ def _skin_likeness(labels, n, r, g, in_box):
     return skin_like, area
 
 
+def _chroma_regions(colour):
+    """Connected regions of one colour: the photo's pixels clustered (k-means, CLUSTERS
+    centres, fitted on a CLUSTER_GRID^2 subsample) in chromaticity (r, g) and, weakly, log
+    intensity; each cluster's 4-connected components after a median filter. The hand is one
+    material whose chromaticity shading and shadows do not move, so it is one region here
+    even where spurious edges or a dark finger cut it up. Returns (count, int32 labels)."""
+    r, g, log_i = colour[0], colour[1], colour[2]
+    feats = np.stack([r, g, CLUSTER_INTENSITY_WEIGHT * log_i], -1).reshape(-1, 3)
+    h, w = r.shape
+    sample = feats.reshape(h, w, 3)[::max(1, h // CLUSTER_GRID), ::max(1, w // CLUSTER_GRID)]
+    sample = np.ascontiguousarray(sample.reshape(-1, 3))
+    # Start from CLUSTERS quantiles of r (no random draw: the same photo, the same regions).
+    start = (np.argsort(np.argsort(sample[:, 0])) * CLUSTERS // len(sample)).astype(np.int32)
+    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 1e-4)
+    _, _, centres = cv2.kmeans(sample, CLUSTERS, start[:, None].copy(), criteria, 1,
+                               cv2.KMEANS_USE_INITIAL_LABELS)
+    # Nearest centre: |f - c|^2 = |c|^2 - 2 f.c + |f|^2, the last term the same for every c.
+    nearest = np.argmin((centres ** 2).sum(1)[None] - 2.0 * feats @ centres.T, 1)
+    nearest = cv2.medianBlur(nearest.reshape(h, w).astype(np.uint8), 5)
+    labels = np.zeros((h, w), np.int32)
+    count = 1
+    for c in range(CLUSTERS):
+        n, lab = cv2.connectedComponents((nearest == c).astype(np.uint8), connectivity=4)
+        labels[lab > 0] = lab[lab > 0] + count - 1
+        count += n - 1
+    return count, labels
+
+
+def _region_score(region, skin_like, colour, near_edges):
+    """How hand-like a candidate photo region (uint8 {0, 1}) of the given skin-likeness is, and
+    the share of its outline along an image edge (near_edges: bool, Canny edges dilated by a
+    pixel). Score: skin-likeness times ``_hand_score`` times the edge support squared (the
+    hand lies over everything, so all its outline is an edge: a background patch ends where
+    the image does or fades out, a fragment of the hand ends inside the hand) times a Gaussian
+    fall-off of its chromaticity spread (the hand is one material, a region spilling over
+    several objects is not)."""
+    rim = cv2.morphologyEx(region, cv2.MORPH_GRADIENT, _DISK3) > 0
+    support = np.count_nonzero(rim & near_edges) / max(1, np.count_nonzero(rim))
+    inside = region > 0
+    spread = math.hypot(*(float(np.median(np.abs(v - np.median(v)))) for v in (colour[0][inside], colour[1][inside])))
+    score = skin_like * _hand_score(region) * support ** 2 * math.exp(-spread / SPREAD_SCALE)
+    return score, support
+
+
 def _segment_photo(img: np.ndarray):
     """Hand region of a colour photo (uint8 {0, 1}) and how sure it is, in [0, 1]: the margin
     of its choice, 1 - (the runner-up's score) / (its score), the runner-up being the best other
-    region (overlapping it by less than RIVAL_OVERLAP), times the share of its outline that
-    runs along an image edge (the hand lies over everything, so all its outline is an edge; a
-    region that ends inside the hand or fades into the background is not all of it); (None,
-    0.0) when no skin-coloured region is found.
+    region (overlapping it by less than RIVAL_OVERLAP), times the share of its outline on an
+    image edge; (None, 0.0) when no skin-coloured region is found.
 
-    Candidate seeds come from two partitions of the photo: the regions its Canny edges bound
+    Candidate seeds come from three partitions of the photo: the regions its Canny edges bound
     (the hand is drawn over everything, so its outline is an edge; this separates a hand from
-    a skin-coloured object of another shade) and the connected components of the skin-box
-    pixels (robust where a blurred, low-contrast hand has weak edges). The most skin-like,
-    largest seeds of each (``_skin_likeness``) seed the hand's colour model
-    (``_hand_colour_region``), which recovers the parts spurious edges cut off and drops
-    touching objects of another colour; the result scored best by skin-likeness times
-    ``_hand_score`` is the hand, grown back by the edge band's width."""
+    a skin-coloured object of another shade), the connected components of the skin-box pixels
+    (robust where a blurred, low-contrast hand has weak edges) and the regions of one colour
+    (``_chroma_regions``: whole where shading or a dark finger breaks the edges up). The most
+    skin-like, largest seeds of each (``_skin_likeness``) are candidates, and so is each seed
+    grown by the hand's colour model (``_hand_colour_region``, which recovers the parts
+    spurious edges cut off and drops touching objects of another colour) unless it leaked;
+    each grown back by the edge band's width, the one ``_region_score`` rates best is the
+    hand."""
     colour = _colour_planes(img)
     r, g = colour[0], colour[1]
     ycc = cv2.cvtColor(img, cv2.COLOR_BGR2YCrCb)
     in_box = cv2.inRange(ycc, (0, SKIN_CR[0], SKIN_CB[0]), (255, SKIN_CR[1], SKIN_CB[1]))
     edges = cv2.Canny(cv2.GaussianBlur(img, (0, 0), EDGE_SIGMA), *EDGE_THRESHOLDS, L2gradient=True)
-    free = (cv2.dilate(edges, _DISK3) == 0).astype(np.uint8)
+    if np.count_nonzero(edges) > MAX_EDGE_DENSITY * edges.size:
+        raise ValueError("no hand in the image: it looks like noise (edges everywhere)")
+    near_edges = cv2.dilate(edges, _DISK3)
+    free = (near_edges == 0).astype(np.uint8)
+    near_edges = near_edges > 0
     box = cv2.morphologyEx(cv2.medianBlur(in_box, 5), cv2.MORPH_OPEN, _DISK3) // 255
-    seeds = []
-    for binary, count in ((free, MAX_CANDIDATES), (box, BOX_CANDIDATES)):
-        n, labels = cv2.connectedComponents(binary, connectivity=4)
+    partitions = [(cv2.connectedComponents(free, connectivity=4), MAX_CANDIDATES),
+                  (cv2.connectedComponents(box, connectivity=4), BOX_CANDIDATES),
+                  (_chroma_regions(colour), CLUSTER_CANDIDATES)]
+    results = []
+    for (n, labels), count in partitions:
         skin_like, area = _skin_likeness(labels, n, r, g, in_box > 0)
         for i in np.argsort(-skin_like * area ** 0.75)[:count]:
-            if skin_like[i] > 1e-3:
-                seeds.append(((labels == i).astype(np.uint8), float(skin_like[i])))
-    # Each seed grows by the hand's colour model; the most hand-like result is the hand
-    # (a seed that is one fragment of the hand grows into all of it).
-    results = []
-    grown_from = []
-    for seed, skin_like in seeds:
-        size = np.count_nonzero(seed)
-        # A seed mostly inside a region grown before grows into that region again.
-        if any(np.count_nonzero(seed & done) > SEED_OVERLAP * size for done in grown_from):
-            continue
-        core = cv2.erode(seed, _DISK5)
-        region = _hand_colour_region(core if np.count_nonzero(core) > 20 else seed, colour)
-        grown_from.append(region)
-        grown = np.count_nonzero(region)
-        if grown > MAX_GROWTH * size or grown > MAX_HAND_FRACTION * region.size:
-            region = seed  # the colour model leaked into a background of the hand's colour
-        results.append((skin_like * _hand_score(region), region))
-    if not results:
-        return None, 0.0
+            if skin_like[i] <= 1e-3:
+                continue
+            seed = (labels == i).astype(np.uint8)
+            core = cv2.erode(seed, _DISK5)
+            grown = _hand_colour_region(core if np.count_nonzero(core) > 20 else seed, colour)
+            size = np.count_nonzero(grown)
+            # A colour model that grew past MAX_GROWTH times its seed leaked into a background
+            # of the hand's colour.
+            leaked = size > MAX_GROWTH * len(labels[labels == i]) or size > MAX_HAND_FRACTION * grown.size
+            for region in [seed] + ([] if leaked else [grown]):
+                region = cv2.dilate(region, _DISK3)
+                results.append((*_region_score(region, float(skin_like[i]), colour, near_edges), region))
     results.sort(key=lambda item: -item[0])
-    best_score, best = results[0]
-    if best_score <= 0.0:
+    if not results or results[0][0] <= 0.0:
         return None, 0.0
+    best_score, support, best = results[0]
     # The runner-up is the best region that is not mostly the winner again.
-    rival = next((score for score, region in results[1:]
+    rival = next((score for score, _, region in results[1:]
                   if np.count_nonzero(region & best) < RIVAL_OVERLAP * np.count_nonzero(region | best)), 0.0)
-    best = cv2.dilate(best, _DISK3)
-    rim = cv2.morphologyEx(best, cv2.MORPH_GRADIENT, _DISK3) > 0
-    support = np.count_nonzero(rim & (cv2.dilate(edges, _DISK5) > 0)) / max(1, np.count_nonzero(rim))
-    return best, (1.0 - rival / best_score) * support
+    return _grabcut_refine(img, best), (1.0 - rival / best_score) * support
+
+
+def _grabcut_refine(img: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """The chosen photo region (uint8 {0, 1}) re-cut by GrabCut (``cv2.grabCut``: colour
+    mixtures of hand and background fitted on this photo, and a graph cut along its edges),
+    which trims what the region took of a touching object and recovers the hand's blurred or
+    dark rim.
+
+    Seeds: the region's interior deeper than GRABCUT_CORE of its largest inscribed radius (the
+    fingers' and the palm's ridges) is hand; the rest of the region probably hand; a band of
+    GRABCUT_BAND of the image size around it probably background; beyond it background. It
+    runs on the band's bounding box. The region stays as it was where the cut loses part of
+    the sure interior or grows past MAX_GROWTH times it.
+    """
+    h, w = region.shape
+    band_px = max(2, int(GRABCUT_BAND * max(h, w)))
+    ys, xs = np.nonzero(region)
+    r0, r1 = max(0, ys.min() - band_px), min(h, ys.max() + band_px + 1)
+    c0, c1 = max(0, xs.min() - band_px), min(w, xs.max() + band_px + 1)
+    seed = np.ascontiguousarray(region[r0:r1, c0:c1])
+    depth = cv2.distanceTransform(seed, cv2.DIST_L2, 3)
+    band = cv2.dilate(seed, _DISK3, iterations=band_px)
+    labels = np.full(seed.shape, cv2.GC_BGD, np.uint8)
+    labels[band > 0] = cv2.GC_PR_BGD
+    labels[seed > 0] = cv2.GC_PR_FGD
+    core = depth >= GRABCUT_CORE * float(depth.max())
+    labels[core] = cv2.GC_FGD
+    if not (labels == cv2.GC_BGD).any() or float(depth.max()) < 1.5:
+        return region
+    bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
+    cv2.setRNGSeed(0)  # GrabCut seeds its colour mixtures by k-means on OpenCV's global RNG
+    cv2.grabCut(np.ascontiguousarray(img[r0:r1, c0:c1]), labels, None, bgd, fgd,
+                GRABCUT_ITERATIONS, cv2.GC_INIT_WITH_MASK)
+    cut = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
+    if np.count_nonzero(cut & core) < np.count_nonzero(core) or np.count_nonzero(cut) > MAX_GROWTH * len(ys):
+        return region
+    out = np.zeros_like(region)
+    out[r0:r1, c0:c1] = cut
+    return out
 
 
 def _segment(img: np.ndarray):
