@@ -10,12 +10,14 @@ Pipeline (every stage is in ``analyse``, which the debugging CLI draws):
 1. Load and validate (uint8, uint16, bool or float in [0, 1]; 1, 3 or 4 channels); rescale so
    the longer side is ``WORK_SIZE`` pixels.
 2. Segment. Grayscale or binary: Otsu, the hand being the class that touches the image
-   border least. Colour photo (``_segment_photo``): seeds are the regions Canny edges bound
-   and the components of Chai & Ngan's YCrCb skin box, ranked by a skin model (the box and
-   an illumination-invariant rg-chromaticity locus that spans light to dark skin); each seed
-   grows by the hand's own colour model (median chromaticity, a plane of log intensity for
-   the illumination gradient, robust tolerances), which drops touching objects of another
-   skin tone; the most hand-like result (far from convex, at most one border contact) wins.
+   border least. Colour photo (``_segment_photo``): seeds are the regions Canny edges bound,
+   the components of Chai & Ngan's YCrCb skin box and k-means regions of one chromaticity,
+   ranked by a skin model (the box and an illumination-invariant rg-chromaticity locus that
+   spans light to dark skin); each seed, and each seed grown by the hand's own colour model
+   (median chromaticity, a plane of log intensity for the illumination gradient, robust
+   tolerances, which drops touching objects of another skin tone), is a candidate; the most
+   hand-like (skin, far from convex, at most one border contact, its outline on image edges,
+   one colour) wins, and GrabCut seeded from its inscribed interior re-cuts its outline.
    Then: reject noise, median filter, opening, the largest component, pinholes filled.
 3. Forearm: where the mask meets the image border, a walk along the skeleton's ridge from the
    border stops at the wrist (where the stroke narrows to a finger, or at the palm's first
@@ -98,13 +100,14 @@ COLOUR_K = 4.0
 COLOUR_FLOOR = (0.02, 0.012, 0.35)
 RIVAL_OVERLAP = 0.5  # a photo region overlapping the chosen one this much (IoU) is no rival
 LOW_CONFIDENCE = 0.3
-"""Below this ``analyse(...)["confidence"]`` the reading is unsure: on the dev split of
-``handgen`` 10 % of the images fall below it and 64 % of those are misread, against 11 % of
-the rest (``python -m agents.vision_sweep --set dev`` reports the split's figures)."""
+"""Below this ``analyse(...)["confidence"]`` the reading is unsure: on 1,000 images of the dev
+split of ``handgen`` 9 % fall below it and 53 % of those are misread, against 9 % of the rest
+(``python -m agents.vision_sweep --set dev --n 1000`` reports a split's figures)."""
 # GrabCut's refinement of the chosen photo region (see _grabcut_refine).
 GRABCUT_CORE = 0.25
 GRABCUT_BAND = 0.04
 GRABCUT_ITERATIONS = 1
+GRABCUT_SCALE = 1.0  # 0.5: twice as fast a cut, 2 % fewer dev photos right
 PALM_WIDENING = 1.45  # the stroke is this much wider than its median at a palm
 MIN_HAND_SHARE = 0.3  # the hand keeps at least this share of the skeleton when an arm is cut off
 WRIST_DROP = 0.62  # the forearm ends where the stroke narrows below this share of its width
@@ -285,9 +288,15 @@ def _chroma_regions(colour):
     material whose chromaticity shading and shadows do not move, so it is one region here
     even where spurious edges or a dark finger cut it up. Returns (count, int32 labels)."""
     r, g, log_i = colour[0], colour[1], colour[2]
-    feats = np.stack([r, g, CLUSTER_INTENSITY_WEIGHT * log_i], -1).reshape(-1, 3)
     h, w = r.shape
-    sample = feats.reshape(h, w, 3)[::max(1, h // CLUSTER_GRID), ::max(1, w // CLUSTER_GRID)]
+    # Pixels are assigned on a half-resolution grid (time), the labels then upsampled.
+    half = (max(1, w // 2), max(1, h // 2))
+    feats = np.stack([cv2.resize(r, half, interpolation=cv2.INTER_AREA),
+                      cv2.resize(g, half, interpolation=cv2.INTER_AREA),
+                      CLUSTER_INTENSITY_WEIGHT * cv2.resize(log_i, half, interpolation=cv2.INTER_AREA)],
+                     -1).reshape(-1, 3)
+    sample = feats.reshape(half[1], half[0], 3)[::max(1, half[1] // CLUSTER_GRID),
+                                                ::max(1, half[0] // CLUSTER_GRID)]
     sample = np.ascontiguousarray(sample.reshape(-1, 3))
     # Start from CLUSTERS quantiles of r (no random draw: the same photo, the same regions).
     start = (np.argsort(np.argsort(sample[:, 0])) * CLUSTERS // len(sample)).astype(np.int32)
@@ -296,7 +305,8 @@ def _chroma_regions(colour):
                                cv2.KMEANS_USE_INITIAL_LABELS)
     # Nearest centre: |f - c|^2 = |c|^2 - 2 f.c + |f|^2, the last term the same for every c.
     nearest = np.argmin((centres ** 2).sum(1)[None] - 2.0 * feats @ centres.T, 1)
-    nearest = cv2.medianBlur(nearest.reshape(h, w).astype(np.uint8), 5)
+    nearest = cv2.medianBlur(nearest.reshape(half[1], half[0]).astype(np.uint8), 3)
+    nearest = cv2.resize(nearest, (w, h), interpolation=cv2.INTER_NEAREST)
     labels = np.zeros((h, w), np.int32)
     count = 1
     for c in range(CLUSTERS):
@@ -388,16 +398,18 @@ def _grabcut_refine(img: np.ndarray, region: np.ndarray) -> np.ndarray:
     fingers' and the palm's ridges) is hand; the rest of the region probably hand; a band of
     GRABCUT_BAND of the image size around it probably background; beyond it background. It
     runs on the band's bounding box. The region stays as it was where the cut loses part of
-    the sure interior or grows past MAX_GROWTH times it.
+    the sure interior or grows past MAX_GROWTH times it. The cut runs at GRABCUT_SCALE of the
+    resolution (its time; the outline is interpolated back).
     """
     h, w = region.shape
     band_px = max(2, int(GRABCUT_BAND * max(h, w)))
     ys, xs = np.nonzero(region)
     r0, r1 = max(0, ys.min() - band_px), min(h, ys.max() + band_px + 1)
     c0, c1 = max(0, xs.min() - band_px), min(w, xs.max() + band_px + 1)
-    seed = np.ascontiguousarray(region[r0:r1, c0:c1])
+    size = (max(8, round((c1 - c0) * GRABCUT_SCALE)), max(8, round((r1 - r0) * GRABCUT_SCALE)))
+    seed = cv2.resize(region[r0:r1, c0:c1], size, interpolation=cv2.INTER_NEAREST)
     depth = cv2.distanceTransform(seed, cv2.DIST_L2, 3)
-    band = cv2.dilate(seed, _DISK3, iterations=band_px)
+    band = cv2.dilate(seed, _DISK3, iterations=max(1, round(band_px * GRABCUT_SCALE)))
     labels = np.full(seed.shape, cv2.GC_BGD, np.uint8)
     labels[band > 0] = cv2.GC_PR_BGD
     labels[seed > 0] = cv2.GC_PR_FGD
@@ -407,13 +419,14 @@ def _grabcut_refine(img: np.ndarray, region: np.ndarray) -> np.ndarray:
         return region
     bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
     cv2.setRNGSeed(0)  # GrabCut seeds its colour mixtures by k-means on OpenCV's global RNG
-    cv2.grabCut(np.ascontiguousarray(img[r0:r1, c0:c1]), labels, None, bgd, fgd,
-                GRABCUT_ITERATIONS, cv2.GC_INIT_WITH_MASK)
-    cut = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
-    if np.count_nonzero(cut & core) < np.count_nonzero(core) or np.count_nonzero(cut) > MAX_GROWTH * len(ys):
+    cv2.grabCut(cv2.resize(img[r0:r1, c0:c1], size, interpolation=cv2.INTER_AREA), labels, None,
+                bgd, fgd, GRABCUT_ITERATIONS, cv2.GC_INIT_WITH_MASK)
+    cut = ((labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)).astype(np.uint8)
+    if (np.count_nonzero(cut & core) < np.count_nonzero(core)
+            or np.count_nonzero(cut) > MAX_GROWTH * GRABCUT_SCALE ** 2 * len(ys)):
         return region
     out = np.zeros_like(region)
-    out[r0:r1, c0:c1] = cut
+    out[r0:r1, c0:c1] = cv2.resize(cut * 255, (c1 - c0, r1 - r0), interpolation=cv2.INTER_LINEAR) > 127
     return out
 
 
