@@ -10,12 +10,14 @@ Pipeline (every stage is in ``analyse``, which the debugging CLI draws):
 1. Load and validate (uint8, uint16, bool or float in [0, 1]; 1, 3 or 4 channels); rescale so
    the longer side is ``WORK_SIZE`` pixels.
 2. Segment. Grayscale or binary: Otsu, the hand being the class that touches the image
-   border least. Colour photo (``_segment_photo``): seeds are the regions Canny edges bound
-   and the components of Chai & Ngan's YCrCb skin box, ranked by a skin model (the box and
-   an illumination-invariant rg-chromaticity locus that spans light to dark skin); each seed
-   grows by the hand's own colour model (median chromaticity, a plane of log intensity for
-   the illumination gradient, robust tolerances), which drops touching objects of another
-   skin tone; the most hand-like result (far from convex, at most one border contact) wins.
+   border least. Colour photo (``_segment_photo``): seeds are the regions Canny edges bound,
+   the components of Chai & Ngan's YCrCb skin box and k-means regions of one chromaticity,
+   ranked by a skin model (the box and an illumination-invariant rg-chromaticity locus that
+   spans light to dark skin); each seed, and each seed grown by the hand's own colour model
+   (median chromaticity, a plane of log intensity for the illumination gradient, robust
+   tolerances, which drops touching objects of another skin tone), is a candidate; the most
+   hand-like (skin, far from convex, at most one border contact, its outline on image edges,
+   one colour) wins, and GrabCut seeded from its inscribed interior re-cuts its outline.
    Then: reject noise, median filter, opening, the largest component, pinholes filled.
 3. Forearm: where the mask meets the image border, a walk along the skeleton's ridge from the
    border stops at the wrist (where the stroke narrows to a finger, or at the palm's first
@@ -25,13 +27,18 @@ Pipeline (every stage is in ``analyse``, which the debugging CLI draws):
    each tip, smoothed on the scale of w and resampled to ``PATH_POINTS`` points.
 5. Finger base: where the stroke passes a palm (its inscribed radius clearly above the
    stroke's median) the base is the palm; else the corner no smooth branch fits (two
-   least-squares parabolas). Each branch's sagitta (largest distance from its chord, over its
+   least-squares parabolas), or, where both branches then read curved, the corner where a
+   straight stretch from a tip stops (a straight finger meeting a curled one bare). Each branch's sagitta (largest distance from its chord, over its
    length), judged beyond the base (the palm's radius), says whether it is straight or curved.
 6. Scores: the stroke is one straight line, or two straight branches (V), one straight and
    one curved (line + curve), or two curved branches whose total turning tells a U (tips
    parallel or flaring, 180 degrees or less) from two curves bending toward each other (more).
    Each test is a logistic of its margin, so entries are near 0 or 1 when the shape is clear.
    The aperture is the tip gap over the stroke length.
+7. Confidence (``analyse(...)["confidence"]``, in [0, 1]): how sure the segmentation is
+   (for a photo: the chosen region's margin over the runner-up times the share of its
+   outline on image edges) times how decided the least decided indicator entry is
+   (2 |entry - 0.5|). Below ``LOW_CONFIDENCE`` the reading is unsure.
 """
 
 from __future__ import annotations
@@ -72,19 +79,35 @@ SKIN_CB = (77, 127)
 # Gaussian of its mean's distance in these units).
 SKIN_RG = (0.44, 0.315)
 SKIN_RG_HALF = (0.095, 0.035)
-SEED_OVERLAP = 0.7  # a seed this much inside an already grown region is not grown again
 MAX_SEED_FRACTION = 0.5  # a photo region larger than this share of the image is background
 MAX_GROWTH = 5.0  # the colour model may grow the seed region to at most this multiple
 MAX_CANDIDATES = 4  # edge-bounded photo regions that seed the colour model, by colour and size
 BOX_CANDIDATES = 2  # skin-box components that seed it
+CLUSTER_CANDIDATES = 3  # single-colour regions (see _chroma_regions) that seed it
+CLUSTERS = 8
+CLUSTER_GRID = 48
+CLUSTER_INTENSITY_WEIGHT = 0.03  # log intensity against chromaticity in the clustering
+SPREAD_SCALE = 0.01  # chromaticity spread (MAD) of a region that costs a factor e in its score
 EDGE_SIGMA = 1.2  # Gaussian smoothing before the Canny edges of a photo [px]
 EDGE_THRESHOLDS = (20, 50)  # Canny's hysteresis thresholds (L2 gradient of the smoothed photo)
+# A photo whose Canny edges cover more than this share is noise (cluttered scenes: <= 0.08).
+MAX_EDGE_DENSITY = 0.2
 # The hand's colour model (see _hand_colour_region): core pixels lie this deep in the seed
 # region [px]; a pixel is hand within COLOUR_K robust standard deviations of the model in r,
 # g and log intensity, or within the floors.
 CORE_DEPTH = 2.5
 COLOUR_K = 4.0
 COLOUR_FLOOR = (0.02, 0.012, 0.35)
+RIVAL_OVERLAP = 0.5  # a photo region overlapping the chosen one this much (IoU) is no rival
+LOW_CONFIDENCE = 0.3
+"""Below this ``analyse(...)["confidence"]`` the reading is unsure: on 1,000 images of the dev
+split of ``handgen`` 9 % fall below it and 53 % of those are misread, against 9 % of the rest
+(``python -m agents.vision_sweep --set dev --n 1000`` reports a split's figures)."""
+# GrabCut's refinement of the chosen photo region (see _grabcut_refine).
+GRABCUT_CORE = 0.25
+GRABCUT_BAND = 0.04
+GRABCUT_ITERATIONS = 1
+GRABCUT_SCALE = 1.0  # 0.5: twice as fast a cut, 2 % fewer dev photos right
 PALM_WIDENING = 1.45  # the stroke is this much wider than its median at a palm
 MIN_HAND_SHARE = 0.3  # the hand keeps at least this share of the skeleton when an arm is cut off
 WRIST_DROP = 0.62  # the forearm ends where the stroke narrows below this share of its width
@@ -94,6 +117,14 @@ LINE_SAG = 0.1  # whole stroke: sagitta / length below this -> one straight line
 LINE_SAG_WIDTH = 0.015
 BRANCH_SAG = 0.05  # one branch: sagitta / length below this -> straight
 BRANCH_SAG_WIDTH = 0.01
+# Palm-less base (the fingers meet bare at a corner): a straight stretch from one tip that holds
+# (every point within BRANCH_SAG of its length, or STRAIGHT_FLOOR widths, of its chord) over
+# at least CORNER_REACH of the stroke and then turns by at least CORNER_TURN within
+# CORNER_SPAN widths is a straight finger; the base is where it stops.
+STRAIGHT_FLOOR = 0.2
+CORNER_REACH = 0.25
+CORNER_TURN = math.radians(60.0)
+CORNER_SPAN = 1.5
 # Total turning along the stroke above this -> the tips bend toward each other (a U's parallel
 # or flaring arms turn by 180 degrees or less).
 INWARD_TURN = math.radians(190.0)
@@ -250,60 +281,165 @@ def _skin_likeness(labels, n, r, g, in_box):
     return skin_like, area
 
 
-def _segment_photo(img: np.ndarray) -> np.ndarray | None:
-    """Hand region of a colour photo (uint8 {0, 1}), or None when no skin-coloured region is found.
+def _chroma_regions(colour):
+    """Connected regions of one colour: the photo's pixels clustered (k-means, CLUSTERS
+    centres, fitted on a CLUSTER_GRID^2 subsample) in chromaticity (r, g) and, weakly, log
+    intensity; each cluster's 4-connected components after a median filter. The hand is one
+    material whose chromaticity shading and shadows do not move, so it is one region here
+    even where spurious edges or a dark finger cut it up. Returns (count, int32 labels)."""
+    r, g, log_i = colour[0], colour[1], colour[2]
+    h, w = r.shape
+    # Pixels are assigned on a half-resolution grid (time), the labels then upsampled.
+    half = (max(1, w // 2), max(1, h // 2))
+    feats = np.stack([cv2.resize(r, half, interpolation=cv2.INTER_AREA),
+                      cv2.resize(g, half, interpolation=cv2.INTER_AREA),
+                      CLUSTER_INTENSITY_WEIGHT * cv2.resize(log_i, half, interpolation=cv2.INTER_AREA)],
+                     -1).reshape(-1, 3)
+    sample = feats.reshape(half[1], half[0], 3)[::max(1, half[1] // CLUSTER_GRID),
+                                                ::max(1, half[0] // CLUSTER_GRID)]
+    sample = np.ascontiguousarray(sample.reshape(-1, 3))
+    # Start from CLUSTERS quantiles of r (no random draw: the same photo, the same regions).
+    start = (np.argsort(np.argsort(sample[:, 0])) * CLUSTERS // len(sample)).astype(np.int32)
+    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 1e-4)
+    _, _, centres = cv2.kmeans(sample, CLUSTERS, start[:, None].copy(), criteria, 1,
+                               cv2.KMEANS_USE_INITIAL_LABELS)
+    # Nearest centre: |f - c|^2 = |c|^2 - 2 f.c + |f|^2, the last term the same for every c.
+    nearest = np.argmin((centres ** 2).sum(1)[None] - 2.0 * feats @ centres.T, 1)
+    nearest = cv2.medianBlur(nearest.reshape(half[1], half[0]).astype(np.uint8), 3)
+    nearest = cv2.resize(nearest, (w, h), interpolation=cv2.INTER_NEAREST)
+    labels = np.zeros((h, w), np.int32)
+    count = 1
+    for c in range(CLUSTERS):
+        n, lab = cv2.connectedComponents((nearest == c).astype(np.uint8), connectivity=4)
+        labels[lab > 0] = lab[lab > 0] + count - 1
+        count += n - 1
+    return count, labels
 
-    Candidate seeds come from two partitions of the photo: the regions its Canny edges bound
+
+def _region_score(region, skin_like, colour, near_edges):
+    """How hand-like a candidate photo region (uint8 {0, 1}) of the given skin-likeness is, and
+    the share of its outline along an image edge (near_edges: bool, Canny edges dilated by a
+    pixel). Score: skin-likeness times ``_hand_score`` times the edge support squared (the
+    hand lies over everything, so all its outline is an edge: a background patch ends where
+    the image does or fades out, a fragment of the hand ends inside the hand) times a Gaussian
+    fall-off of its chromaticity spread (the hand is one material, a region spilling over
+    several objects is not)."""
+    rim = cv2.morphologyEx(region, cv2.MORPH_GRADIENT, _DISK3) > 0
+    support = np.count_nonzero(rim & near_edges) / max(1, np.count_nonzero(rim))
+    inside = region > 0
+    spread = math.hypot(*(float(np.median(np.abs(v - np.median(v)))) for v in (colour[0][inside], colour[1][inside])))
+    score = skin_like * _hand_score(region) * support ** 2 * math.exp(-spread / SPREAD_SCALE)
+    return score, support
+
+
+def _segment_photo(img: np.ndarray):
+    """Hand region of a colour photo (uint8 {0, 1}) and how sure it is, in [0, 1]: the margin
+    of its choice, 1 - (the runner-up's score) / (its score), the runner-up being the best other
+    region (overlapping it by less than RIVAL_OVERLAP), times the share of its outline on an
+    image edge; (None, 0.0) when no skin-coloured region is found.
+
+    Candidate seeds come from three partitions of the photo: the regions its Canny edges bound
     (the hand is drawn over everything, so its outline is an edge; this separates a hand from
-    a skin-coloured object of another shade) and the connected components of the skin-box
-    pixels (robust where a blurred, low-contrast hand has weak edges). The most skin-like,
-    largest seeds of each (``_skin_likeness``) seed the hand's colour model
-    (``_hand_colour_region``), which recovers the parts spurious edges cut off and drops
-    touching objects of another colour; the result scored best by skin-likeness times
-    ``_hand_score`` is the hand, grown back by the edge band's width."""
+    a skin-coloured object of another shade), the connected components of the skin-box pixels
+    (robust where a blurred, low-contrast hand has weak edges) and the regions of one colour
+    (``_chroma_regions``: whole where shading or a dark finger breaks the edges up). The most
+    skin-like, largest seeds of each (``_skin_likeness``) are candidates, and so is each seed
+    grown by the hand's colour model (``_hand_colour_region``, which recovers the parts
+    spurious edges cut off and drops touching objects of another colour) unless it leaked;
+    each grown back by the edge band's width, the one ``_region_score`` rates best is the
+    hand."""
     colour = _colour_planes(img)
     r, g = colour[0], colour[1]
     ycc = cv2.cvtColor(img, cv2.COLOR_BGR2YCrCb)
     in_box = cv2.inRange(ycc, (0, SKIN_CR[0], SKIN_CB[0]), (255, SKIN_CR[1], SKIN_CB[1]))
     edges = cv2.Canny(cv2.GaussianBlur(img, (0, 0), EDGE_SIGMA), *EDGE_THRESHOLDS, L2gradient=True)
-    free = (cv2.dilate(edges, _DISK3) == 0).astype(np.uint8)
+    if np.count_nonzero(edges) > MAX_EDGE_DENSITY * edges.size:
+        raise ValueError("no hand in the image: it looks like noise (edges everywhere)")
+    near_edges = cv2.dilate(edges, _DISK3)
+    free = (near_edges == 0).astype(np.uint8)
+    near_edges = near_edges > 0
     box = cv2.morphologyEx(cv2.medianBlur(in_box, 5), cv2.MORPH_OPEN, _DISK3) // 255
-    seeds = []
-    for binary, count in ((free, MAX_CANDIDATES), (box, BOX_CANDIDATES)):
-        n, labels = cv2.connectedComponents(binary, connectivity=4)
+    partitions = [(cv2.connectedComponents(free, connectivity=4), MAX_CANDIDATES),
+                  (cv2.connectedComponents(box, connectivity=4), BOX_CANDIDATES),
+                  (_chroma_regions(colour), CLUSTER_CANDIDATES)]
+    results = []
+    for (n, labels), count in partitions:
         skin_like, area = _skin_likeness(labels, n, r, g, in_box > 0)
         for i in np.argsort(-skin_like * area ** 0.75)[:count]:
-            if skin_like[i] > 1e-3:
-                seeds.append(((labels == i).astype(np.uint8), float(skin_like[i])))
-    # Each seed grows by the hand's colour model; the most hand-like result is the hand
-    # (a seed that is one fragment of the hand grows into all of it).
-    best, best_score = None, 0.0
-    grown_from = []
-    for seed, skin_like in seeds:
-        size = np.count_nonzero(seed)
-        # A seed mostly inside a region grown before grows into that region again.
-        if any(np.count_nonzero(seed & done) > SEED_OVERLAP * size for done in grown_from):
-            continue
-        core = cv2.erode(seed, _DISK5)
-        region = _hand_colour_region(core if np.count_nonzero(core) > 20 else seed, colour)
-        grown_from.append(region)
-        grown = np.count_nonzero(region)
-        if grown > MAX_GROWTH * size or grown > MAX_HAND_FRACTION * region.size:
-            region = seed  # the colour model leaked into a background of the hand's colour
-        score = skin_like * _hand_score(region)
-        if score > best_score:
-            best, best_score = region, score
-    if best is None:
-        return None
-    return cv2.dilate(best, _DISK3)
+            if skin_like[i] <= 1e-3:
+                continue
+            seed = (labels == i).astype(np.uint8)
+            core = cv2.erode(seed, _DISK5)
+            grown = _hand_colour_region(core if np.count_nonzero(core) > 20 else seed, colour)
+            size = np.count_nonzero(grown)
+            # A colour model that grew past MAX_GROWTH times its seed leaked into a background
+            # of the hand's colour.
+            leaked = size > MAX_GROWTH * len(labels[labels == i]) or size > MAX_HAND_FRACTION * grown.size
+            for region in [seed] + ([] if leaked else [grown]):
+                region = cv2.dilate(region, _DISK3)
+                results.append((*_region_score(region, float(skin_like[i]), colour, near_edges), region))
+    results.sort(key=lambda item: -item[0])
+    if not results or results[0][0] <= 0.0:
+        return None, 0.0
+    best_score, support, best = results[0]
+    # The runner-up is the best region that is not mostly the winner again.
+    rival = next((score for score, _, region in results[1:]
+                  if np.count_nonzero(region & best) < RIVAL_OVERLAP * np.count_nonzero(region | best)), 0.0)
+    return _grabcut_refine(img, best), (1.0 - rival / best_score) * support
 
 
-def _segment(img: np.ndarray) -> np.ndarray:
-    """Hand mask, uint8 {0, 1}: one component, pinholes filled."""
+def _grabcut_refine(img: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """The chosen photo region (uint8 {0, 1}) re-cut by GrabCut (``cv2.grabCut``: colour
+    mixtures of hand and background fitted on this photo, and a graph cut along its edges),
+    which trims what the region took of a touching object and recovers the hand's blurred or
+    dark rim.
+
+    Seeds: the region's interior deeper than GRABCUT_CORE of its largest inscribed radius (the
+    fingers' and the palm's ridges) is hand; the rest of the region probably hand; a band of
+    GRABCUT_BAND of the image size around it probably background; beyond it background. It
+    runs on the band's bounding box. The region stays as it was where the cut loses part of
+    the sure interior or grows past MAX_GROWTH times it. The cut runs at GRABCUT_SCALE of the
+    resolution (its time; the outline is interpolated back).
+    """
+    h, w = region.shape
+    band_px = max(2, int(GRABCUT_BAND * max(h, w)))
+    ys, xs = np.nonzero(region)
+    r0, r1 = max(0, ys.min() - band_px), min(h, ys.max() + band_px + 1)
+    c0, c1 = max(0, xs.min() - band_px), min(w, xs.max() + band_px + 1)
+    size = (max(8, round((c1 - c0) * GRABCUT_SCALE)), max(8, round((r1 - r0) * GRABCUT_SCALE)))
+    seed = cv2.resize(region[r0:r1, c0:c1], size, interpolation=cv2.INTER_NEAREST)
+    depth = cv2.distanceTransform(seed, cv2.DIST_L2, 3)
+    band = cv2.dilate(seed, _DISK3, iterations=max(1, round(band_px * GRABCUT_SCALE)))
+    labels = np.full(seed.shape, cv2.GC_BGD, np.uint8)
+    labels[band > 0] = cv2.GC_PR_BGD
+    labels[seed > 0] = cv2.GC_PR_FGD
+    core = depth >= GRABCUT_CORE * float(depth.max())
+    labels[core] = cv2.GC_FGD
+    if not (labels == cv2.GC_BGD).any() or float(depth.max()) < 1.5:
+        return region
+    bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
+    cv2.setRNGSeed(0)  # GrabCut seeds its colour mixtures by k-means on OpenCV's global RNG
+    cv2.grabCut(cv2.resize(img[r0:r1, c0:c1], size, interpolation=cv2.INTER_AREA), labels, None,
+                bgd, fgd, GRABCUT_ITERATIONS, cv2.GC_INIT_WITH_MASK)
+    cut = ((labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)).astype(np.uint8)
+    if (np.count_nonzero(cut & core) < np.count_nonzero(core)
+            or np.count_nonzero(cut) > MAX_GROWTH * GRABCUT_SCALE ** 2 * len(ys)):
+        return region
+    out = np.zeros_like(region)
+    out[r0:r1, c0:c1] = cv2.resize(cut * 255, (c1 - c0, r1 - r0), interpolation=cv2.INTER_LINEAR) > 127
+    return out
+
+
+def _segment(img: np.ndarray):
+    """Hand mask, uint8 {0, 1}: one component, pinholes filled; and how sure the segmentation
+    is, in [0, 1]: for a photo that of its region (``_segment_photo``; 0 when
+    no skin-coloured region was found and Otsu's threshold stood in), for a grayscale or binary
+    image 1 less the share of MAX_NOISE_FLIPS its noise fills."""
     binary = None
+    margin = 1.0
     if img.ndim == 3 and not (np.array_equal(img[..., 0], img[..., 1])
                               and np.array_equal(img[..., 1], img[..., 2])):
-        piece = _segment_photo(img)
+        piece, margin = _segment_photo(img)
         if piece is not None:
             binary = piece * 255
         else:
@@ -311,8 +447,11 @@ def _segment(img: np.ndarray) -> np.ndarray:
     else:
         binary = _otsu_figure(img if img.ndim == 2 else img[..., 0])
     smooth = cv2.medianBlur(binary, 5)
-    if np.count_nonzero(smooth != binary) > MAX_NOISE_FLIPS * binary.size:
+    flips = np.count_nonzero(smooth != binary) / (MAX_NOISE_FLIPS * binary.size)
+    if flips > 1.0:
         raise ValueError("no hand in the image: it looks like noise (no coherent region)")
+    if img.ndim == 2:
+        margin = 1.0 - flips
     opened = cv2.morphologyEx(smooth, cv2.MORPH_OPEN, _DISK3)
     contours, hierarchy = cv2.findContours(opened, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
@@ -332,7 +471,7 @@ def _segment(img: np.ndarray) -> np.ndarray:
         if cv2.contourArea(contours[child]) >= PINHOLE_FRACTION * area:
             cv2.drawContours(mask, contours, child, 0, cv2.FILLED)
         child = hierarchy[0, child, 0]
-    return mask
+    return mask, margin
 
 
 def _largest_component(binary: np.ndarray) -> np.ndarray:
@@ -430,10 +569,35 @@ def _sagitta(pts: np.ndarray) -> float:
     return float(dist.max()) / max(length, 1e-9)
 
 
+def _straight_reach(pts: np.ndarray, width: float):
+    """The longest straight stretch of a stroke from its first point, and the corner after it.
+
+    pts: (n, 2) stroke points, pixels; width: the stroke width [px]. The stretch pts[:k+1]
+    is straight while every point lies within max(BRANCH_SAG * its arc length, STRAIGHT_FLOOR *
+    width) of its chord. Returns (k, its arc length, the turn in radians between its chord and
+    the stroke's direction over the next CORNER_SPAN widths)."""
+    n = len(pts)
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    chord = pts[1:] - pts[0]  # chord of pts[:k+1] is chord[k-1]
+    norm = np.maximum(np.hypot(chord[:, 0], chord[:, 1]), 1e-9)
+    rel = pts - pts[0]
+    # dev[k-1, j]: distance of point j from the chord of pts[:k+1]; only j <= k counts.
+    dev = np.abs(rel[None, :, 0] * chord[:, 1, None] - rel[None, :, 1] * chord[:, 0, None]) / norm[:, None]
+    dev[np.arange(1, n)[:, None] < np.arange(n)[None, :]] = 0.0
+    holds = dev.max(1) <= np.maximum(BRANCH_SAG * arc[1:], STRAIGHT_FLOOR * width)
+    k = n - 1 if holds.all() else max(1, int(np.argmin(holds)))
+    ahead = min(n - 1, int(np.searchsorted(arc, arc[k] + CORNER_SPAN * width)))
+    if ahead <= k:
+        return k, float(arc[k]), 0.0
+    d0, d1 = pts[k] - pts[0], pts[ahead] - pts[k]
+    cos = float(d0 @ d1) / max(float(np.hypot(*d0) * np.hypot(*d1)), 1e-9)
+    return k, float(arc[k]), math.acos(max(-1.0, min(1.0, cos)))
+
+
 def analyse(image) -> dict:
     """Run the pipeline; returns the features and every intermediate (for debugging)."""
     img = _load(image)
-    mask = _segment(img)
+    mask, segmentation_margin = _segment(img)
     ys, xs = np.nonzero(mask)
     r0, r1, c0, c1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
     crop = np.zeros((r1 - r0 + 4, c1 - c0 + 4), np.uint8)
@@ -470,6 +634,20 @@ def analyse(image) -> dict:
                (PATH_POINTS - 1 - k) // 2)
     sag_total = _sagitta(pts)
     sag_a, sag_b = _sagitta(pts[: k + 1 - skip]), _sagitta(pts[k + skip:])
+    if not palm and min(sag_a, sag_b) > BRANCH_SAG:
+        # Both branches read curved, with no palm to anchor the base: a straight finger that
+        # meets a curved one at a sharp corner fits no parabola, so the split above can land
+        # inside the curve. Where a straight stretch from either tip ends at such a corner,
+        # that is the base, and each part is judged on its own, one stroke width (the
+        # corner's rounding) away from it.
+        reaches = [_straight_reach(pts, width), _straight_reach(pts[::-1], width)]
+        end = int(reaches[1][1] > reaches[0][1])
+        reach_k, reach_len, corner = reaches[end]
+        if reach_len >= CORNER_REACH * length and corner >= CORNER_TURN:
+            k = reach_k if end == 0 else PATH_POINTS - 1 - reach_k
+            skip = min(int(math.ceil(width * (PATH_POINTS - 1) / max(length, 1e-9))), k // 2,
+                       (PATH_POINTS - 1 - k) // 2)
+            sag_a, sag_b = _sagitta(pts[: k + 1 - skip]), _sagitta(pts[k + skip:])
     heading = np.arctan2(np.diff(pts[:, 1]), np.diff(pts[:, 0]))
     turn = np.diff(heading)
     turning = abs(float(np.sum((turn + np.pi) % (2 * np.pi) - np.pi)))
@@ -485,10 +663,14 @@ def analyse(image) -> dict:
     both_curved = bent * (1 - straight_a) * (1 - straight_b)
     p_tc = both_curved * inward
     p_u = both_curved * (1 - inward)
-    features = np.array([p_line + p_lc, p_u, p_v, p_tc, p_tc + p_lc, bent * min(1.0, gap)],
-                        dtype=np.float32)
+    features = np.clip(np.array([p_line + p_lc, p_u, p_v, p_tc, p_tc + p_lc, bent * min(1.0, gap)],
+                                dtype=np.float32), 0.0, 1.0)
+    # The reading is only as sure as its segmentation and its least decided indicator entry.
+    decision_margin = float(2.0 * np.min(np.abs(features[:5] - 0.5)))
     return {
-        "features": np.clip(features, 0.0, 1.0),
+        "features": features,
+        "confidence": float(segmentation_margin * decision_margin),
+        "segmentation_margin": float(segmentation_margin), "decision_margin": decision_margin,
         "image": img, "mask": mask, "offset": (int(r0) - 2, int(c0) - 2), "edges": edges,
         "skeleton": skel, "path": pts, "split": k, "width": width, "length": length,
         "sagitta": (sag_total, sag_a, sag_b), "turning_deg": math.degrees(turning), "gap": gap,
