@@ -14,6 +14,7 @@ videos). ``eval.py`` is the command line over both.
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +28,7 @@ from agents.evaluation.runs import (CONTROLLERS, LEARNED, MLP_FILE, RUN_CONFIG, 
                                     build_controller, load_paper_mlp, load_run, load_runs)
 from swarm_env import task
 from swarm_env.env import SwarmHandEnv
-from swarm_env.vision.features import FEATURE_NAMES, analyse
+from swarm_env.vision.features import FEATURE_NAMES, LOW_CONFIDENCE, analyse
 
 IMAGE_CONTROLLERS = ("mlp", "oracle", "ppo", "dagger")
 """Controllers of the --image episode: mlp (the paper's path, the default), oracle, and the
@@ -282,6 +283,16 @@ def image_controller(cfg: EvalConfig, run: RunFolder | None):
     return controller, env_cfg, f"{name} policy of {run.path}"
 
 
+def low_confidence_warning(info: dict) -> str | None:
+    """What to tell the user when the vision pipeline is unsure of a reading (``analyse``'s
+    confidence below LOW_CONFIDENCE: about half of such readings are misread), else None."""
+    if info["confidence"] >= LOW_CONFIDENCE:
+        return None
+    return (f"the vision reading is unsure (confidence {info['confidence']:.2f} < {LOW_CONFIDENCE}: "
+            f"segmentation {info['segmentation_margin']:.2f}, decision {info['decision_margin']:.2f}); "
+            "the features and the silhouette may be wrong: check features_debug.png")
+
+
 def evaluate_image(cfg: EvalConfig) -> dict:
     """A hand photo as the swarm's target: the photo goes through the vision pipeline, its
     features fill the observation and its segmented silhouette is the target
@@ -296,6 +307,9 @@ def evaluate_image(cfg: EvalConfig) -> dict:
 
     info = analyse(cfg.image)
     features = info["features"]
+    unsure = low_confidence_warning(info)
+    if unsure:
+        print(f"warning: {unsure}", file=sys.stderr, flush=True)
     run = load_run(cfg.run) if cfg.run is not None else None
     controller, env_cfg, source = image_controller(cfg, run)
     if cfg.out is not None:
@@ -311,6 +325,8 @@ def evaluate_image(cfg: EvalConfig) -> dict:
     report = {
         "image": cfg.image,
         "features": {n: float(v) for n, v in zip(FEATURE_NAMES, features)},
+        "vision_confidence": float(info["confidence"]),
+        "vision_warning": unsure,
         "controller": cfg.controller,
         "controller_source": source,
         "aperture": aperture,

@@ -374,3 +374,24 @@ def test_video_falls_back_to_gif_when_ffmpeg_fails(tmp_path, monkeypatch):
     path = reporting.write_video(frames, tmp_path / "clip")
     assert path == tmp_path / "clip.gif" and not (tmp_path / "clip.mp4").exists()
     assert [int(f[..., :3].mean()) for f in imageio.mimread(path)] == [0, 100, 200]
+
+
+def test_image_warns_when_the_vision_reading_is_unsure(tmp_path, monkeypatch, capsys):
+    """eval.py --image says so (stderr and image_report.json) when analyse's confidence is
+    below LOW_CONFIDENCE, and stays quiet on a confident reading."""
+    from agents.evaluation import evaluate
+
+    photo = tmp_path / "hand.png"
+    assert cv2.imwrite(str(photo), render_preshape("u", 0.5, size=256, canonical=True))
+    confident = eval_script.main(EvalConfig(image=str(photo), controller="oracle", video=False,
+                                            out=str(tmp_path / "sure")))
+    assert confident["vision_confidence"] >= evaluate.LOW_CONFIDENCE
+    assert confident["vision_warning"] is None and "warning" not in capsys.readouterr().err
+    real = evaluate.analyse
+    monkeypatch.setattr(evaluate, "analyse", lambda image: {**real(image), "confidence": 0.05})
+    unsure = eval_script.main(EvalConfig(image=str(photo), controller="oracle", video=False,
+                                         out=str(tmp_path / "unsure")))
+    err = capsys.readouterr().err
+    assert "warning: the vision reading is unsure (confidence 0.05 < 0.3" in err
+    report = json.loads((Path(unsure["out"]) / "image_report.json").read_text())
+    assert report["vision_warning"].startswith("the vision reading is unsure") and report["vision_confidence"] == 0.05
