@@ -1,12 +1,14 @@
 """Held-out IoU while SB3 trains: ``FinalIoU`` records the final IoU of finished episodes
 (an ``evaluate_policy`` callback; the RLlib backend uses it too), ``IoUEvalCallback`` evaluates
 on a re-seeded env every ``eval_every`` steps into an evaluation history, ``IoULogCallback``
-logs the training episodes' IoU, ``final_evaluation`` scores the final policy.
+logs the training episodes' IoU, ``final_evaluation`` scores the final policy;
+``RolloutCheckpoints`` writes checkpoints with their resume state at rollout boundaries.
 """
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
@@ -14,6 +16,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import sync_envs_normalization
 
 from agents.training.config import EVAL_SEED_OFFSET, TrainConfig
+from agents.training.ppo import restore_resume_state, resume_state, save_checkpoint
 
 
 class FinalIoU:
@@ -96,3 +99,32 @@ def final_evaluation(model, venv, eval_env, cfg: TrainConfig) -> dict:
     evaluate_policy(model, eval_env, n_eval_episodes=cfg.eval_episodes, deterministic=True,
                     callback=recorder)
     return recorder.summary()
+
+
+class RolloutCheckpoints(BaseCallback):
+    """Checkpoints with their resume state at the first rollout start at or after every multiple
+    of ``every`` env steps (0: none), where nothing of a rollout or an update is half done; given
+    a resume state (``restore``), puts it back at the first rollout start, before any env step."""
+
+    def __init__(self, venv, checkpoint_dir: Path, every: int, restore: dict | None = None):
+        super().__init__()
+        self.venv = venv
+        self.checkpoint_dir = checkpoint_dir
+        self.every = every
+        self.restore = restore
+        self._saved = 0
+
+    def _on_training_start(self) -> None:
+        self._saved = self.model.num_timesteps // self.every if self.every else 0
+
+    def _on_rollout_start(self) -> None:
+        if self.restore is not None:
+            restore_resume_state(self.model, self.venv, self.restore)
+            self.restore = None
+        elif self.every and self.model.num_timesteps // self.every > self._saved:
+            self._saved = self.model.num_timesteps // self.every
+            save_checkpoint(self.model, self.venv, self.checkpoint_dir,
+                            resume_state(self.model, self.venv, noise_drawn=True))
+
+    def _on_step(self) -> bool:
+        return True

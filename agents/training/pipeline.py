@@ -19,72 +19,20 @@ from it, a run drops the unfinished rollout and starts fresh episodes (seed + st
 from __future__ import annotations
 
 import json
-import pickle
 import time
 from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
 import torch
-from stable_baselines3.common.callbacks import BaseCallback
 
 from agents.controllers.policy import load_ppo_model, load_vecnormalize
-from agents.training.callbacks import IoUEvalCallback, IoULogCallback, final_evaluation
+from agents.training.callbacks import IoUEvalCallback, IoULogCallback, RolloutCheckpoints, final_evaluation
 from agents.training.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
 from agents.training.dagger import dagger_imitation
-from agents.training.ppo import (checkpoint_paths, latest_checkpoint, load_resume_state, make_ppo, make_vec_env,
-                                 policy_paths, restore_resume_state, resume_state, resume_state_path)
+from agents.training.ppo import (latest_checkpoint, load_resume_state, make_ppo, make_vec_env, resume_state,
+                                 resume_state_path, save_checkpoint, save_policy)
 from agents.training.throughput import ThroughputCallback, find_env_timer
-
-
-def save_policy(model, venv, run_dir: Path, algo: str) -> None:
-    """The final policy and its VecNormalize statistics into run_dir/<algo>/ (agents.training.ppo.policy_paths)."""
-    model_path, stats_path = policy_paths(run_dir, algo)
-    model_path.parent.mkdir(exist_ok=True)
-    model.save(model_path)
-    venv.save(str(stats_path))
-
-
-def save_checkpoint(model, venv, checkpoint_dir: Path, resume: dict | None = None) -> Path:
-    """Model and VecNormalize at model.num_timesteps, with the resume state when given (only at a
-    rollout boundary: agents.training.ppo.resume_state)."""
-    model_path, stats_path = checkpoint_paths(checkpoint_dir, model.num_timesteps)
-    checkpoint_dir.mkdir(parents=True, exist_ok=True)
-    model.save(model_path)
-    venv.save(stats_path)
-    if resume is not None:
-        with resume_state_path(checkpoint_dir, model.num_timesteps).open("wb") as f:
-            pickle.dump(resume, f)
-    return model_path
-
-
-class RolloutCheckpoints(BaseCallback):
-    """Checkpoints with their resume state at the first rollout start at or after every multiple
-    of ``every`` env steps (0: none), where nothing of a rollout or an update is half done; given
-    a resume state (``restore``), puts it back at the first rollout start, before any env step."""
-
-    def __init__(self, venv, checkpoint_dir: Path, every: int, restore: dict | None = None):
-        super().__init__()
-        self.venv = venv
-        self.checkpoint_dir = checkpoint_dir
-        self.every = every
-        self.restore = restore
-        self._saved = 0
-
-    def _on_training_start(self) -> None:
-        self._saved = self.model.num_timesteps // self.every if self.every else 0
-
-    def _on_rollout_start(self) -> None:
-        if self.restore is not None:
-            restore_resume_state(self.model, self.venv, self.restore)
-            self.restore = None
-        elif self.every and self.model.num_timesteps // self.every > self._saved:
-            self._saved = self.model.num_timesteps // self.every
-            save_checkpoint(self.model, self.venv, self.checkpoint_dir,
-                            resume_state(self.model, self.venv, noise_drawn=True))
-
-    def _on_step(self) -> bool:
-        return True
 
 
 def train_mlp(cfg: TrainConfig, run_dir: Path) -> dict:

@@ -88,6 +88,27 @@ def resume_state_path(checkpoint_dir: Path, steps: int) -> Path:
     return checkpoint_dir / f"{_CHECKPOINT_PREFIX}_resume_{steps}_steps.pkl"
 
 
+def save_policy(model, venv, run_dir: Path, algo: str) -> None:
+    """The final policy and its VecNormalize statistics into run_dir/<algo>/ (policy_paths)."""
+    model_path, stats_path = policy_paths(run_dir, algo)
+    model_path.parent.mkdir(exist_ok=True)
+    model.save(model_path)
+    venv.save(str(stats_path))
+
+
+def save_checkpoint(model, venv, checkpoint_dir: Path, resume: dict | None = None) -> Path:
+    """Model and VecNormalize at model.num_timesteps, with the resume state when given (only at a
+    rollout boundary: resume_state)."""
+    model_path, stats_path = checkpoint_paths(checkpoint_dir, model.num_timesteps)
+    checkpoint_dir.mkdir(parents=True, exist_ok=True)
+    model.save(model_path)
+    venv.save(stats_path)
+    if resume is not None:
+        with resume_state_path(checkpoint_dir, model.num_timesteps).open("wb") as f:
+            pickle.dump(resume, f)
+    return model_path
+
+
 def _env_layers(venv) -> list:
     """The vector env and every env it wraps, outermost first."""
     layers = [venv]
