@@ -209,7 +209,7 @@ def test_bad_arrays_raise_value_error():
 
 @pytest.mark.parametrize("no_slip", [True, False])
 def test_optimised_kernels_match_plain_reference(no_slip):
-    from swarm_env.bench import reference_step
+    from swarm_env.bench.engine import reference_step
     from swarm_env.physics.solver import kernel_args
 
     cfg = PhysicsConfig(box_width=0.5, box_height=0.4, dx=0.04, no_slip=no_slip, beta=0.3)

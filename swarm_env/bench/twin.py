@@ -1,0 +1,150 @@
+"""Bench sections of the differentiable env: "twin", "twin_gpu" and "twin_scale".
+
+Section "twin": the differentiable env (numba engine + adjoint, and the PyTorch twin), forward
+  and forward+backward on the CPU at 16 and 64 envs against the numba vector env (bench_twin).
+Section "twin_gpu": its forward on CUDA at 1,024-4,096 envs against the numba env on all cores
+  (bench_twin_gpu; without a GPU it reports {"cuda": false}).
+Section "twin_scale": the twin's dense neighbour rows and substep at 144, 576 and 2,304
+  particles (bench_twin_scale).
+"""
+
+import numba
+import numpy as np
+
+from swarm_env.bench.timing import env_steps_per_s, seconds_per_call
+
+
+def _numba_reference(n, rng, min_seconds):
+    """A random action batch for n envs, and the numba vector env's env-steps/s under it (the
+    reference of the twin sections)."""
+    from swarm_env.vector import SwarmHandVectorEnv
+
+    numba_env = SwarmHandVectorEnv(n)
+    numba_env.reset(seed=0)
+    batch = rng.uniform(-1.0, 1.0, (n, numba_env.single_action_space.shape[0]))
+    numba_env.step(batch)
+    return batch, env_steps_per_s(lambda: numba_env.step(batch), n, min_seconds)
+
+
+def _twin_rates(env, actions, window, min_seconds, backward):
+    """Env-steps/s of the differentiable env over windows of `window` steps: forward under
+    no_grad, or forward then the backward of the windows' summed smooth reward to the actions
+    (the graph cut after each window, as a short-horizon learner does)."""
+    import torch
+
+    sync = torch.cuda.synchronize if env.device.type == "cuda" else (lambda: None)
+
+    def run():
+        if backward:
+            a = actions.clone().requires_grad_(True)
+            total = sum(env.step(a)[1].sum() for _ in range(window))
+            total.backward()
+            env.detach()
+        else:
+            with torch.no_grad():
+                for _ in range(window):
+                    env.step(actions)
+        sync()
+
+    seconds, cpu = seconds_per_call(run, min_seconds)
+    return {"env_steps_per_s": env.num_envs * window / seconds,
+            "cpu_seconds_per_env_step": cpu / (env.num_envs * window)}
+
+
+def bench_twin(min_seconds=3.0, counts=(16, 64), window=4, device="cpu"):
+    """Section "twin": the differentiable env (swarm_env.diff, default config, float64) on the
+    CPU with each backend, "engine" (the numba engine and its adjoint kernels) and "twin" (the
+    PyTorch twin): forward and forward+backward env-steps/s at each batch, over
+    windows of `window` env steps (backward of the summed smooth reward to the actions), with
+    the numba vector env's forward in the same run as the reference, both on one thread (on
+    a shared 2-core machine torch's two OpenMP threads ran 10x slower than one under load).
+    time_over_numba_forward is the twin's time per env step over the numba env's (the
+    issue's target for forward+backward at batch 64: at most 4)."""
+    import torch
+
+    threads = (numba.get_num_threads(), torch.get_num_threads())
+    numba.set_num_threads(1)
+    torch.set_num_threads(1)
+    try:
+        return _bench_twin_cpu(min_seconds, counts, window, device)
+    finally:
+        numba.set_num_threads(threads[0])
+        torch.set_num_threads(threads[1])
+
+
+def _bench_twin_cpu(min_seconds, counts, window, device):
+    import torch
+
+    from swarm_env import diff
+
+    rng = np.random.default_rng(0)
+    result = {"threads": 1, "window": window, "device": device}
+    for n in counts:
+        batch, reference = _numba_reference(n, rng, min_seconds)
+        actions = torch.tensor(batch, device=device)
+        figures = {"numba_forward": reference}
+        for backend in ("engine", "twin"):
+            env = diff.make(n, device=device, backend=backend)
+            env.reset(seed=0)
+            for mode, backward in (("forward", False), ("forward_backward", True)):
+                name = f"{backend}_{mode}"
+                figures[name] = _twin_rates(env, actions, window, min_seconds, backward)
+                figures[name]["time_over_numba_forward"] = (reference["env_steps_per_s"]
+                                                            / figures[name]["env_steps_per_s"])
+        result[f"{n}_envs"] = figures
+    return result
+
+
+def bench_twin_scale(cases=((144, 16), (576, 4), (2304, 1)), substeps=4):
+    """Section "twin_scale": where the PyTorch twin's dense neighbour rows stop being sensible: per
+    swarm, the ms of one neighbour-list build (one N x N distance pass) and of one forward substep
+    (list build amortised over `substeps`), at N particles x B swarms with derived physics, no
+    force, one thread."""
+    import torch
+
+    from swarm_env import task
+    from swarm_env.physics.twin import Twin, neighbour_list
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    result = {"threads": 1, "substeps": substeps}
+    try:
+        for n, batch in cases:
+            cfg = task.EnvConfig(n_particles=n)
+            rng = np.random.default_rng(0)
+            pos = torch.tensor(np.stack([task.start_positions(cfg, rng) for _ in range(batch)]))
+            vel = torch.zeros_like(pos)
+            field = torch.zeros(batch, 1, 1, 2, dtype=torch.float64)
+            twin = Twin(cfg.physics)
+            build, _ = seconds_per_call(lambda: neighbour_list(pos[..., 0], pos[..., 1], twin.support + twin.skin), 1.0)
+            with torch.no_grad():
+                step, _ = seconds_per_call(lambda: twin.step(pos, vel, field, substeps), 1.0)
+            result[f"{n}_particles"] = {"swarms": batch, "list_build_ms_per_swarm": 1e3 * build / batch,
+                                        "substep_ms_per_swarm": 1e3 * step / (batch * substeps)}
+    finally:
+        torch.set_num_threads(threads)
+    return result
+
+
+def bench_twin_gpu(counts=(1024, 2048, 4096), window=2, min_seconds=5.0):
+    """Section "twin_gpu": the twin's forward env-steps/s on CUDA at large batches, against the
+    numba vector env on all CPU cores at the same batch (same run). For a machine with a GPU:
+    `python -m swarm_env.bench --json --only twin_gpu`; without one it returns {"cuda": false}."""
+    import torch
+
+    from swarm_env import diff
+
+    if not torch.cuda.is_available():
+        return {"cuda": False}
+    rng = np.random.default_rng(0)
+    result = {"cuda": True, "gpu": torch.cuda.get_device_name(0), "cpu_threads": numba.get_num_threads(),
+              "window": window}
+    for n in counts:
+        batch, reference = _numba_reference(n, rng, min_seconds)
+        env = diff.make(n, device="cuda", backend="twin")
+        env.reset(seed=0)
+        twin = _twin_rates(env, torch.tensor(batch, device="cuda"), window, min_seconds, backward=False)
+        result[f"{n}_envs"] = {"numba_forward_cpu": reference, "twin_forward_cuda": twin,
+                               "twin_over_numba": twin["env_steps_per_s"] / reference["env_steps_per_s"],
+                               "max_memory_gib": torch.cuda.max_memory_allocated() / 2 ** 30}
+    return result
