@@ -12,7 +12,8 @@ with SECTIONS["x"] = bench_x below. Each module's docstring describes its sectio
 - vision: "features";
 - twin: "twin", "twin_gpu", "twin_scale";
 - fuzz: "fuzz", the config fuzz (not a speed figure; `--only fuzz --steps 1000000`);
-- timing: what every section times with (wall and process CPU seconds per call).
+- timing: what every section times with (wall and process CPU seconds per call, single-call
+  times, thread counts).
 """
 
 from swarm_env.bench.engine import bench_scale, bench_sph, bench_step_split

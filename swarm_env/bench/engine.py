@@ -25,7 +25,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from swarm_env.bench.timing import seconds_per_call
+from swarm_env.bench.timing import seconds_per_call, threads
 from swarm_env.physics import PhysicsConfig, lattice_block, solver, sph, step_swarms
 
 PYSPH_DAM_BREAK_PARTICLE_STEPS_PER_S = 1.7e6
@@ -123,26 +123,28 @@ def reference_step_parallel(pos, vel, field, width, height, h, mass, rho0, b_con
                        beta, c0, drag, dt, n_substeps, clip_negative, no_slip, gap)
 
 
-def _case(pos, vel, field, cfg, n_substeps, min_seconds):
-    state = [pos.copy(), vel.copy()]
+def _from_start(pos, vel, step):
+    """A call that puts (pos, vel) back into its own copies and returns step(pos_copy, vel_copy):
+    every timed call runs from the same state."""
+    state = (pos.copy(), vel.copy())
 
-    def run_fast():
+    def run():
         state[0][:] = pos
         state[1][:] = vel
-        return step_swarms(state[0], state[1], field, cfg, n_substeps)
+        return step(*state)
 
+    return run
+
+
+def _case(pos, vel, field, cfg, n_substeps, min_seconds):
+    args = solver.kernel_args(cfg, n_substeps)
+    run_fast = _from_start(pos, vel, lambda p, v: step_swarms(p, v, field, cfg, n_substeps))
     pairs = run_fast()
     fast, fast_cpu = seconds_per_call(run_fast, min_seconds)
-    ref_state = [pos.copy(), vel.copy()]
-
-    def run_ref():
-        ref_state[0][:] = pos
-        ref_state[1][:] = vel
-        if pos.shape[0] == 1:
-            reference_step(ref_state[0][0], ref_state[1][0], field[0], *solver.kernel_args(cfg, n_substeps))
-        else:
-            reference_step_parallel(ref_state[0], ref_state[1], field, *solver.kernel_args(cfg, n_substeps))
-
+    if pos.shape[0] == 1:
+        run_ref = _from_start(pos, vel, lambda p, v: reference_step(p[0], v[0], field[0], *args))
+    else:
+        run_ref = _from_start(pos, vel, lambda p, v: reference_step_parallel(p, v, field, *args))
     ref, ref_cpu = seconds_per_call(run_ref, min_seconds)
     particle_steps = pos.shape[0] * pos.shape[1] * n_substeps
     return {
@@ -163,7 +165,7 @@ def _case(pos, vel, field, cfg, n_substeps, min_seconds):
 
 def bench_sph(min_seconds=2.0):
     """Section "sph": cases (a) dam break, one thread, and (b) 64 x 400 on all cores."""
-    threads = numba.get_num_threads()
+    all_cores = numba.get_num_threads()
     # (a) the validation's dam break, after its first collapse (T ~ 0.7) so the pairs are mixed
     dx = 0.03
     width = round(1.0 / dx) * dx
@@ -174,11 +176,8 @@ def bench_sph(min_seconds=2.0):
     gravity = np.zeros((1, 1, 1, 2))
     gravity[..., 1] = -9.81
     step_swarms(pos, vel, gravity, cfg_a, 1000)
-    numba.set_num_threads(1)
-    try:
+    with threads(numba_threads=1):
         case_a = _case(pos, vel, gravity, cfg_a, 50, min_seconds)
-    finally:
-        numba.set_num_threads(threads)
     case_a["threads"] = 1
     case_a["vs_pysph_1.0b2_serial"] = case_a["particle_steps_per_s"] / PYSPH_DAM_BREAK_PARTICLE_STEPS_PER_S
 
@@ -192,7 +191,7 @@ def bench_sph(min_seconds=2.0):
     field *= cfg_b.max_body_accel / np.linalg.norm(field, axis=-1, keepdims=True).max()
     step_swarms(pos, vel, field, cfg_b, 500)
     case_b = _case(pos, vel, field, cfg_b, 10, min_seconds)
-    case_b["threads"] = threads
+    case_b["threads"] = all_cores
     return {"dam_break_1_thread": case_a, "batch_64x400_all_cores": case_b,
             "threading_layer": numba.threading_layer()}
 
@@ -306,15 +305,10 @@ def bench_step_split(min_seconds=1.0, warm_steps=60):
     ays = np.empty(n)
     field = np.ascontiguousarray(rng.uniform(-1.0, 1.0, (cfg.region_rows, cfg.region_cols, 2)) * cfg.max_force)
     args = solver.kernel_args(phys, cfg.substeps)
-    work = [pos0.copy(), vel0.copy()]
     workspace = sph.new_workspace(n)
-
-    def kernel():
-        # as in the env: the Verlet list kept in the workspace, rebuilt only when particles
-        # have moved far enough
-        work[0][:] = pos0
-        work[1][:] = vel0
-        sph.step_swarm_in(work[0], work[1], field, *args, workspace)
+    # as in the env: the Verlet list kept in the workspace, rebuilt only when particles
+    # have moved far enough
+    kernel = _from_start(pos0, vel0, lambda p, v: sph.step_swarm_in(p, v, field, *args, workspace))
 
     summary = task.Summary(cfg, 1)
     mask = env.target.mask[None]

@@ -7,11 +7,9 @@ Section "env": SwarmHand-v0 env-steps/s as a single env, as the native vector en
 Section "distance_map": the shaping potential's distance transform per reset (bench_distance_map).
 """
 
-import time
-
 import numpy as np
 
-from swarm_env.bench.timing import env_steps_per_s
+from swarm_env.bench.timing import call_seconds, env_steps_per_s
 
 
 def bench_env(min_seconds=3.0, counts=(16, 64), subproc_envs=16):
@@ -73,20 +71,13 @@ def bench_distance_map(repeats=200):
     cfg = task.EnvConfig()
     masks = [task.draw_target(cfg, np.random.default_rng(seed)).mask for seed in range(8)]
 
-    def per_call(fn):
-        start = time.perf_counter()
-        for _ in range(repeats):
-            for mask in masks:
-                fn(mask)
-        return 1e6 * (time.perf_counter() - start) / (repeats * len(masks))
+    def per_call_us(fn, inputs, repeats):
+        return 1e6 * float(np.mean(call_seconds(fn, inputs, repeats, warm=False)))
 
-    scipy_us = per_call(lambda mask: task.distance_to_mask(mask, cfg))
-    cv2_us = per_call(lambda mask: cv2.distanceTransform(np.ascontiguousarray(~mask, dtype=np.uint8),
-                                                         cv2.DIST_L2, cv2.DIST_MASK_PRECISE))
-    start = time.perf_counter()
-    for seed in range(20):
-        task.draw_target(cfg, np.random.default_rng(seed))
-    draw_us = 1e6 * (time.perf_counter() - start) / 20
+    scipy_us = per_call_us(lambda mask: task.distance_to_mask(mask, cfg), masks, repeats)
+    cv2_us = per_call_us(lambda mask: cv2.distanceTransform(np.ascontiguousarray(~mask, dtype=np.uint8),
+                                                            cv2.DIST_L2, cv2.DIST_MASK_PRECISE), masks, repeats)
+    draw_us = per_call_us(lambda seed: task.draw_target(cfg, np.random.default_rng(seed)), range(20), 1)
     return {"cells": list(masks[0].shape), "distance_to_mask_us": scipy_us, "cv2_precise_us": cv2_us,
             "ratio_to_cv2": scipy_us / cv2_us, "draw_target_us": draw_us,
             "per_env_step_us": (scipy_us - cv2_us) / cfg.max_episode_steps}

@@ -2,13 +2,20 @@
 
 - seconds_per_call: a call repeated until `min_seconds` of wall time, (wall, process CPU)
   seconds per call, after one untimed call (compile, warm caches);
-- env_steps_per_s: the same for a call that steps `batch` envs, as the sections report it.
+- env_steps_per_s: the same for a call that steps `batch` envs, as the sections report it;
+- call_seconds: each call timed on its own, for a distribution (median, percentiles) or a
+  mean over a fixed set of inputs;
+- threads: numba's and/or torch's thread count set for a block and restored after.
 
 Wall time is perf_counter; CPU time is the process's over all threads (time.process_time),
 so on a shared machine the two together show what the load took away.
 """
 
+import contextlib
 import time
+
+import numba
+import numpy as np
 
 
 def seconds_per_call(fn, min_seconds):
@@ -26,6 +33,43 @@ def seconds_per_call(fn, min_seconds):
 
 
 def env_steps_per_s(step, batch, min_seconds):
-    """Env-steps per second of step() on random actions (batch env-steps per call)."""
+    """Env-steps per second of step() (batch env-steps per call), and its CPU seconds per env step."""
     seconds, cpu = seconds_per_call(step, min_seconds)
     return {"env_steps_per_s": batch / seconds, "cpu_seconds_per_env_step": cpu / batch}
+
+
+def call_seconds(fn, inputs, repeats=1, warm=True):
+    """Wall seconds of each call fn(x), x over `inputs`, `repeats` times over (an array of
+    len(inputs) x repeats); with `warm`, one untimed call per input first (numba caches, OpenCV)."""
+    inputs = list(inputs)
+    if warm:
+        for x in inputs:
+            fn(x)
+    times = []
+    for _ in range(repeats):
+        for x in inputs:
+            start = time.perf_counter()
+            fn(x)
+            times.append(time.perf_counter() - start)
+    return np.array(times)
+
+
+@contextlib.contextmanager
+def threads(numba_threads=None, torch_threads=None):
+    """Run the block with numba's and/or torch's thread count set (None: left as it is), both
+    restored after. torch is imported only when its count is given."""
+    saved_numba = numba.get_num_threads()
+    if torch_threads is not None:
+        import torch
+
+        saved_torch = torch.get_num_threads()
+    try:
+        if numba_threads is not None:
+            numba.set_num_threads(numba_threads)
+        if torch_threads is not None:
+            torch.set_num_threads(torch_threads)
+        yield
+    finally:
+        numba.set_num_threads(saved_numba)
+        if torch_threads is not None:
+            torch.set_num_threads(saved_torch)

@@ -11,7 +11,7 @@ Section "twin_scale": the twin's dense neighbour rows and substep at 144, 576 an
 import numba
 import numpy as np
 
-from swarm_env.bench.timing import env_steps_per_s, seconds_per_call
+from swarm_env.bench.timing import env_steps_per_s, seconds_per_call, threads
 
 
 def _numba_reference(n, rng, min_seconds):
@@ -46,9 +46,7 @@ def _twin_rates(env, actions, window, min_seconds, backward):
                     env.step(actions)
         sync()
 
-    seconds, cpu = seconds_per_call(run, min_seconds)
-    return {"env_steps_per_s": env.num_envs * window / seconds,
-            "cpu_seconds_per_env_step": cpu / (env.num_envs * window)}
+    return env_steps_per_s(run, env.num_envs * window, min_seconds)
 
 
 def bench_twin(min_seconds=3.0, counts=(16, 64), window=4, device="cpu"):
@@ -62,40 +60,28 @@ def bench_twin(min_seconds=3.0, counts=(16, 64), window=4, device="cpu"):
     issue's target for forward+backward at batch 64: at most 4)."""
     import torch
 
-    threads = (numba.get_num_threads(), torch.get_num_threads())
-    numba.set_num_threads(1)
-    torch.set_num_threads(1)
-    try:
-        return _bench_twin_cpu(min_seconds, counts, window, device)
-    finally:
-        numba.set_num_threads(threads[0])
-        torch.set_num_threads(threads[1])
-
-
-def _bench_twin_cpu(min_seconds, counts, window, device):
-    import torch
-
     from swarm_env import diff
 
     rng = np.random.default_rng(0)
     result = {"threads": 1, "window": window, "device": device}
-    for n in counts:
-        batch, reference = _numba_reference(n, rng, min_seconds)
-        actions = torch.tensor(batch, device=device)
-        figures = {"numba_forward": reference}
-        for backend in ("engine", "twin"):
-            env = diff.make(n, device=device, backend=backend)
-            env.reset(seed=0)
-            for mode, backward in (("forward", False), ("forward_backward", True)):
-                name = f"{backend}_{mode}"
-                figures[name] = _twin_rates(env, actions, window, min_seconds, backward)
-                figures[name]["time_over_numba_forward"] = (reference["env_steps_per_s"]
-                                                            / figures[name]["env_steps_per_s"])
-        result[f"{n}_envs"] = figures
+    with threads(numba_threads=1, torch_threads=1):
+        for n in counts:
+            batch, reference = _numba_reference(n, rng, min_seconds)
+            actions = torch.tensor(batch, device=device)
+            figures = {"numba_forward": reference}
+            for backend in ("engine", "twin"):
+                env = diff.make(n, device=device, backend=backend)
+                env.reset(seed=0)
+                for mode, backward in (("forward", False), ("forward_backward", True)):
+                    name = f"{backend}_{mode}"
+                    figures[name] = _twin_rates(env, actions, window, min_seconds, backward)
+                    figures[name]["time_over_numba_forward"] = (reference["env_steps_per_s"]
+                                                                / figures[name]["env_steps_per_s"])
+            result[f"{n}_envs"] = figures
     return result
 
 
-def bench_twin_scale(cases=((144, 16), (576, 4), (2304, 1)), substeps=4):
+def bench_twin_scale(cases=((144, 16), (576, 4), (2304, 1)), substeps=4, min_seconds=1.0):
     """Section "twin_scale": where the PyTorch twin's dense neighbour rows stop being sensible: per
     swarm, the ms of one neighbour-list build (one N x N distance pass) and of one forward substep
     (list build amortised over `substeps`), at N particles x B swarms with derived physics, no
@@ -105,10 +91,8 @@ def bench_twin_scale(cases=((144, 16), (576, 4), (2304, 1)), substeps=4):
     from swarm_env import task
     from swarm_env.physics.twin import Twin, neighbour_list
 
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
     result = {"threads": 1, "substeps": substeps}
-    try:
+    with threads(torch_threads=1):
         for n, batch in cases:
             cfg = task.EnvConfig(n_particles=n)
             rng = np.random.default_rng(0)
@@ -116,13 +100,12 @@ def bench_twin_scale(cases=((144, 16), (576, 4), (2304, 1)), substeps=4):
             vel = torch.zeros_like(pos)
             field = torch.zeros(batch, 1, 1, 2, dtype=torch.float64)
             twin = Twin(cfg.physics)
-            build, _ = seconds_per_call(lambda: neighbour_list(pos[..., 0], pos[..., 1], twin.support + twin.skin), 1.0)
+            build, _ = seconds_per_call(lambda: neighbour_list(pos[..., 0], pos[..., 1], twin.support + twin.skin),
+                                        min_seconds)
             with torch.no_grad():
-                step, _ = seconds_per_call(lambda: twin.step(pos, vel, field, substeps), 1.0)
+                step, _ = seconds_per_call(lambda: twin.step(pos, vel, field, substeps), min_seconds)
             result[f"{n}_particles"] = {"swarms": batch, "list_build_ms_per_swarm": 1e3 * build / batch,
                                         "substep_ms_per_swarm": 1e3 * step / (batch * substeps)}
-    finally:
-        torch.set_num_threads(threads)
     return result
 
 

@@ -1,9 +1,9 @@
 """Bench section "features": swarm_env.vision's feature extraction per 256 x 256 image, on
 canonical masks, the project renderer's photos and handgen's test split (bench_features)."""
 
-import time
-
 import numpy as np
+
+from swarm_env.bench.timing import call_seconds
 
 
 def bench_features(repeats=20):
@@ -28,14 +28,8 @@ def bench_features(repeats=20):
     }
     result = {"image_size": 256, "target_median_ms": {"mask": 5.0, "photo": 15.0}}
     for name, images in groups.items():
-        for image in images:
-            extract_features(image)  # load the numba cache, warm OpenCV
-        times = []
-        for _ in range(repeats):
-            for image in images:
-                start = time.perf_counter()
-                extract_features(image)
-                times.append(time.perf_counter() - start)
+        # the untimed first call of each image loads the numba cache and warms OpenCV
+        times = call_seconds(extract_features, images, repeats)
         result[name] = {"images": len(images) * repeats,
                         "median_ms": 1e3 * float(np.median(times)),
                         "p90_ms": 1e3 * float(np.percentile(times, 90))}
