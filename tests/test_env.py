@@ -500,7 +500,7 @@ def test_randomized_pose_resets_where_the_target_fills_its_cap(n_particles):
 
 
 def test_random_valid_configs_survive_extreme_actions():
-    """A short run of the bench's fuzz (python -m swarm_env.bench --only fuzz): random valid
+    """A short run of the config fuzz (python -m swarm_env.bench.fuzz): random valid
     configs under every action pattern, nothing non-finite, outside the box or raised."""
     from swarm_env.bench.fuzz import FUZZ_ACTIONS, bench_fuzz
 

@@ -11,14 +11,15 @@ with SECTIONS["x"] = bench_x below. Each module's docstring describes its sectio
   "distance_map";
 - vision: "features";
 - twin: "twin", "twin_gpu", "twin_scale";
-- fuzz: "fuzz", the config fuzz (not a speed figure; `--only fuzz --steps 1000000`);
 - timing: what every section times with (wall and process CPU seconds per call, single-call
   times, thread counts).
+
+The config fuzz is not a speed figure and has its own command, `python -m swarm_env.bench.fuzz
+--steps 1000000 --json` (swarm_env.bench.fuzz).
 """
 
 from swarm_env.bench.engine import bench_scale, bench_sph, bench_step_split
 from swarm_env.bench.env import bench_distance_map, bench_env
-from swarm_env.bench.fuzz import bench_fuzz
 from swarm_env.bench.twin import bench_twin, bench_twin_gpu, bench_twin_scale
 from swarm_env.bench.vision import bench_features
 
@@ -27,7 +28,6 @@ SECTIONS["env"] = bench_env
 SECTIONS["scale"] = bench_scale
 SECTIONS["step_split"] = bench_step_split
 SECTIONS["features"] = bench_features
-SECTIONS["fuzz"] = bench_fuzz
 SECTIONS["twin"] = bench_twin
 SECTIONS["twin_gpu"] = bench_twin_gpu
 SECTIONS["twin_scale"] = bench_twin_scale

@@ -1,15 +1,21 @@
-"""Bench section "fuzz" (not a speed figure; `--only fuzz --steps 1000000`): random valid EnvConfigs
-(16-576 particles, region grids 1-12 per side, forces, drags, step durations, obs grids, both
-target styles, both poses, target map on or off) in the native vector env under extreme
-actions; counts env steps, configs, non-finite values, particles outside the box and
-exceptions (bench_fuzz). The target is a million env steps with zero of each.
+"""The config fuzz (not a speed figure): `python -m swarm_env.bench.fuzz --steps 1000000 --json`
+prints one JSON object, {"cpu_threads": ..., "fuzz": {...}}.
+
+Random valid EnvConfigs (16-576 particles, region grids 1-12 per side, forces, drags, step
+durations, obs grids, both target styles, both poses, target map on or off) in the native vector
+env under extreme actions; counts env steps, configs, non-finite values, particles outside the
+box and exceptions (bench_fuzz). The target is a million env steps with zero of each.
 """
 
+import argparse
+import json
 import time
 import traceback
 
+import numba
 import numpy as np
 
+DEFAULT_STEPS = 20_000
 
 FUZZ_ACTIONS = ("uniform", "saturated", "huge", "all_one_way", "shaking", "zero")
 """Action patterns of the fuzz: uniform in [-1, 1]; every entry +-1; entries of magnitude up to
@@ -54,7 +60,7 @@ def _fuzz_actions(pattern: str, t: int, shape: tuple[int, int], rng: np.random.G
     return np.zeros(shape)
 
 
-def bench_fuzz(steps: int = 20_000, seed: int = 0) -> dict:
+def bench_fuzz(steps: int = DEFAULT_STEPS, seed: int = 0) -> dict:
     """Random valid configs and extreme actions in the native vector env until ``steps`` env
     steps (sub-env steps, autoresets included) have run. Each config runs 1-3 episodes' worth
     of vector steps under one action pattern; the swarm, observations, rewards and every
@@ -102,3 +108,20 @@ def bench_fuzz(steps: int = 20_000, seed: int = 0) -> dict:
     return {**counts, "seed": seed, "seconds": time.perf_counter() - start,
             "env_steps_per_s": counts["env_steps"] / (time.perf_counter() - start),
             "configs_per_action_pattern": per_pattern, "failures": failures}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="python -m swarm_env.bench.fuzz",
+                                     description="swarm_env config fuzz: random valid configs under extreme actions")
+    parser.add_argument("--json", action="store_true", help="print one JSON object on one line")
+    parser.add_argument("--steps", type=int, default=DEFAULT_STEPS, help=f"env steps to run (default {DEFAULT_STEPS})")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the configs and actions (default 0)")
+    args = parser.parse_args(argv)
+    if args.steps < 1:
+        parser.error(f"--steps must be >= 1, got {args.steps}")
+    result = {"cpu_threads": numba.get_num_threads(), "fuzz": bench_fuzz(steps=args.steps, seed=args.seed)}
+    print(json.dumps(result, indent=None if args.json else 2))
+
+
+if __name__ == "__main__":
+    main()
