@@ -1,0 +1,65 @@
+"""The bench's command lines (swarm_env.bench, swarm_env.bench.fuzz): section names, errors and
+output shape, without timing anything (the sections are replaced by stand-ins)."""
+
+import json
+
+import pytest
+
+from swarm_env.bench import SECTIONS
+from swarm_env.bench import __main__ as cli
+from swarm_env.bench import fuzz
+
+SECTION_NAMES = ["sph", "env", "scale", "step_split", "features", "twin", "twin_gpu", "twin_scale",
+                 "distance_map"]
+
+
+def test_registry_has_the_speed_sections_in_order():
+    assert list(SECTIONS) == SECTION_NAMES
+    assert all(callable(fn) for fn in SECTIONS.values())
+
+
+@pytest.mark.parametrize("only", ["bogus", "sph,bogus", "SPH"])
+def test_unknown_section_is_an_error_naming_the_valid_ones(only, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["--json", "--only", only])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert "unknown section(s)" in err and repr(only.split(",")[-1]) in err
+    assert all(repr(name) in err for name in SECTION_NAMES)
+
+
+@pytest.mark.parametrize("argv", [["--only", "fuzz"], ["--only", "sph,fuzz"], ["--steps", "1000"],
+                                  ["--seed", "3", "--only", "sph"]])
+def test_the_fuzz_on_the_speed_command_points_to_its_own(argv, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["--json", *argv])
+    assert exit_info.value.code == 2
+    assert "python -m swarm_env.bench.fuzz" in capsys.readouterr().err
+
+
+def test_only_runs_the_named_sections_in_the_given_order(monkeypatch, capsys):
+    calls = []
+    stand_ins = {name: (lambda name=name: calls.append(name) or {"figure": name}) for name in SECTION_NAMES}
+    monkeypatch.setattr(cli, "SECTIONS", stand_ins)
+    cli.main(["--json", "--only", "twin_scale, sph"])
+    out = capsys.readouterr().out
+    assert out.count("\n") == 1  # --json: one line
+    result = json.loads(out)
+    assert list(result) == ["cpu_threads", "twin_scale", "sph"] and calls == ["twin_scale", "sph"]
+    assert result["sph"] == {"figure": "sph"} and result["cpu_threads"] >= 1
+    cli.main([])
+    assert list(json.loads(capsys.readouterr().out)) == ["cpu_threads", *SECTION_NAMES]
+
+
+def test_fuzz_command_passes_steps_and_seed(monkeypatch, capsys):
+    given = []
+    monkeypatch.setattr(fuzz, "bench_fuzz", lambda **kwargs: given.append(kwargs) or {"env_steps": kwargs["steps"]})
+    fuzz.main(["--json", "--steps", "123", "--seed", "4"])
+    assert given == [{"steps": 123, "seed": 4}]
+    result = json.loads(capsys.readouterr().out)
+    assert list(result) == ["cpu_threads", "fuzz"] and result["fuzz"] == {"env_steps": 123}
+    fuzz.main([])
+    assert given[-1] == {"steps": fuzz.DEFAULT_STEPS, "seed": 0}
+    with pytest.raises(SystemExit) as exit_info:
+        fuzz.main(["--steps", "0"])
+    assert exit_info.value.code == 2 and "--steps must be >= 1" in capsys.readouterr().err
