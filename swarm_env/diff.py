@@ -28,6 +28,10 @@ benchmark's terms with the soft IoU: overlap w_o IoU~_t + progress w_p (IoU~_t -
 force w_f mean(a^2) + shaping w_s (Phi_t - Phi_{t-1}); Phi is task.potential (a cell lookup,
 constant between cells: it carries no gradient). info["iou"] (the benchmark's own IoU, from the
 numba raster of the twin's positions) is there to check against.
+
+``target_distance()`` is the smooth counterpart of Phi for learners: the particles' mean distance
+to the target read bilinearly from the same distance map (``particle_distance``), so it has a
+gradient everywhere, also for particles far beyond the soft IoU's reach of 4h.
 Actions are clipped to [-1, 1] as in the benchmark, so a saturated component gets no gradient.
 """
 
@@ -137,6 +141,23 @@ def benchmark_iou(pos, target_masks, cfg: task.EnvConfig) -> np.ndarray:
     return out
 
 
+def particle_distance(pos, distance_maps, cfg: task.EnvConfig):
+    """The particles' mean distance to the target, bilinear in each particle's position: (B,)
+    [rest spacings], differentiable in pos (float64 (B, N, 2) [m]).
+
+    D = mean_j d(x_j), d the bilinear interpolation of the distance map (Target.distance:
+    (B, cells, cells), each cell centre's distance to the nearest target cell, row 0 at the
+    bottom) between cell centres, constant beyond the outer centres. Equal to the map at cell
+    centres; task.potential is -D read at each particle's cell instead (a step function, no
+    gradient).
+    """
+    grid = (2.0 * pos / cfg.box_size - 1.0)[:, :, None, :]  # (B, N, 1, 2): x, y in [-1, 1]
+    maps = distance_maps.to(pos.dtype)[:, None]             # (B, 1, cells, cells): row = y
+    sampled = torch.nn.functional.grid_sample(maps, grid, mode="bilinear", padding_mode="border",
+                                              align_corners=False)  # (B, 1, N, 1)
+    return sampled[:, 0, :, 0].mean(dim=1)
+
+
 def observation(pos, vel, features, target_maps, cfg: task.EnvConfig):
     """The benchmark's observation (swarm_env.raster.summarise_swarm's layout) as float64 (B, dim).
 
@@ -205,6 +226,7 @@ class DiffSwarmEnv:
         self.masks = tensor([t.mask for t in self.targets], torch.bool)
         self._mask_array = np.stack([t.mask for t in self.targets])
         self._distances = np.stack([t.distance for t in self.targets])
+        self.distance_maps = tensor(self._distances)
         self.features = tensor([t.features for t in self.targets])
         self.target_maps = tensor([t.target_map for t in self.targets])
         self._steps = 0
@@ -246,6 +268,11 @@ class DiffSwarmEnv:
     def observation(self):
         """The current observation, float64 (B, observation_dim), differentiable (see observation)."""
         return observation(self.pos, self.vel, self.features, self.target_maps, self.config)
+
+    def target_distance(self):
+        """The particles' mean distance to the target in rest spacings, (B,), differentiable
+        (particle_distance: bilinear in the positions, unlike the shaping potential)."""
+        return particle_distance(self.pos, self.distance_maps, self.config)
 
     def iou(self) -> np.ndarray:
         """The benchmark's IoU of the current positions (numba raster), float64 (B,)."""

@@ -136,3 +136,29 @@ def test_bad_inputs_raise():
         env.step(torch.zeros(1, 3, dtype=torch.float64))
     with pytest.raises(ValueError, match="NaN"):
         env.step(torch.full((1, 2), float("nan"), dtype=torch.float64))
+
+
+def test_particle_distance_is_the_map_at_cell_centres_and_smooth_between():
+    env = diff.make(2, n_particles=36)
+    env.reset(seed=4)
+    cfg = env.config
+    cells = cfg.iou_cells
+    cell = cfg.box_size / cells
+    rng = np.random.default_rng(0)
+    index = rng.integers(0, cells, size=(2, 36, 2))
+    centres = torch.tensor((index + 0.5) * cell, dtype=torch.float64)
+    at_centres = diff.particle_distance(centres, env.distance_maps, cfg)
+    # at cell centres the bilinear read is the map itself, i.e. minus the shaping potential
+    np.testing.assert_allclose(at_centres.numpy(), -task.potential(centres.numpy(), env._distances, cfg), rtol=1e-12)
+    # off the centres: a gradient, equal to central differences
+    pos = torch.tensor(rng.uniform(0.1, 0.9, (2, 36, 2)), requires_grad=True)
+    (grad,) = torch.autograd.grad(diff.particle_distance(pos, env.distance_maps, cfg).sum(), pos)
+    eps = 1e-6
+    for b, j, k in ((0, 3, 0), (1, 17, 1), (0, 30, 1)):
+        shifted = [pos.detach().clone() for _ in range(2)]
+        shifted[0][b, j, k] += eps
+        shifted[1][b, j, k] -= eps
+        plus, minus = (diff.particle_distance(p, env.distance_maps, cfg)[b].item() for p in shifted)
+        assert grad[b, j, k].item() == pytest.approx((plus - minus) / (2 * eps), rel=1e-5, abs=1e-9)
+    assert grad.abs().sum() > 0
+    assert torch.equal(env.target_distance(), diff.particle_distance(env.pos, env.distance_maps, cfg))

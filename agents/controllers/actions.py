@@ -11,7 +11,8 @@ would on the raw entries, it only searches a smaller, smoother space.
 
 ``ActionRepeatVecEnv`` lets a policy decide every k env steps instead (a learner-side decision
 interval: the benchmark's env and its step are unchanged, as with Atari's frame skip);
-``PolicyController`` holds its actions the same way when it is evaluated.
+``HeldDecisions``, the base of the learned policies' controllers, holds their actions the same
+way when they are evaluated.
 
 How much the basis gives up: ``python -m agents.evaluation.capacity`` runs the closed-loop
 oracle with its forces restricted to m x m modes on a held-out set (mean final IoU per m).
@@ -103,6 +104,35 @@ class ActionRepeatVecEnv(VecEnvWrapper):
             if dones.any():
                 break
         return obs, total, dones, infos
+
+
+class HeldDecisions:
+    """Base of a controller that decides every ``action_repeat`` env steps: ``act(env)`` calls
+    ``self._decide(env)`` at env steps 0, k, 2k, ... of each episode (the env's
+    ``elapsed_steps``, as ActionRepeatVecEnv and the gradient learner hold actions in training)
+    and returns the held action in between, so a new episode, or another env, always starts
+    with a fresh decision."""
+
+    def __init__(self, action_repeat: int = 1):
+        if isinstance(action_repeat, bool) or not isinstance(action_repeat, (int, np.integer)) or action_repeat < 1:
+            raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat!r}")
+        self.action_repeat = int(action_repeat)
+        self._held = None
+        """(env, env step decided at, action) of the decision being held."""
+
+    def act(self, env) -> np.ndarray:
+        env = env.unwrapped
+        t = env.elapsed_steps
+        if t % self.action_repeat and self._held is not None:
+            held_env, decided, action = self._held
+            if held_env is env and decided < t < decided + self.action_repeat:
+                return action.copy()
+        action = self._decide(env)
+        self._held = (env, t, action)
+        return action.copy()
+
+    def _decide(self, env) -> np.ndarray:
+        raise NotImplementedError
 
 
 def mode_fields(rows: int, cols: int, modes: int) -> np.ndarray:

@@ -1,7 +1,8 @@
 """The controllers that learn nothing: the floor of the benchmark.
 
 A controller has a ``name``, a ``trained_from`` (what it learned from: "none", "paper", "oracle"
-or "reward") and ``act(env) -> action`` (float32 (action_dim,) in [-1, 1]).
+or "reward"), a ``learned_via`` (how: "nothing", "supervised fit", "supervised imitation",
+"model-free RL" or "simulator gradients") and ``act(env) -> action`` (float32 (action_dim,) in [-1, 1]).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ class ZeroController:
 
     name = "zero"
     trained_from = "none"
+    learned_via = "nothing"
 
     def act(self, env) -> np.ndarray:
         return np.zeros(env.unwrapped.config.action_dim, np.float32)
@@ -24,6 +26,7 @@ class RandomController:
 
     name = "random"
     trained_from = "none"
+    learned_via = "nothing"
 
     def __init__(self, rng: np.random.Generator):
         self.rng = rng

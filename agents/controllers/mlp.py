@@ -285,6 +285,7 @@ class PaperMLPController:
 
     name = "mlp"
     trained_from = "paper"
+    learned_via = "supervised fit"
 
     def __init__(self, model: PaperMLP):
         self.model = model

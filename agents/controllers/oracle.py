@@ -110,6 +110,7 @@ class OracleController:
 
     name = "oracle"
     trained_from = "none"
+    learned_via = "nothing"
 
     def __init__(self, oracle: OracleConfig = OracleConfig(), fields: np.ndarray | None = None):
         self.oracle = oracle

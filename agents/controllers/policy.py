@@ -18,7 +18,7 @@ import numpy as np
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.controllers.actions import region_forces
+from agents.controllers.actions import HeldDecisions, region_forces
 from swarm_env.task import EnvConfig
 
 
@@ -52,33 +52,28 @@ def load_ppo_model(path, env=None) -> PPO:
 
 
 
-class PolicyController:
+class PolicyController(HeldDecisions):
     """A trained SB3 policy as an eval controller: ``act(env) -> action`` (deterministic).
 
-    ``name`` is the algo ("ppo", "dagger"); ``trained_from`` what it learned from;
+    ``name`` is the algo ("ppo", "dagger"); ``trained_from`` what it learned from and
+    ``learned_via`` how (agents.training.ppo names both);
     ``env_config`` the EnvConfig it was trained on, where eval should run it; ``basis`` the
     force-mode basis its actions are coefficients of (None: raw region entries);
-    ``action_repeat`` the env steps each decision is held for. It decides at env steps 0, k,
-    2k, ... of each episode (the env's ``elapsed_steps``, as ActionRepeatVecEnv does in
-    training) and returns the held action in between, so a new episode, or another env,
-    always starts with a fresh decision.
+    ``action_repeat`` the env steps each decision is held for (HeldDecisions).
     """
 
     backend = "sb3"
 
     def __init__(self, name: str, model: PPO, stats: VecNormalize, env_config: EnvConfig,
-                 basis: np.ndarray | None, trained_from: str, action_repeat: int = 1):
-        if isinstance(action_repeat, bool) or not isinstance(action_repeat, (int, np.integer)) or action_repeat < 1:
-            raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat!r}")
+                 basis: np.ndarray | None, trained_from: str, action_repeat: int = 1, *, learned_via: str):
+        super().__init__(action_repeat)
         self.name = name
         self.model = model
         self.stats = stats
         self.env_config = env_config
         self.basis = basis
         self.trained_from = trained_from
-        self.action_repeat = int(action_repeat)
-        self._held = None
-        """(env, env step decided at, action) of the decision being held."""
+        self.learned_via = learned_via
         if model.observation_space.shape != (env_config.observation_dim,):
             raise ValueError(f"the model observes {model.observation_space.shape}, its env config "
                              f"{env_config.observation_dim} entries")
@@ -86,17 +81,6 @@ class PolicyController:
         if model.action_space.shape != (actions,):
             raise ValueError(f"the {name} model acts with {model.action_space.shape[0]} entries, its run "
                              f"config implies {actions} (action_modes)")
-
-    def act(self, env) -> np.ndarray:
-        env = env.unwrapped
-        t = env.elapsed_steps
-        if t % self.action_repeat and self._held is not None:
-            held_env, decided, action = self._held
-            if held_env is env and decided < t < decided + self.action_repeat:
-                return action.copy()
-        action = self._decide(env)
-        self._held = (env, t, action)
-        return action.copy()
 
     def _decide(self, env) -> np.ndarray:
         obs = env.observation()

@@ -24,15 +24,16 @@ import numpy as np
 
 from agents.evaluation import reporting
 from agents.evaluation.episodes import EpisodeSpec, evaluate_controller, held_out_set, run_episode, summarise
-from agents.evaluation.runs import (CONTROLLERS, LEARNED, MLP_FILE, RUN_CONFIG, TRAINED_FROM, RunFolder,
-                                    build_controller, load_paper_mlp, load_run, load_runs)
+from agents.evaluation.runs import (CONTROLLERS, LEARNED, LEARNED_VIA, MLP_FILE, RUN_CONFIG, TRAINED_FROM,
+                                    RunFolder, build_controller, load_paper_mlp, load_run, load_runs)
 from swarm_env import task
 from swarm_env.env import SwarmHandEnv
 from swarm_env.vision.features import FEATURE_NAMES, LOW_CONFIDENCE, analyse
 
-IMAGE_CONTROLLERS = ("mlp", "oracle", "ppo", "dagger")
+IMAGE_CONTROLLERS = ("mlp", "oracle", "ppo", "apg", "dagger")
 """Controllers of the --image episode: mlp (the paper's path, the default), oracle, and the
-run's learned policies ppo (from reward alone) and dagger (imitation of the oracle)."""
+run's learned policies ppo (from reward alone, model-free), apg (from reward, through the
+simulator's gradients) and dagger (imitation of the oracle)."""
 REPORT_DIR = "report"
 """Default output folder inside the run (train.py's EvalCallback already writes <run>/eval)."""
 
@@ -48,7 +49,7 @@ class EvalConfig:
 
     run: str | tuple[str, ...] | None = None
     """Run folder written by train.py (config.json with the env options under "env", mlp.pt,
-    ppo/, dagger/), or several (a sequence) whose controllers join one report: each learned
+    ppo/, apg/, dagger/), or several (a sequence) whose controllers join one report: each learned
     controller comes from the first run listed that has it (e.g. ``("runs/all_seed0",
     "runs/dagger_seed0")`` for mlp and ppo from the first, dagger from the second); all must
     have the same env options. Never modified."""
@@ -73,8 +74,8 @@ class EvalConfig:
     """A hand photo: run the paper pipeline on it instead of the held-out evaluation."""
     controller: str = "mlp"
     """Controller of the image episode, from IMAGE_CONTROLLERS: "mlp" (the paper's path: the
-    MLP's class of the photo's features -> that class's force pattern), "oracle", "ppo" or
-    "dagger" (these two need run)."""
+    MLP's class of the photo's features -> that class's force pattern), "oracle", "ppo", "apg"
+    or "dagger" (these three need run)."""
     success_iou: float = 0.8
     """An episode succeeds when its final IoU is at least this."""
 
@@ -136,7 +137,7 @@ class EvalConfig:
             if self.controller != "mlp":
                 raise ValueError("controller applies with image only; the held-out mode takes controllers")
         else:
-            if self.controller in ("ppo", "dagger") and self.run is None:
+            if self.controller in LEARNED and self.controller != "mlp" and self.run is None:
                 raise ValueError(f"controller {self.controller!r} needs run: the run folder it was trained in")
             if self.controllers is not None:
                 raise ValueError("controllers do not apply with image: the photo pipeline runs the paper MLP")
@@ -196,6 +197,9 @@ def select_controllers(cfg: EvalConfig, runs: list[RunFolder]) -> tuple[list, di
         if controller.trained_from not in TRAINED_FROM:
             raise ValueError(f"controller {name!r} says it learned from {controller.trained_from!r}, "
                              f"not one of {TRAINED_FROM}")
+        if controller.learned_via not in LEARNED_VIA:
+            raise ValueError(f"controller {name!r} says it learned via {controller.learned_via!r}, "
+                             f"not one of {LEARNED_VIA}")
         controllers.append(controller)
     if not controllers:
         raise ValueError("no controller left to evaluate")
@@ -230,9 +234,10 @@ def evaluate_run(cfg: EvalConfig) -> dict:
         started = time.perf_counter()
         results[controller.name] = evaluate_controller(env, controller, specs)
         seconds[controller.name] = time.perf_counter() - started
-    # What trained each controller, where it came from, and on which backend (the learned ones).
+    # What trained each controller and how, where it came from, and on which backend (the learned ones).
     summaries = {c.name: {**summarise(results[c.name], env_cfg.preshapes, cfg.success_iou),
-                          "trained_from": c.trained_from, "run": c.run, "backend": getattr(c, "backend", None)}
+                          "trained_from": c.trained_from, "learned_via": c.learned_via, "run": c.run,
+                          "backend": getattr(c, "backend", None)}
                  for c in controllers}
     report = {
         "run": str(run.path),
@@ -257,7 +262,7 @@ def image_controller(cfg: EvalConfig, run: RunFolder | None):
     """The controller of the image episode, its env config and its source (what it is).
 
     mlp is the run's mlp.pt, or train_paper_mlp(seed=0) without a run; oracle needs nothing;
-    ppo and dagger are the run's policies (agents.training.ppo.load_policy_controller: ppo/, dagger/).
+    ppo, apg and dagger are the run's policies (ppo/, apg/, dagger/).
     Missing artefacts raise ValueError naming them."""
     env_cfg = run.env_config if run is not None else task.EnvConfig()
     name = cfg.controller

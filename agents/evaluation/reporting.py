@@ -142,10 +142,27 @@ TRAINED_FROM_TEXT = {"reward": "the env's reward alone", "oracle": "imitation of
                      "paper": "the paper's training set", "none": "nothing (not learned)"}
 
 
+def _apg_description(train: dict) -> str:
+    """What the run's apg policy is, from its TrainConfig's "apg" fields."""
+    a = train.get("apg") or {}
+    modes = a.get("action_modes", 0)
+    kind = ("SHAC (short-horizon analytic policy gradient with a learned value closing each window)"
+            if a.get("critic") else "short-horizon analytic policy gradient (APG)")
+    text = (f"{kind} from the reward, back-propagated through the SPH engine's exact adjoint "
+            f"(swarm_env.diff): {a.get('env_steps')} env steps, {a.get('num_envs')} envs, windows of "
+            f"{a.get('window')} env steps, decisions every {a.get('action_repeat')}, "
+            + (f"actions: {modes} x {modes} force modes per component" if modes else "actions: the raw region forces"))
+    if a.get("distance_weight"):
+        text += f"; loss plus {a['distance_weight']} x the change of the particles' mean distance to the target"
+    return text
+
+
 def _policy_description(name: str, train: dict | None, trained_from: str) -> str:
-    """What the run's ppo or dagger policy is, from the run's TrainConfig fields."""
+    """What the run's ppo, apg or dagger policy is, from the run's TrainConfig fields."""
     if not train:
         return f"{name} policy"
+    if name == "apg":
+        return _apg_description(train)
     if name == "ppo" and trained_from == "oracle":
         return (f"PPO warm-started by DAgger imitation of the oracle ({train.get('dagger_rounds')} rounds; "
                 "a run from before PPO and DAgger were separated): it learned mostly from the oracle")
@@ -189,17 +206,19 @@ def report_markdown(report: dict) -> str:
            f"## Final IoU (mean ± std over episodes; success rate = share with IoU ≥ {ev['success_iou']})", ""]
     rows = []
     for name, s in report["controllers"].items():
-        cells = [s["trained_from"], f"{s['mean_iou']:.3f} ± {s['std_iou']:.3f} ({100 * s['success_rate']:.0f}%)"]
+        cells = [s["trained_from"], s.get("learned_via") or "-",
+                 f"{s['mean_iou']:.3f} ± {s['std_iou']:.3f} ({100 * s['success_rate']:.0f}%)"]
         cells += [f"{s['per_class'][k]:.3f} ± {s['per_class_std'][k]:.3f} "
                   f"({100 * s['per_class_success_rate'][k]:.0f}%)" for k in kinds]
         rows.append([f"**{name}**" if name == report["best_controller"] else name] + cells)
-    out += [_md_table(["controller", "trained from", "all"] + kinds, rows), ""]
+    out += [_md_table(["controller", "trained from", "learned via", "all"] + kinds, rows), ""]
     if report["skipped"]:
         out += ["Skipped: " + "; ".join(f"{n} ({why})" for n, why in report["skipped"].items()), ""]
-    out += ["Controllers (trained from: reward = PPO on the env's reward alone; oracle = imitation of "
-            "the privileged oracle; paper = the paper's training set; none = not learned):", ""]
+    out += ["Controllers (trained from: reward = the env's reward alone, model-free (PPO) or through the "
+            "simulator's gradients (APG); oracle = imitation of the privileged oracle; paper = the paper's "
+            "training set; none = not learned):", ""]
     for name, s in report["controllers"].items():
-        if name in ("ppo", "dagger"):
+        if name in ("ppo", "apg", "dagger"):
             text = f"{_policy_description(name, report['runs'].get(s['run']), s['trained_from'])} (from {s['run']})"
         else:
             text = CONTROLLER_DESCRIPTIONS[name]

@@ -15,17 +15,22 @@ import numpy as np
 from agents.controllers.baselines import RandomController, ZeroController
 from swarm_env import task
 
-CONTROLLERS = ("zero", "random", "mlp", "ppo", "dagger", "oracle")
+CONTROLLERS = ("zero", "random", "mlp", "ppo", "apg", "dagger", "oracle")
 """Controller names eval knows, in report order."""
-LEARNED = ("mlp", "ppo", "dagger")
+LEARNED = ("mlp", "ppo", "apg", "dagger")
 """The controllers loaded from a run folder."""
 TRAINED_FROM = ("reward", "oracle", "paper", "none")
-"""What a controller learned from (``trained_from`` in report.json): the env's reward (ppo), the
-privileged oracle's actions (dagger), the paper's training set (mlp), nothing (zero, random,
-and the oracle itself)."""
+"""What a controller learned from (``trained_from`` in report.json): the env's reward (ppo, apg),
+the privileged oracle's actions (dagger), the paper's training set (mlp), nothing (zero,
+random, and the oracle itself)."""
+LEARNED_VIA = ("simulator gradients", "model-free RL", "supervised imitation", "supervised fit", "nothing")
+"""How a controller learned (``learned_via`` in report.json): backpropagation through the
+simulator's exact adjoint (apg), a model-free policy gradient from sampled returns (ppo),
+regression on the oracle's actions (dagger) or on the paper's data set (mlp), or not at all."""
 
 MLP_FILE = "mlp.pt"
-"""The paper MLP in a run folder (agents.controllers.mlp.PaperMLP.save); PPO and DAgger policies are found by agents.training.ppo."""
+"""The paper MLP in a run folder (agents.controllers.mlp.PaperMLP.save); PPO and DAgger policies
+are found by agents.training.ppo, the APG policy by agents.training.apg."""
 RUN_CONFIG = "config.json"
 
 @dataclass(frozen=True)
@@ -106,6 +111,10 @@ def build_controller(name: str, run: RunFolder, seed: int):
             raise ValueError(f"{run.path} was trained on Ray RLlib; its policy needs the ray extra "
                              f"({err}): pip install -e \".[ray]\"") from None
         return load_rllib_controller(run.path)
+    if name == "apg":
+        from agents.training.apg import load_apg_controller
+
+        return load_apg_controller(run.path)
     if name in ("ppo", "dagger"):
         from agents.training.ppo import load_policy_controller
 

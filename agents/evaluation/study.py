@@ -1,18 +1,22 @@
 """A study's summary over seeds: the held-out scores of train.py runs grouped by arm.
 
     python -m agents.evaluation.study runs/study/ppo_seed0 runs/study/ppo_seed1 ... [--json]
-        [--report report] [--reps 2000] [--seed 0] [--curves study_curves.png]
+        [--report report] [--reps 2000] [--seed 0] [--curves study_curves.png] [--record docs/study]
+    python -m agents.evaluation.study docs/study/*.json      # the same from the kept records
 
 Runs whose folder names differ only by a ``_seed<k>`` suffix are seeds of one arm (as
 ``agents.training.curves`` groups them). Each run's score is its eval.py report
-(``<run>/<report>/report.json``, controller ``ppo``): the per-class means of the final IoU
-over the held-out episodes. Per arm this prints, rliable-style (Agarwal et al. 2021, "Deep RL
+(``<run>/<report>/report.json``, controller ``apg`` or ``ppo``, whichever the run trained; a
+run that trained both, train.py's "all", gives the arms ``<arm>:apg`` and ``<arm>:ppo``): the
+per-class means of the final IoU over the held-out episodes. ``--record DIR`` keeps each run's
+scores, budget and learning curve as DIR/<run>.json (``run_record``), and such files can be
+given instead of run folders, so a study spread over several sessions keeps what it measured. Per arm this prints, rliable-style (Agarwal et al. 2021, "Deep RL
 at the edge of the statistical precipice"): the interquartile mean (IQM) of the (runs x
 classes) score matrix with a 95 % stratified-bootstrap confidence interval (each class's
 column resampled over runs with replacement, the IQM of each resample, percentile interval),
 the mean over runs of the mean final IoU, the per-class means, each run's env steps and
 training wall time (metrics.json), and where the learning curves are (each run's
-metrics.json ``ppo.eval_history``; ``--curves`` draws them).
+metrics.json ``<learner>.eval_history``, or its record; ``--curves`` draws PPO runs' curves).
 
 Every run must have been evaluated on the same held-out set (report.json's ``held_out``): a
 comparison across different targets raises ValueError.
@@ -29,8 +33,9 @@ import numpy as np
 
 from agents.training.curves import group_runs, learning_curves
 
-CONTROLLER = "ppo"
-"""The report.json controller a study scores."""
+LEARNERS = ("apg", "ppo")
+"""The report.json controllers a study scores: each run's learners (a run of train.py's "all"
+trained both: its arm splits into "<arm>:apg" and "<arm>:ppo")."""
 
 
 def iqm(scores: np.ndarray) -> float:
@@ -77,29 +82,68 @@ def stratified_bootstrap_iqm(scores: np.ndarray, reps: int = 2000, seed: int = 0
     return iqm(scores), (float(low), float(high)), samples
 
 
-def read_run(run: Path, report: str) -> dict:
-    """A run's held-out scores (report.json) and its budget (metrics.json, config.json)."""
+def run_record(run: Path, report: str) -> dict:
+    """What a study keeps of a run folder: its eval.py scores (``<run>/<report>/report.json``:
+    the held-out set and each learner's mean and per-class final IoU) and each learner's budget
+    and learning curve (metrics.json, config.json). Small enough to keep in the repository
+    (``--record DIR``), so that a study spread over several sessions keeps what it measured."""
     path = run / report / "report.json"
     if not path.is_file():
         raise ValueError(f"no eval.py report at {path} (run `python eval.py --run {run} --controllers "
-                         f"{CONTROLLER} --no-video` first)")
+                         f"{','.join(LEARNERS)} --no-video` first)")
     try:
         data = json.loads(path.read_text())
-        scores = data["controllers"][CONTROLLER]
-        per_class = {k: float(v) for k, v in scores["per_class"].items()}
+        controllers = {name: {"mean_iou": float(s["mean_iou"]), "per_class": {k: float(v) for k, v in s["per_class"].items()}}
+                       for name, s in data["controllers"].items() if name in LEARNERS}
         held_out = data["held_out"]
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
-        raise ValueError(f"{path} is not an eval.py report with a {CONTROLLER!r} controller: {err}") from None
+        raise ValueError(f"{path} is not an eval.py report: {err}") from None
     metrics_path, config_path = run / "metrics.json", run / "config.json"
     try:
-        ppo = json.loads(metrics_path.read_text())["ppo"]
+        metrics = json.loads(metrics_path.read_text())
         train = json.loads(config_path.read_text())["train"]
     except (OSError, ValueError, KeyError, TypeError) as err:
-        raise ValueError(f"{run} lacks train.py's metrics.json / config.json with PPO: {err}") from None
-    repeat = int(train.get("action_repeat", 1))
-    return {"run": str(run), "held_out": held_out, "mean_iou": float(scores["mean_iou"]), "per_class": per_class,
-            "timesteps": int(ppo["timesteps"]), "action_repeat": repeat, "env_steps": int(ppo["timesteps"]) * repeat,
-            "wall_s": float(sum(s["wall_s"] for s in ppo["sessions"])), "curve": str(metrics_path)}
+        raise ValueError(f"{run} lacks train.py's metrics.json / config.json: {err}") from None
+    learners = {}
+    for name in LEARNERS:
+        if name not in metrics or name not in controllers:
+            continue
+        entry = metrics[name]
+        if name == "apg":
+            repeat = int(train["apg"]["action_repeat"])
+            env_steps = int(entry["env_steps"])
+        else:
+            repeat = int(train.get("action_repeat", 1))
+            env_steps = int(entry["timesteps"]) * repeat
+        learners[name] = {"env_steps": env_steps, "decisions": env_steps // repeat, "action_repeat": repeat,
+                          "wall_s": float(sum(s["wall_s"] for s in entry["sessions"])),
+                          "eval_history": entry.get("eval_history", [])}
+    if not learners:
+        raise ValueError(f"{run} has no learner ({', '.join(LEARNERS)}) both in metrics.json and in {path}")
+    return {"run": run.name, "source": str(run), "curve": str(metrics_path), "train": train, "held_out": held_out,
+            "controllers": controllers, "learners": learners}
+
+
+def read_record(path: Path, report: str) -> dict:
+    """A run's record: run_record of a run folder, or a record file written by ``--record``."""
+    if path.suffix != ".json":
+        return run_record(path, report)
+    try:
+        record = json.loads(path.read_text())
+        record["held_out"], record["learners"], record["controllers"]  # noqa: B018 (what a record has)
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ValueError(f"{path} is not a study record (written by --record): {err}") from None
+    return {**record, "source": str(path), "curve": str(path)}
+
+
+def read_runs(record: dict) -> list[tuple[str, dict]]:
+    """(learner, scores and budget) of each learner of a record, as summarise_arm reads them."""
+    return [(name, {"run": record["source"], "held_out": record["held_out"],
+                    "mean_iou": record["controllers"][name]["mean_iou"],
+                    "per_class": record["controllers"][name]["per_class"],
+                    "timesteps": learner["decisions"], "action_repeat": learner["action_repeat"],
+                    "env_steps": learner["env_steps"], "wall_s": learner["wall_s"], "curve": record["curve"]})
+            for name, learner in record["learners"].items()]
 
 
 def summarise_arm(runs: list[dict], reps: int, seed: int) -> dict:
@@ -119,15 +163,31 @@ def summarise_arm(runs: list[dict], reps: int, seed: int) -> dict:
             "wall_s": [r["wall_s"] for r in runs], "curves": [r["curve"] for r in runs]}
 
 
-def study(runs, report: str = "report", reps: int = 2000, seed: int = 0, curves: str | None = None) -> dict:
-    """{"arms": {arm: summarise_arm}, ...} of the run folders (grouped by agents.training.curves.group_runs)."""
-    groups = group_runs(runs)
-    read = {arm: [read_run(Path(p), report) for p in paths] for arm, paths in groups.items()}
+def study(runs, report: str = "report", reps: int = 2000, seed: int = 0, curves: str | None = None,
+          record: str | None = None) -> dict:
+    """{"arms": {arm: summarise_arm}, ...} of run folders or record files, grouped by name without
+    the _seed<k> suffix (agents.training.curves.group_runs); record: also write each run's
+    record to DIR/<run name>.json."""
+    records = {}
+    for paths in group_runs(runs).values():
+        for path in paths:
+            data = read_record(Path(path), report)
+            records[str(path)] = data
+            if record is not None:
+                Path(record).mkdir(parents=True, exist_ok=True)
+                kept = {k: v for k, v in data.items() if k not in ("source", "curve")}
+                (Path(record) / f"{data['run']}.json").write_text(json.dumps(kept, indent=1))
+    read: dict[str, list[dict]] = {}
+    for arm, paths in group_runs(runs).items():
+        for path in paths:
+            scored = read_runs(records[str(path)])
+            for learner, entry in scored:
+                read.setdefault(arm if len(scored) == 1 else f"{arm}:{learner}", []).append(entry)
     held_out = [r["held_out"] for arm_runs in read.values() for r in arm_runs]
     if any(h != held_out[0] for h in held_out):
         raise ValueError("the runs were evaluated on different held-out sets (report.json's held_out); "
                          "evaluate them all with the same eval.py --episodes/--apertures/--seed")
-    result = {"controller": CONTROLLER, "held_out_episodes": held_out[0].get("n_episodes"),
+    result = {"controllers": list(LEARNERS), "held_out_episodes": held_out[0].get("n_episodes"),
               "bootstrap": {"reps": reps, "seed": seed, "confidence": 0.95, "stratified_by": "class"},
               "arms": {arm: summarise_arm(arm_runs, reps, seed) for arm, arm_runs in read.items()}}
     if curves is not None:
@@ -150,15 +210,17 @@ def format_study(result: dict) -> str:
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("runs", nargs="+", help="train.py run folders evaluated by eval.py (<arm>_seed<k>)")
+    parser.add_argument("runs", nargs="+", help="train.py run folders evaluated by eval.py (<arm>_seed<k>), "
+                                                "or their records (<arm>_seed<k>.json)")
     parser.add_argument("--report", default="report", help="the eval.py output folder inside each run")
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
     parser.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
     parser.add_argument("--curves", help="also draw the arms' learning curves into this figure")
+    parser.add_argument("--record", help="also keep each run's record as RECORD/<run>.json")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = parser.parse_args(argv)
     try:
-        result = study(args.runs, args.report, args.reps, args.seed, args.curves)
+        result = study(args.runs, args.report, args.reps, args.seed, args.curves, args.record)
     except ValueError as err:
         sys.exit(f"agents.evaluation.study: error: {err}")
     print(json.dumps(result, indent=2) if args.json else format_study(result))

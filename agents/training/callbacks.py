@@ -1,7 +1,8 @@
 """Held-out IoU while SB3 trains: ``FinalIoU`` records the final IoU of finished episodes
 (an ``evaluate_policy`` callback; the RLlib backend uses it too), ``IoUEvalCallback`` evaluates
 on a re-seeded env every ``eval_every`` steps into an evaluation history, ``IoULogCallback``
-logs the training episodes' IoU, ``final_evaluation`` scores the final policy;
+logs the training episodes' IoU, ``final_evaluation`` scores the final policy,
+``evaluate_batch_policy`` any deterministic batch policy (the RLlib and gradient learners');
 ``RolloutCheckpoints`` writes checkpoints with their resume state at rollout boundaries.
 """
 
@@ -17,6 +18,7 @@ from stable_baselines3.common.vec_env import sync_envs_normalization
 
 from agents.training.config import EVAL_SEED_OFFSET, TrainConfig
 from agents.training.ppo import restore_resume_state, resume_state, save_checkpoint
+from swarm_env.vector import SwarmHandVectorEnv
 
 
 class FinalIoU:
@@ -98,6 +100,22 @@ def final_evaluation(model, venv, eval_env, cfg: TrainConfig) -> dict:
     recorder = FinalIoU()
     evaluate_policy(model, eval_env, n_eval_episodes=cfg.eval_episodes, deterministic=True,
                     callback=recorder)
+    return recorder.summary()
+
+
+def evaluate_batch_policy(decide, cfg: TrainConfig, seed: int, action_repeat: int = 1) -> dict:
+    """Mean final IoU (overall and per class, as FinalIoU.summary) of a deterministic batch policy,
+    ``decide(obs float32 (E, dim)) -> actions (E, action_dim)``, on cfg.eval_episodes held-out
+    envs of the native vector env (sub-env i seeded seed + i, one episode each), deciding at
+    env steps 0, action_repeat, 2 action_repeat, ... and holding each action in between."""
+    env = SwarmHandVectorEnv(num_envs=cfg.eval_episodes, **cfg.env)
+    obs, _ = env.reset(seed=seed)
+    for t in range(env.max_episode_steps):
+        if t % action_repeat == 0:
+            actions = decide(obs)
+        obs, _, _, _, info = env.step(actions)
+    recorder = FinalIoU()
+    recorder.episodes = [(kind, float(iou)) for kind, iou in zip(info["preshape"], info["iou"])]
     return recorder.summary()
 
 

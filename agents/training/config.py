@@ -67,9 +67,13 @@ import numpy as np
 
 from swarm_env.task import EnvConfig
 
-ALGOS = ("mlp", "ppo", "dagger", "all")
-"""What train.py can train: the paper MLP, PPO from reward alone, DAgger imitation of the
-oracle, or "all" (the MLP, then PPO)."""
+ALGOS = ("mlp", "apg", "ppo", "dagger", "all")
+"""What train.py can train: the paper MLP, the analytic policy gradient through the simulator
+(APG, from reward: agents.training.apg), PPO from reward alone, DAgger imitation of the oracle,
+or "all" (the MLP, then APG, then PPO)."""
+LR_SCHEDULES = ("linear", "constant")
+"""APGConfig.lr_schedule: decayed linearly from learning_rate to final_learning_rate over the
+budget, or constant at learning_rate."""
 BACKENDS = ("sb3", "rllib")
 DEFAULT_ACTION_MODES = 6
 """TrainConfig.action_modes on backend "sb3" (the notes above)."""
@@ -86,6 +90,128 @@ DAGGER_SEED_OFFSET = 1_000_000
 
 
 @dataclass(frozen=True)
+class APGConfig:
+    """The gradient learner (agents.training.apg): a deterministic policy trained by
+    backpropagating the smooth reward of ``swarm_env.diff`` through the SPH engine's exact
+    adjoint over short windows of env steps (short-horizon analytic policy gradient; with
+    ``critic``, SHAC: a learned value closes each window). It learns from the env's reward
+    (the soft IoU in place of the IoU) plus the distance term below, through the simulator's
+    gradients; it sees neither the oracle nor demonstrations.
+
+    Step counts are env steps summed over the envs. Training episodes are whole: every batch of
+    ``num_envs`` swarms runs a full episode (max_episode_steps) on new targets.
+    """
+
+    env_steps: int = 576_000
+    """Budget in env steps summed over the envs (rounded up to whole batch episodes); with
+    resume: the total, counting the steps already done."""
+    num_envs: int = 32
+    """Swarms per batch: each gradient step averages over them."""
+    window: int = 16
+    """Env steps per gradient step: the graph through the engine is cut (DiffSwarmEnv.detach)
+    between windows. Gradients through SPH stay close to finite differences up to about 64 env
+    steps (README, docs/gradient_horizon.py). A multiple of action_repeat."""
+    action_repeat: int = 4
+    """Env steps each decision is held for (the controller holds it the same in eval.py)."""
+    action_modes: int = 6
+    """The policy acts with the coefficients of action_modes x action_modes force modes per
+    component (agents.controllers.actions.force_modes); 0: on the raw region entries."""
+    net_arch: tuple[int, ...] = (256, 256)
+    """Hidden layers of the policy (and of the critic)."""
+    activation: str = "tanh"
+    """Hidden activation of the policy (and of the critic): "tanh" or "relu"."""
+    learning_rate: float = 1e-3
+    """Adam step size of the policy at the start."""
+    final_learning_rate: float = 1e-4
+    """The policy's step size at the end of the budget with lr_schedule "linear"."""
+    lr_schedule: str = "linear"
+    """"linear" (learning_rate -> final_learning_rate over env_steps) or "constant"."""
+    max_grad_norm: float = 1.0
+    """Clip of the policy gradient's norm per window (SHAC's choice)."""
+    distance_weight: float = 1.0
+    """Weight of the distance term added to the window's loss: distance_weight x the change of
+    the particles' mean distance to the target over the window (DiffSwarmEnv.target_distance,
+    in rest spacings, bilinear, so particles beyond the soft IoU's 4h reach get a gradient
+    too); 0: the reward alone."""
+    sharpness: float = 20.0
+    """The soft IoU's threshold slope (swarm_env.diff.DEFAULT_SHARPNESS)."""
+    critic: bool = False
+    """SHAC: add gamma^H V(s_H) of a learned value to each window's return (not at an episode's
+    end, where nothing follows), V fitted to TD(lambda) targets of its target network."""
+    gamma: float = 0.99
+    """Discount of the window's rewards and of the critic's targets (with critic; without,
+    the window's rewards are summed undiscounted)."""
+    td_lambda: float = 0.95
+    """lambda of the critic's TD(lambda) targets."""
+    critic_learning_rate: float = 1e-3
+    """Adam step size of the critic."""
+    critic_iterations: int = 16
+    """Passes of the critic over each window's states."""
+    critic_minibatches: int = 4
+    """Minibatches per pass."""
+    target_critic_alpha: float = 0.2
+    """The target critic after each window: alpha target + (1 - alpha) critic."""
+    eval_every: int = 100_000
+    """Evaluate the policy on the held-out eval envs every this many env steps (at the first
+    episode boundary at or after each multiple; 0: at the start and the end only)."""
+    checkpoint_every: int = 100_000
+    """Checkpoint (policy, critic, optimisers, the episode count) at the first episode boundary
+    at or after every multiple of this many env steps (0: only at the end and on Ctrl-C);
+    resumed from one, a run goes on bit-identically."""
+
+    def __post_init__(self):
+        for name, low in (("env_steps", 1), ("num_envs", 1), ("window", 1), ("action_repeat", 1),
+                          ("action_modes", 0), ("critic_iterations", 1), ("critic_minibatches", 1),
+                          ("eval_every", 0), ("checkpoint_every", 0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+                raise ValueError(f"apg.{name} must be an integer >= {low}, got {value!r}")
+        if self.window % self.action_repeat:
+            raise ValueError(f"apg.window ({self.window}) must be a multiple of apg.action_repeat "
+                             f"({self.action_repeat}): windows start with a decision")
+        for name, low, high in (("learning_rate", 0.0, math.inf), ("final_learning_rate", 0.0, math.inf),
+                                ("max_grad_norm", 0.0, math.inf), ("sharpness", 0.0, math.inf),
+                                ("gamma", 0.0, 1.0), ("td_lambda", 0.0, 1.0),
+                                ("critic_learning_rate", 0.0, math.inf)):
+            value = getattr(self, name)
+            if not _is_real(value) or not low < value <= high:
+                raise ValueError(f"apg.{name} must be a number in ({low}, {high}], got {value!r}")
+        for name in ("distance_weight", "target_critic_alpha"):
+            value = getattr(self, name)
+            if not _is_real(value) or value < 0 or (name == "target_critic_alpha" and value >= 1):
+                raise ValueError(f"apg.{name} must be a finite number >= 0{' and < 1' * (name != 'distance_weight')}, "
+                                 f"got {value!r}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"apg.lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"apg.activation must be one of {ACTIVATIONS}, got {self.activation!r}")
+        if not isinstance(self.critic, bool):
+            raise ValueError(f"apg.critic must be True or False, got {self.critic!r}")
+        arch = tuple(self.net_arch)
+        if not arch or any(isinstance(w, bool) or not isinstance(w, (int, np.integer)) or w < 1 for w in arch):
+            raise ValueError(f"apg.net_arch must be a non-empty sequence of integers >= 1, got {self.net_arch!r}")
+        object.__setattr__(self, "net_arch", tuple(int(w) for w in arch))
+
+    def learning_rate_at(self, env_steps: int) -> float:
+        """The policy's step size after env_steps of the budget (lr_schedule)."""
+        if self.lr_schedule == "constant":
+            return self.learning_rate
+        done = min(env_steps / self.env_steps, 1.0)
+        return self.learning_rate + (self.final_learning_rate - self.learning_rate) * done
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "APGConfig":
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"unknown APGConfig field(s) {unknown}")
+        data = dict(data)
+        if "net_arch" in data:
+            data["net_arch"] = tuple(data["net_arch"])
+        return cls(**data)
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """Everything ``train.py`` needs; ``python train.py`` runs ``TrainConfig()``.
 
@@ -98,10 +224,11 @@ class TrainConfig:
     out: str = "runs"
     """Folder that holds the run folders."""
     algo: str = "all"
-    """What to train: "mlp" (the paper's MLP), "ppo" (PPO from reward alone), "dagger" (DAgger
-    imitation of the oracle: a policy of the same architecture fitted to the oracle's actions),
-    or "all" (the MLP first, then PPO). "dagger" is kept out of "all": it learns from the
-    privileged oracle, not from reward."""
+    """What to train: "mlp" (the paper's MLP), "apg" (the analytic policy gradient through the
+    simulator, from reward: ``apg``), "ppo" (PPO from reward alone), "dagger" (DAgger imitation
+    of the oracle: a policy of the same architecture fitted to the oracle's actions), or "all"
+    (the MLP, then APG, then PPO, the model-free baseline). "dagger" is kept out of "all": it
+    learns from the privileged oracle, not from reward."""
     backend: str = "sb3"
     """PPO's backend: "sb3" (stable-baselines3 in this process) or "rllib" (Ray RLlib's PPO,
     sampled by env runners on a Ray cluster: agents.training.rllib). rllib trains PPO from reward only
@@ -121,10 +248,11 @@ class TrainConfig:
     resume: bool = False
     """Continue the run folder's PPO from its latest checkpoint (its saved config is used;
     only total_timesteps is taken from this config). PPO only: DAgger has no checkpoints."""
-    total_timesteps: int = 375_000
+    total_timesteps: int = 300_000
     """PPO's budget in SB3 steps, policy decisions summed over the envs (with resume: the total,
-    counting the steps already done): 1.5M env steps at the default action_repeat 4 (on
-    backend "rllib", which decides every step, 375k env steps)."""
+    counting the steps already done): 1.2M env steps at the default action_repeat 4 (on
+    backend "rllib", which decides every step, 300k env steps). PPO's share of the default job's
+    20 minutes, beside APG's (APGConfig.env_steps; README)."""
     num_envs: int = 16
     """Parallel training envs (one batched SPH kernel call steps them all; rllib: all env runners
     together, each stepping its share in one call)."""
@@ -213,6 +341,9 @@ class TrainConfig:
     """torch.set_num_threads during training: the env kernel uses the other core."""
     progress_bar: bool = True
     """Show SB3's progress bar (tqdm + rich)."""
+    apg: APGConfig = field(default_factory=APGConfig)
+    """The gradient learner's settings (algo "apg" and "all"); seed, eval_episodes,
+    torch_threads, progress_bar and env are this config's."""
     env: dict = field(default_factory=lambda: {"reward_shaping": 2.0})
     """SwarmHand-v0 options (EnvConfig fields); {} is the benchmark's default env. The default
     adds the distance shaping term to the reward (EnvConfig.reward_shaping): PPO still learns
@@ -275,7 +406,13 @@ class TrainConfig:
         if self.algo == "dagger" and self.dagger_rounds < 1:
             raise ValueError(f"dagger_rounds must be >= 1 for algo 'dagger', got {self.dagger_rounds}")
         if self.resume and self.algo in ("mlp", "dagger"):
-            raise ValueError(f"resume continues PPO from a checkpoint; algo {self.algo!r} has none")
+            raise ValueError(f"resume continues APG or PPO from a checkpoint; algo {self.algo!r} has none")
+        if isinstance(self.apg, dict):
+            object.__setattr__(self, "apg", APGConfig.from_dict(self.apg))
+        if not isinstance(self.apg, APGConfig):
+            raise ValueError(f"apg must be an APGConfig, got {type(self.apg).__name__}")
+        if self.backend == "rllib" and self.algo == "apg":
+            raise ValueError("backend 'rllib' trains PPO; algo 'apg' trains in this process on swarm_env.diff")
         for name in ("resume", "norm_obs", "norm_reward", "progress_bar", "use_sde"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
@@ -359,6 +496,8 @@ class TrainConfig:
         data.setdefault("action_repeat", 1)
         if "net_arch" in data:
             data["net_arch"] = tuple(data["net_arch"])
+        if "apg" in data:
+            data["apg"] = APGConfig.from_dict(data["apg"])
         if "env" in data:
             data["env"] = {k: tuple(v) if isinstance(v, list) else v for k, v in data["env"].items()}
         return cls(**data)

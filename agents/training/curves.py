@@ -44,11 +44,13 @@ def read_history(run) -> list[dict]:
 
 
 def group_runs(runs) -> dict[str, list[Path]]:
-    """{variant label: its run folders}: the folder name without a trailing _seed<k>."""
+    """{variant label: its run folders}: the folder name (a study record's file name without
+    .json) without a trailing _seed<k>."""
     groups: dict[str, list[Path]] = {}
     for run in runs:
         path = Path(run)
-        groups.setdefault(_SEED_SUFFIX.sub("", path.name), []).append(path)
+        name = path.stem if path.suffix == ".json" else path.name
+        groups.setdefault(_SEED_SUFFIX.sub("", name), []).append(path)
     return groups
 
 

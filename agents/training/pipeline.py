@@ -1,12 +1,14 @@
-"""The training pipeline behind ``train.py``: ``main(cfg)`` trains the paper's MLP, PPO from
-reward alone, or the DAgger imitation of the oracle into a run folder (layout in train.py's
+"""The training pipeline behind ``train.py``: ``main(cfg)`` trains the paper's MLP, the gradient
+learner (APG through the simulator's adjoint, agents.training.apg), PPO from reward alone, or
+the DAgger imitation of the oracle into a run folder (layout in train.py's
 docstring), with checkpoints, resume, TensorBoard and held-out evaluation against env steps
 and wall time (metrics.json's ``eval_history``, drawn by ``python -m agents.training.curves``). PPO runs
 on stable-baselines3 here, or, with ``cfg.backend == "rllib"``, on Ray RLlib (agents.training.rllib,
 imported only then).
 
 An existing run folder is never overwritten: a fresh run into one raises FileExistsError.
-Ctrl-C during PPO saves a checkpoint (model + VecNormalize) and returns; ``resume`` continues
+Ctrl-C during APG saves its state at the last whole batch episode and stops the job (PPO does
+not start); ``resume`` goes on from there, bit-identically. Ctrl-C during PPO saves a checkpoint (model + VecNormalize) and returns; ``resume`` continues
 from the latest checkpoint with the step count going on (Ctrl-C before PPO's first step, in
 the MLP or DAgger stage, leaves no checkpoint: start a new run). Same seed, config and machine
 (CPU): the same run gives the same bits (torch on CPU, one thread, seeded by SB3). Checkpoints
@@ -27,6 +29,7 @@ import numpy as np
 import torch
 
 from agents.controllers.policy import load_ppo_model, load_vecnormalize
+from agents.training.apg import train_apg
 from agents.training.callbacks import IoUEvalCallback, IoULogCallback, RolloutCheckpoints, final_evaluation
 from agents.training.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
 from agents.training.dagger import dagger_imitation
@@ -166,13 +169,15 @@ def _prepare_run(cfg: TrainConfig) -> tuple[TrainConfig, dict]:
         raise FileNotFoundError(f"--resume: no run folder at {run_dir}")
     saved = read_run_config(run_dir)
     keep = {"total_timesteps", "resume", "out", "name", "progress_bar", "ray_address"}
+    apg = replace(saved.apg, env_steps=cfg.apg.env_steps)  # the APG budget is taken from cfg too
     ignored = [f.name for f in fields(TrainConfig)
-               if f.name not in keep and getattr(saved, f.name) != getattr(cfg, f.name)]
+               if f.name not in keep and f.name != "apg" and getattr(saved, f.name) != getattr(cfg, f.name)]
+    ignored += [f"apg.{f.name}" for f in fields(apg) if getattr(apg, f.name) != getattr(cfg.apg, f.name)]
     if ignored:
         print(f"resume uses the run's saved config; ignoring given {ignored}")
     metrics_path = run_dir / "metrics.json"
     previous = json.loads(metrics_path.read_text()) if metrics_path.is_file() else {}
-    return replace(saved, total_timesteps=cfg.total_timesteps, resume=True, out=cfg.out,
+    return replace(saved, total_timesteps=cfg.total_timesteps, apg=apg, resume=True, out=cfg.out,
                    name=cfg.run_name, progress_bar=cfg.progress_bar, ray_address=cfg.ray_address), previous
 
 
@@ -199,13 +204,21 @@ def main(cfg: TrainConfig) -> dict:
     (run_dir / "config.json").write_text(json.dumps(config, indent=2))
     start = time.perf_counter()
     metrics["run_dir"] = str(run_dir)
+    metrics_path = run_dir / "metrics.json"
     if cfg.algo in ("mlp", "all") and "mlp" not in metrics:
         metrics["mlp"] = train_mlp(cfg, run_dir)
-    if cfg.algo in ("ppo", "all"):
+    if cfg.algo in ("apg", "all"):
+        metrics["apg"] = train_apg(cfg, run_dir, metrics.get("apg"))
+        metrics_path.write_text(json.dumps(metrics, indent=2))  # kept should PPO's stage be killed
+    if cfg.algo in ("ppo", "all") and not metrics.get("apg", {}).get("interrupted"):
         trainer = _rllib_trainer(cfg) if cfg.backend == "rllib" else train_ppo
-        metrics["ppo"] = trainer(cfg, run_dir, metrics.get("ppo"))
+        ppo_cfg = cfg
+        began = "ppo" in metrics or (cfg.backend == "sb3" and latest_checkpoint(run_dir / "checkpoints") is not None)
+        if cfg.algo == "all" and cfg.resume and not began:
+            ppo_cfg = replace(cfg, resume=False)  # the job stopped before PPO began: PPO starts now
+        metrics["ppo"] = trainer(ppo_cfg, run_dir, metrics.get("ppo"))
     if cfg.algo == "dagger":
         metrics["dagger"] = train_dagger(cfg, run_dir)
     metrics["wall_s"] = metrics.get("wall_s", 0.0) + time.perf_counter() - start
-    (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    metrics_path.write_text(json.dumps(metrics, indent=2))
     return metrics

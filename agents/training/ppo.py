@@ -185,6 +185,9 @@ POLICY_ALGOS = ("ppo", "dagger")
 """The algos whose policy a run folder keeps in ``<algo>/``."""
 TRAINED_FROM = {"ppo": "reward", "dagger": "oracle"}
 """What each policy learned from (agents.evaluation.evaluate reports it as ``trained_from``)."""
+LEARNED_VIA = {"ppo": "model-free RL", "dagger": "supervised imitation"}
+"""How each policy learned (``learned_via``): PPO's policy gradient from sampled returns, or a
+regression on the oracle's actions."""
 
 
 def policy_paths(run_dir, algo: str) -> tuple[Path, Path]:
@@ -220,7 +223,7 @@ def load_policy_controller(run_dir, algo: str = "ppo") -> PolicyController:
             trained_from = "oracle"
     basis = force_modes(*cfg.env_config.region_grid, cfg.action_modes) if cfg.action_modes else None
     return PolicyController(algo, load_ppo_model(model_path), load_vecnormalize(stats_path), cfg.env_config,
-                            basis, trained_from, cfg.action_repeat)
+                            basis, trained_from, cfg.action_repeat, learned_via=LEARNED_VIA[algo])
 
 
 def _warm_started_by_dagger(run_dir: Path) -> bool:

@@ -57,7 +57,7 @@ from ray.rllib.utils.metrics import (ENV_RUNNER_RESULTS, ENV_RUNNER_SAMPLING_TIM
 from ray.tune.registry import register_env
 
 from agents.controllers.policy import PolicyController
-from agents.training.callbacks import FinalIoU
+from agents.training.callbacks import evaluate_batch_policy
 from agents.training.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
 from swarm_env.env import SwarmHandEnv
 from swarm_env.task import EnvConfig
@@ -254,13 +254,7 @@ def mean_actions(module: RLModule, obs: np.ndarray) -> np.ndarray:
 def evaluate_module(module: RLModule, cfg: TrainConfig) -> dict:
     """Mean final IoU of the policy's mean action on the held-out eval envs of the SB3 run
     (cfg.eval_episodes envs seeded seed + EVAL_SEED_OFFSET + i, one episode each)."""
-    env = SwarmHandVectorEnv(num_envs=cfg.eval_episodes, **cfg.env)
-    obs, _ = env.reset(seed=cfg.seed + EVAL_SEED_OFFSET)
-    for _ in range(env.max_episode_steps):
-        obs, _, _, _, info = env.step(mean_actions(module, obs))
-    recorder = FinalIoU()
-    recorder.episodes = [(kind, float(iou)) for kind, iou in zip(info["preshape"], info["iou"])]
-    return recorder.summary()
+    return evaluate_batch_policy(lambda obs: mean_actions(module, obs), cfg, cfg.seed + EVAL_SEED_OFFSET)
 
 
 class _MeanActionPolicy:
@@ -292,7 +286,8 @@ class RLlibPPOController(PolicyController):
     backend = BACKEND
 
     def __init__(self, module: RLModule, env_config: EnvConfig):
-        super().__init__("ppo", _MeanActionPolicy(module), _RawObservations(), env_config, None, "reward")
+        super().__init__("ppo", _MeanActionPolicy(module), _RawObservations(), env_config, None, "reward",
+                         learned_via="model-free RL")
 
 
 FORMER_MODULE_NAMES = ("agents.rllib",)

@@ -13,6 +13,7 @@ import eval as eval_script
 from agents.controllers.baselines import ZeroController
 from agents.controllers.oracle import OracleController
 from agents.evaluation.episodes import evaluate_controller, held_out_set
+from agents.controllers.apg import APGPolicy, save_apg_policy
 from agents.evaluation.evaluate import CONTROLLERS, EvalConfig
 from agents.training.config import TrainConfig
 from agents.training.paper_mlp import train_paper_mlp
@@ -24,9 +25,13 @@ from swarm_env.vision.preshapes import PRESHAPES, render_preshape
 TINY = {"n_particles": 36, "max_episode_steps": 16}
 BASIC = ("zero", "random", "oracle")
 SUMMARY_KEYS = {"mean_iou", "std_iou", "success_rate", "n_episodes", "per_class", "per_class_std",
-                "per_class_success_rate", "per_class_episodes", "final_iou", "backend", "trained_from", "run"}
-TRAINED_FROM = {"zero": "none", "random": "none", "mlp": "paper", "ppo": "reward", "dagger": "oracle",
-                "oracle": "none"}
+                "per_class_success_rate", "per_class_episodes", "final_iou", "backend", "trained_from",
+                "learned_via", "run"}
+TRAINED_FROM = {"zero": "none", "random": "none", "mlp": "paper", "ppo": "reward", "apg": "reward",
+                "dagger": "oracle", "oracle": "none"}
+LEARNED_VIA = {"zero": "nothing", "random": "nothing", "mlp": "supervised fit", "ppo": "model-free RL",
+               "apg": "simulator gradients", "dagger": "supervised imitation", "oracle": "nothing"}
+LEARNED = ("mlp", "ppo", "apg", "dagger")
 
 
 def make_run(path: Path, env=TINY) -> Path:
@@ -60,7 +65,15 @@ def basic(tmp_path_factory):
 
 
 def add_policy(run: Path, algo: str) -> Path:
-    """An untrained policy of algo ("ppo": force-mode actions, "dagger": raw) saved as train.py does."""
+    """An untrained policy of algo ("ppo": force-mode actions, "dagger": raw, "apg": the gradient
+    learner's) saved as train.py does."""
+    if algo == "apg":
+        cfg = TrainConfig(env=dict(TINY))
+        env = cfg.env_config
+        policy = APGPolicy(env.observation_dim, env.region_grid, cfg.apg.net_arch, cfg.apg.activation,
+                           cfg.apg.action_modes)
+        save_apg_policy(run / "apg" / "policy.pt", policy)
+        return run
     cfg = TrainConfig(env=dict(TINY), num_envs=2, n_steps=16, batch_size=32).policy_config(algo)
     venv = make_vec_env(cfg)
     (run / algo).mkdir()
@@ -72,10 +85,11 @@ def add_policy(run: Path, algo: str) -> Path:
 
 @pytest.fixture(scope="module")
 def full_run(tmp_path_factory):
-    """A tiny run with every artefact: a trained paper MLP and (untrained) PPO and DAgger policies."""
+    """A tiny run with every artefact: a trained paper MLP and (untrained) PPO, APG and DAgger policies."""
     run = make_run(tmp_path_factory.mktemp("runs") / "full")
     train_paper_mlp(seed=0).save(run / "mlp.pt")
     add_policy(run, "ppo")
+    add_policy(run, "apg")
     return add_policy(run, "dagger")
 
 
@@ -176,26 +190,29 @@ def test_all_controllers_from_a_full_run(full_run, tmp_path):
                                          video=False))
     assert list(result["controllers"]) == list(CONTROLLERS) and result["skipped"] == {}
     assert {n: c["backend"] for n, c in result["controllers"].items()} == \
-        {"zero": None, "random": None, "mlp": None, "ppo": "sb3", "dagger": "sb3", "oracle": None}
+        {"zero": None, "random": None, "mlp": None, "ppo": "sb3", "apg": "diff", "dagger": "sb3", "oracle": None}
     assert {n: s["trained_from"] for n, s in result["controllers"].items()} == TRAINED_FROM
+    assert {n: s["learned_via"] for n, s in result["controllers"].items()} == LEARNED_VIA
     on_disk = json.loads((tmp_path / "out" / "report.json").read_text())
     assert {n: s["trained_from"] for n, s in on_disk["controllers"].items()} == TRAINED_FROM
     assert {n: s["run"] for n, s in on_disk["controllers"].items()} == \
-        {n: str(full_run) if n in ("mlp", "ppo", "dagger") else None for n in CONTROLLERS}
+        {n: str(full_run) if n in LEARNED else None for n in CONTROLLERS}
     table = result["mlp_paper_table"]
     assert table["kinds"] == list(PRESHAPES) and len(table["output"]) == 5
     md = (tmp_path / "out" / "report.md").read_text()
     assert "paper Y" in md and f"{table['output'][2]:.4f}" in md
-    assert "| trained from |" in md
+    assert "| trained from | learned via |" in md
     for name, source in TRAINED_FROM.items():
-        assert f"| {name} | {source} |" in md or f"| **{name}** | {source} |" in md
+        row = f" | {source} | {LEARNED_VIA[name]} |"
+        assert f"| {name}{row}" in md or f"| **{name}**{row}" in md
     assert "**ppo** (trained from the env's reward alone): PPO from the reward alone" in md
     assert "**dagger** (trained from imitation of the privileged oracle): DAgger imitation" in md
+    assert "**apg** (trained from the env's reward alone): short-horizon analytic policy gradient" in md
     assert snapshot(full_run) == before
 
 
 def test_a_ppo_run_and_a_dagger_run_in_one_report(tmp_path):
-    ppo_run = add_policy(make_run(tmp_path / "ppo_seed0"), "ppo")
+    ppo_run = add_policy(add_policy(make_run(tmp_path / "ppo_seed0"), "ppo"), "apg")
     train_paper_mlp(seed=0).save(ppo_run / "mlp.pt")
     dagger_run = add_policy(make_run(tmp_path / "dagger_seed0"), "dagger")
     before = snapshot(ppo_run), snapshot(dagger_run)
@@ -229,9 +246,9 @@ def test_default_list_skips_missing_artefacts_with_a_note(basic, capsys):
     run, _, _, _ = basic
     result = eval_script.main(EvalConfig(run=str(run), episodes=1, apertures=(0.5,), video=False))
     assert list(result["controllers"]) == list(BASIC)
-    assert set(result["skipped"]) == {"mlp", "ppo", "dagger"}
+    assert set(result["skipped"]) == set(LEARNED)
     printed = capsys.readouterr().out
-    for name in ("mlp", "ppo", "dagger"):
+    for name in LEARNED:
         assert f"skipping controller {name!r}" in printed
 
 

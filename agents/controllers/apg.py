@@ -1,0 +1,128 @@
+"""The gradient learner's policy (``APGPolicy``) and its controller (``APGController``).
+
+``APGPolicy`` is a deterministic torch MLP on the env's observation whose tanh outputs are the
+coefficients of the smoothest force fields (``agents.controllers.actions.force_modes``; or the
+raw region entries with ``action_modes`` 0), mapped to the env's 128 region forces by the fixed
+basis. ``agents.training.apg`` trains it by backpropagating the smooth reward through the SPH
+engine's exact adjoint (``swarm_env.diff``); here it only acts. ``save_apg_policy`` /
+``load_apg_policy`` read and write its file, refusing a file of another format or version,
+or a damaged one, with an error naming the file; where a run folder keeps it is
+``agents.training.apg``'s business.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from agents.controllers.actions import HeldDecisions, force_modes
+from swarm_env.task import EnvConfig
+
+POLICY_FORMAT = "agents.controllers.apg.APGPolicy/1"
+"""The format tag saved with every policy file (a file with another tag is refused)."""
+ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
+OUTPUT_INIT_SCALE = 0.01
+"""The output layer's weights start at this scale (its bias at 0): the first actions are small,
+so the first windows' gradients see the swarm near rest rather than saturated at the clip."""
+
+
+class APGPolicy(torch.nn.Module):
+    """obs float (B, observation_dim) -> region forces (B, 2 rows cols), float32.
+
+    hidden: the MLP's layer widths; activation: "tanh" or "relu"; action_modes: m for m x m
+    force modes per component (2 m^2 tanh outputs times the fixed basis), or 0 for the raw
+    region entries (tanh outputs directly). The env clips the forces to [-1, 1].
+    """
+
+    def __init__(self, observation_dim: int, region_grid: tuple[int, int], hidden: tuple[int, ...] = (256, 256),
+                 activation: str = "tanh", action_modes: int = 6):
+        super().__init__()
+        if activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {tuple(ACTIVATIONS)}, got {activation!r}")
+        rows, cols = region_grid
+        self.arch = {"observation_dim": int(observation_dim), "region_grid": [int(rows), int(cols)],
+                     "hidden": [int(w) for w in hidden], "activation": activation,
+                     "action_modes": int(action_modes)}
+        if action_modes:
+            basis = torch.from_numpy(force_modes(rows, cols, action_modes))  # (2 rows cols, 2 m^2)
+        else:
+            basis = torch.eye(2 * rows * cols)
+        self.register_buffer("basis", basis)
+        layers, width = [], observation_dim
+        for w in hidden:
+            layers += [torch.nn.Linear(width, w), ACTIVATIONS[activation]()]
+            width = w
+        out = torch.nn.Linear(width, basis.shape[1])
+        with torch.no_grad():
+            out.weight.mul_(OUTPUT_INIT_SCALE)
+            out.bias.zero_()
+        self.net = torch.nn.Sequential(*layers, out, torch.nn.Tanh())
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(obs.to(torch.float32)) @ self.basis.T
+
+
+def save_apg_policy(path, policy: APGPolicy, info: dict | None = None) -> None:
+    """The policy's format tag, architecture and weights (and info, e.g. what it was trained on) to path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"format": POLICY_FORMAT, "arch": policy.arch, "state_dict": policy.state_dict(),
+                "info": info or {}}, path)
+
+
+def load_apg_policy(path) -> tuple[APGPolicy, dict]:
+    """(policy in eval mode, its info) from a save_apg_policy file. A missing file raises
+    FileNotFoundError; another format, an older version or a damaged file ValueError, naming it."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no APG policy at {path}")
+    try:
+        saved = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises zipfile, pickle or runtime errors on a damaged file
+        raise ValueError(f"corrupt APG policy {path}: {err}") from err
+    tag = saved.get("format") if isinstance(saved, dict) else None
+    if tag != POLICY_FORMAT:
+        raise ValueError(f"{path} is not an APG policy of this version (format {tag!r}, expected "
+                         f"{POLICY_FORMAT!r}): retrain it with this release's `python train.py --algo apg`")
+    try:
+        arch = saved["arch"]
+        policy = APGPolicy(arch["observation_dim"], tuple(arch["region_grid"]), tuple(arch["hidden"]),
+                           arch["activation"], arch["action_modes"])
+        policy.load_state_dict(saved["state_dict"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as err:
+        raise ValueError(f"corrupt APG policy {path}: {err}") from err
+    return policy.eval(), saved.get("info", {})
+
+
+class APGController(HeldDecisions):
+    """A trained APGPolicy as an eval controller in the benchmark env (numba engine, hard IoU):
+    ``act(env)`` decides on ``env.observation()`` every ``action_repeat`` env steps, as in
+    training. ``name`` "apg"; ``trained_from`` "reward"; ``learned_via`` "simulator gradients"
+    (it learned from the env's reward, differentiated through the engine)."""
+
+    name = "apg"
+    trained_from = "reward"
+    learned_via = "simulator gradients"
+    backend = "diff"
+
+    def __init__(self, policy: APGPolicy, env_config: EnvConfig, action_repeat: int = 1):
+        super().__init__(action_repeat)
+        if policy.arch["observation_dim"] != env_config.observation_dim:
+            raise ValueError(f"the APG policy observes {policy.arch['observation_dim']} entries, its env config "
+                             f"{env_config.observation_dim}")
+        if policy.basis.shape[0] != env_config.action_dim:
+            raise ValueError(f"the APG policy acts with {policy.basis.shape[0]} region entries, its env config "
+                             f"{env_config.action_dim}")
+        self.policy = policy.eval()
+        self.env_config = env_config
+
+    def _decide(self, env) -> np.ndarray:
+        obs = env.observation()
+        if obs.shape != (self.policy.arch["observation_dim"],):
+            raise ValueError(f"this APG policy was trained on {self.policy.arch['observation_dim']}-entry "
+                             f"observations, the env gives {obs.shape[0]}; use the run's env config")
+        with torch.no_grad():
+            action = self.policy(torch.as_tensor(obs[None]))[0].numpy()
+        return np.clip(action, -1.0, 1.0).astype(np.float32)

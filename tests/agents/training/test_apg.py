@@ -1,0 +1,249 @@
+"""The gradient learner (agents.training.apg) end to end on a tiny budget: the run folder, the
+exactness of its step (a small step along the gradient lowers the window's loss), bit-identical
+runs and resume, the critic's TD(lambda) targets, its controller in the benchmark env and in
+eval.py, and bad input."""
+
+import json
+import shutil
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+import train
+from agents.controllers.apg import load_apg_policy
+from agents.evaluation.evaluate import EvalConfig, evaluate
+from agents.training import apg
+from agents.training.config import APGConfig, TrainConfig, read_run_config
+from swarm_env import diff
+from swarm_env.env import SwarmHandEnv
+
+TINY_ENV = {"n_particles": 36, "max_episode_steps": 16}
+EPISODE = 2 * 16  # env steps of one batch episode of the tiny config
+
+
+def tiny(tmp_path, name="tiny", **apg_overrides) -> TrainConfig:
+    options = dict(env_steps=3 * EPISODE, num_envs=2, window=8, action_repeat=4, net_arch=(32, 32),
+                   eval_every=2 * EPISODE, checkpoint_every=EPISODE)
+    return TrainConfig(out=str(tmp_path), name=name, algo="apg", eval_episodes=2, progress_bar=False,
+                       env=TINY_ENV, apg=APGConfig(**{**options, **apg_overrides}))
+
+
+def policy_bits(run_dir) -> list[bytes]:
+    policy, _ = load_apg_policy(run_dir / apg.POLICY_PATH)
+    return [t.numpy().tobytes() for t in policy.state_dict().values()]
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    cfg = tiny(tmp_path_factory.mktemp("apg"))
+    return cfg, train.main(cfg)
+
+
+def test_run_folder(trained):
+    cfg, metrics = trained
+    run = cfg.run_dir
+    assert read_run_config(run) == cfg
+    assert (run / "apg" / "policy.pt").is_file()
+    assert apg.latest_checkpoint(run / "checkpoints")[0] == 3 * EPISODE
+    assert sorted(p.name for p in (run / "checkpoints").glob("apg_*")) == [
+        f"apg_{s}_steps.pt" for s in sorted(map(str, (EPISODE, 2 * EPISODE, 3 * EPISODE)))]
+    assert list((run / "tb" / "apg_1").glob("events.out.tfevents.*"))
+    on_disk = json.loads((run / "metrics.json").read_text())
+    assert on_disk == json.loads(json.dumps(metrics))
+    entry = on_disk["apg"]
+    assert entry["learned_via"] == "simulator gradients" and entry["algorithm"] == "apg"
+    assert entry["env_steps"] == 3 * EPISODE and not entry["interrupted"]
+    history = entry["eval_history"]
+    assert [h["env_steps"] for h in history] == [0, 2 * EPISODE, 3 * EPISODE]
+    assert [h["timesteps"] for h in history] == [0, 2 * EPISODE // 4, 3 * EPISODE // 4]
+    walls = [h["wall_s"] for h in history]
+    assert walls[0] < walls[1] <= walls[2] <= entry["sessions"][0]["wall_s"]
+    assert entry["final_eval"] == history[-1] and history[-1]["episodes"] == 2
+    session = entry["sessions"][0]
+    parts = session["seconds"]
+    assert parts["forward"] > 0 and parts["backward"] > 0 and parts["critic"] == 0
+    assert sum(parts.values()) <= session["wall_s"]
+    assert "ppo" not in on_disk and "mlp" not in on_disk
+
+
+def test_a_small_step_along_the_gradient_lowers_the_window_loss():
+    cfg = tiny("unused", distance_weight=1.0)
+    learner = apg.Learner(cfg)
+    env = diff.make(2, config=cfg.env_config)
+
+    def loss():
+        obs = env.reset(seed=5)
+        return apg.window_loss(learner, env, obs, 8, cfg.apg, episode_ends=False)["loss"]
+
+    before = loss()
+    learner.optimizer.zero_grad()
+    before.backward()
+    params = list(learner.policy.parameters())
+    grads = [p.grad.clone() for p in params]
+    norm = torch.sqrt(sum((g ** 2).sum() for g in grads))
+    with torch.no_grad():
+        for p, g in zip(params, grads):
+            p -= 1e-3 * g / norm
+    after = loss()
+    assert after.item() < before.item()
+    # first order: the drop is about the step times the gradient's norm
+    assert before.item() - after.item() == pytest.approx(1e-3 * norm.item(), rel=0.2)
+
+
+def test_two_runs_of_one_seed_are_bit_identical(trained, tmp_path):
+    cfg, metrics = trained
+    again = train.main(replace(cfg, out=str(tmp_path)))
+    assert policy_bits(cfg.run_dir) == policy_bits(tmp_path / cfg.run_name)
+    assert [h["mean_final_iou"] for h in again["apg"]["eval_history"]] == \
+        [h["mean_final_iou"] for h in metrics["apg"]["eval_history"]]
+    other = train.main(replace(cfg, out=str(tmp_path), name="seed1", seed=1))
+    assert policy_bits(tmp_path / "seed1") != policy_bits(cfg.run_dir)
+    assert other["apg"]["env_steps"] == 3 * EPISODE
+
+
+@pytest.mark.parametrize("critic", [False, True])
+def test_resume_after_ctrl_c_ends_with_the_uninterrupted_bits(tmp_path, monkeypatch, critic):
+    whole = tiny(tmp_path / "whole", critic=critic)
+    train.main(whole)
+    cut = tiny(tmp_path / "cut", critic=critic)
+    real, calls = apg.run_episode, []
+
+    def interrupted_in_the_second_episode(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(apg, "run_episode", interrupted_in_the_second_episode)
+    first = train.main(cut)
+    monkeypatch.undo()
+    assert first["apg"]["interrupted"] and first["apg"]["env_steps"] == EPISODE  # the unfinished one dropped
+    assert not (cut.run_dir / "apg" / "policy.pt").exists() and "ppo" not in first
+    assert apg.latest_checkpoint(cut.run_dir / "checkpoints")[0] == EPISODE
+    resumed = train.main(replace(cut, resume=True))
+    assert policy_bits(cut.run_dir) == policy_bits(whole.run_dir)
+    sessions = resumed["apg"]["sessions"]
+    assert [(s["from_env_steps"], s["to_env_steps"]) for s in sessions] == [(0, EPISODE), (EPISODE, 3 * EPISODE)]
+    whole_history = json.loads((whole.run_dir / "metrics.json").read_text())["apg"]["eval_history"]
+    assert [(h["env_steps"], h["mean_final_iou"]) for h in resumed["apg"]["eval_history"]] == \
+        [(h["env_steps"], h["mean_final_iou"]) for h in whole_history]
+    if critic:
+        assert resumed["apg"]["algorithm"] == "shac"
+        assert sessions[1]["seconds"]["critic"] > 0
+
+
+def test_resume_of_a_finished_run_changes_nothing_and_a_longer_budget_goes_on(trained, tmp_path):
+    cfg, _ = trained
+    shutil.copytree(cfg.run_dir, tmp_path / cfg.run_name)
+    copy = replace(cfg, out=str(tmp_path), resume=True)
+    before = policy_bits(copy.run_dir)
+    again = train.main(copy)
+    assert policy_bits(copy.run_dir) == before and len(again["apg"]["sessions"]) == 1
+    longer = train.main(replace(copy, apg=replace(cfg.apg, env_steps=4 * EPISODE)))
+    assert longer["apg"]["env_steps"] == 4 * EPISODE and policy_bits(copy.run_dir) != before
+    assert read_run_config(copy.run_dir).apg.env_steps == 4 * EPISODE
+
+
+def test_td_lambda_targets_by_hand():
+    rewards = torch.tensor([[1.0], [2.0], [3.0]])
+    values = torch.tensor([[10.0], [20.0], [30.0]])  # V after steps 0, 1, 2
+    gamma = 0.5
+    one_step = apg.td_lambda_targets(rewards, values, gamma, 0.0)
+    assert one_step[:, 0].tolist() == [1 + 0.5 * 10, 2 + 0.5 * 20, 3 + 0.5 * 30]
+    monte_carlo = apg.td_lambda_targets(rewards, values, gamma, 1.0)
+    assert monte_carlo[:, 0].tolist() == [1 + 0.5 * 2 + 0.25 * 3 + 0.125 * 30, 2 + 0.5 * 3 + 0.25 * 30, 3 + 15]
+    half = apg.td_lambda_targets(rewards, values, gamma, 0.5)
+    g2 = 3 + 0.5 * 30
+    g1 = 2 + 0.5 * (0.5 * 20 + 0.5 * g2)
+    g0 = 1 + 0.5 * (0.5 * 10 + 0.5 * g1)
+    assert half[:, 0].tolist() == pytest.approx([g0, g1, g2])
+
+
+def test_the_controller_acts_as_trained(trained):
+    cfg, _ = trained
+    controller = apg.load_apg_controller(cfg.run_dir)
+    assert (controller.name, controller.trained_from, controller.learned_via) == ("apg", "reward", "simulator gradients")
+    env = SwarmHandEnv(config=cfg.env_config)
+    env.reset(seed=7)
+    twin = diff.make(1, config=cfg.env_config)
+    obs = twin.reset(seed=7)
+    with torch.no_grad():
+        expected = np.clip(controller.policy(obs)[0].numpy(), -1, 1)
+    actions = []
+    for _ in range(5):
+        actions.append(controller.act(env))
+        env.step(actions[-1])
+    np.testing.assert_allclose(actions[0], expected, atol=1e-5)  # the diff env's observation, to float32
+    assert all(np.array_equal(actions[0], a) for a in actions[1:4])  # held for action_repeat = 4 env steps
+    assert not np.array_equal(actions[0], actions[4])
+
+
+def test_eval_reports_how_it_learned(trained, tmp_path):
+    cfg, _ = trained
+    report = evaluate(EvalConfig(run=str(cfg.run_dir), controllers=("apg", "zero"), episodes=1, video=False,
+                                 out=str(tmp_path / "report")))
+    row = report["controllers"]["apg"]
+    assert (row["trained_from"], row["learned_via"], row["backend"]) == ("reward", "simulator gradients", "diff")
+    assert report["controllers"]["zero"]["learned_via"] == "nothing"
+    markdown = (tmp_path / "report" / "report.md").read_text()
+    assert "| learned via |" in markdown and "simulator gradients" in markdown
+    assert "exact adjoint" in markdown
+
+
+def test_a_damaged_or_foreign_policy_file_is_refused(trained, tmp_path):
+    cfg, _ = trained
+    path = cfg.run_dir / apg.POLICY_PATH
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(path.read_bytes()[:200])
+    with pytest.raises(ValueError, match="corrupt APG policy .*truncated.pt"):
+        load_apg_policy(truncated)
+    saved = torch.load(path, weights_only=True)
+    older = tmp_path / "older.pt"
+    torch.save({**saved, "format": "agents.controllers.apg.APGPolicy/0"}, older)
+    with pytest.raises(ValueError, match="older.pt is not an APG policy of this version"):
+        load_apg_policy(older)
+    with pytest.raises(FileNotFoundError, match="no APG policy"):
+        load_apg_policy(tmp_path / "missing.pt")
+
+
+def test_a_run_without_apg_has_no_apg_controller(tmp_path):
+    cfg = tiny(tmp_path)
+    cfg.run_dir.mkdir(parents=True)
+    (cfg.run_dir / "config.json").write_text(json.dumps({"train": cfg.to_dict(), "env": cfg.env_config.to_dict()}))
+    with pytest.raises(FileNotFoundError, match="no APG policy .* and no APG checkpoint"):
+        apg.load_apg_controller(cfg.run_dir)
+    with pytest.raises(FileNotFoundError, match="no APG checkpoint"):
+        train.main(replace(cfg, resume=True))
+
+
+@pytest.mark.parametrize("changes, match", [
+    ({"window": 6}, "multiple of apg.action_repeat"), ({"num_envs": 0}, "apg.num_envs"),
+    ({"learning_rate": 0.0}, "apg.learning_rate"), ({"lr_schedule": "cosine"}, "apg.lr_schedule"),
+    ({"distance_weight": -1.0}, "apg.distance_weight"), ({"target_critic_alpha": 1.0}, "apg.target_critic_alpha"),
+    ({"critic": 1}, "apg.critic"), ({"net_arch": ()}, "apg.net_arch"), ({"activation": "gelu"}, "apg.activation"),
+])
+def test_bad_apg_options_are_named(changes, match):
+    with pytest.raises(ValueError, match=match):
+        APGConfig(**changes)
+
+
+def test_learning_rate_schedule():
+    options = APGConfig(env_steps=1000, learning_rate=1e-3, final_learning_rate=1e-4)
+    assert options.learning_rate_at(0) == 1e-3 and options.learning_rate_at(1000) == pytest.approx(1e-4)
+    assert options.learning_rate_at(500) == pytest.approx(5.5e-4)
+    assert replace(options, lr_schedule="constant").learning_rate_at(500) == 1e-3
+
+
+def test_train_cli_apg_flags(capsys):
+    cfg = train.parse_args(["--algo", "apg", "--apg-env-steps", "6400", "--num-envs", "8", "--action-repeat", "2"])
+    assert (cfg.apg.env_steps, cfg.apg.num_envs, cfg.apg.action_repeat) == (6400, 8, 2)
+    assert cfg.num_envs == TrainConfig().num_envs and cfg.action_repeat == TrainConfig().action_repeat
+    default = train.parse_args([])
+    assert default.algo == "all" and default.apg == APGConfig()
+    for argv, match in ((["--algo", "apg", "--timesteps", "10"], "--apg-env-steps"),
+                        (["--algo", "ppo", "--apg-env-steps", "10"], "trains no APG")):
+        with pytest.raises(SystemExit):
+            train.parse_args(argv)
+        assert match in capsys.readouterr().err
