@@ -34,7 +34,8 @@ GRAVITY = 9.81
 T_MAX = 2.5
 # Koshizuka & Oka, Nucl. Sci. Eng. 123, 421-434 (1996), DOI 10.13182/NSE96-A24205: surge
 # front Z/L against T = t sqrt(2g/L), read off the published plot (the project's
-# shared/data/dam_break_koshizuka_oka.csv, kept here so an installed package can validate).
+# shared/data/dam_break_koshizuka_oka.csv, kept here so an installed package can validate;
+# tests/physics/data holds a copy of the CSV and the tests check this table against it).
 EXPERIMENT_T = (0.000, 0.381, 0.769, 1.153, 1.537, 1.935, 2.323, 2.719, 3.096)
 EXPERIMENT_Z = (1.000, 1.111, 1.252, 1.505, 1.892, 2.241, 2.615, 3.003, 3.624)
 
@@ -53,7 +54,7 @@ def dam_break(dx=0.03, t_max=T_MAX, samples_per_unit_t=20, experiment=None):
     """Run the dam break and compare it with the experiment. Returns a JSON-ready dict.
 
     dx: particle spacing [m]; t_max: last T = t sqrt(2g/L); samples_per_unit_t: front
-    samples per unit of T; experiment: (T, Z/L) arrays, default the Koshizuka & Oka CSV.
+    samples per unit of T; experiment: (T, Z/L) arrays, default the Koshizuka & Oka table above.
     """
     column = 1.0
     nx = max(1, round(column / dx))

@@ -8,7 +8,8 @@ import pytest
 
 from swarm_env.physics import validate
 
-SHARED_CSV = Path(__file__).resolve().parents[3] / "shared" / "data" / "dam_break_koshizuka_oka.csv"
+EXPERIMENT_CSV = Path(__file__).resolve().parent / "data" / "dam_break_koshizuka_oka.csv"
+"""The project's Koshizuka & Oka data (shared/data/), shipped with the tests."""
 
 
 @pytest.fixture(scope="module")
@@ -37,11 +38,13 @@ def test_error_measure_is_relative_to_the_experiment():
     assert result["mean_rel_error"] > 0.4
 
 
-@pytest.mark.skipif(not SHARED_CSV.exists(), reason="project data folder not present")
-def test_embedded_experiment_matches_shared_csv():
-    t, z = validate.load_experiment(SHARED_CSV)
+def test_embedded_experiment_matches_the_csv():
+    """The table validate embeds (so an installed package can validate) is the data file, exactly."""
+    t, z = validate.load_experiment(EXPERIMENT_CSV)
     t0, z0 = validate.load_experiment()
-    assert np.array_equal(t, t0) and np.array_equal(z, z0)
+    assert len(t) == 9 and t[0] == 0.0 and np.all(np.diff(t) > 0)
+    np.testing.assert_array_equal(t, t0)
+    np.testing.assert_array_equal(z, z0)
 
 
 def test_cli_prints_one_json_object_and_saves_png(tmp_path, capsys):
