@@ -196,7 +196,8 @@ def load_policy_controller(run_dir, algo: str = "ppo") -> PolicyController:
     """The ``algo`` policy ("ppo" or "dagger") of a train.py run folder: ``<algo>/model.zip`` +
     ``<algo>/vecnormalize.pkl``, or, for a PPO run stopped before the end, its latest checkpoint.
 
-    A missing folder or file raises FileNotFoundError, a corrupt one ValueError, naming the path.
+    A missing folder or file raises FileNotFoundError, a corrupt one ValueError, naming the path;
+    so does a PPO policy whose provenance its run folder cannot tell (``_ppo_trained_from``).
     """
     if algo not in POLICY_ALGOS:
         raise ValueError(f"no policy for algo {algo!r}; choose from {POLICY_ALGOS}")
@@ -216,18 +217,53 @@ def load_policy_controller(run_dir, algo: str = "ppo") -> PolicyController:
                 raise FileNotFoundError(f"no PPO model at {model_path} and no checkpoint in "
                                         f"{run_dir / 'checkpoints'} (was PPO trained in this run?)")
             _, model_path, stats_path = latest
-        if _warm_started_by_dagger(run_dir):
-            trained_from = "oracle"
+        trained_from = _ppo_trained_from(run_dir)
     basis = force_modes(*cfg.env_config.region_grid, cfg.action_modes) if cfg.action_modes else None
     return PolicyController(algo, load_ppo_model(model_path), load_vecnormalize(stats_path), cfg.env_config,
                             basis, trained_from, cfg.action_repeat)
 
 
-def _warm_started_by_dagger(run_dir: Path) -> bool:
-    """Whether the run's PPO started from a DAgger warm start (run folders written before PPO
-    and DAgger were separated record it under metrics.json's "ppo": "dagger")."""
-    path = run_dir / "metrics.json"
-    try:
-        return "dagger" in json.loads(path.read_text()).get("ppo", {})
-    except (OSError, ValueError, AttributeError):
-        return False
+RECORDS_REWARD_ONLY_PPO = "action_modes"
+"""A field of config.json's "train" that train.py writes since PPO learns from reward alone
+(it came in with that change; before it, PPO started from a DAgger warm start whenever
+dagger_rounds was set, and only metrics.json's "ppo" entry records that it did)."""
+
+
+def _ppo_trained_from(run_dir: Path) -> str:
+    """What the run's PPO policy learned from: "oracle" where it started from a DAgger warm start
+    (run folders written before PPO and DAgger were separated record that under metrics.json's
+    "ppo": "dagger"), else "reward".
+
+    metrics.json decides when it has a "ppo" entry. A run killed before train.py wrote it (or
+    one whose metrics.json has no PPO entry) is decided by config.json when that was written by
+    a train.py whose PPO learns from reward alone. Never guessed: a corrupt or unreadable
+    metrics.json raises ValueError, and a run older than that whose metrics.json is missing
+    FileNotFoundError, naming the file."""
+    metrics_path, config_path = run_dir / "metrics.json", run_dir / "config.json"
+    entry = None
+    if metrics_path.exists():
+        try:
+            metrics = json.loads(metrics_path.read_text())
+        except OSError as err:
+            raise ValueError(f"unreadable metrics.json {metrics_path}: {err}") from err
+        except ValueError as err:
+            raise ValueError(f"corrupt metrics.json {metrics_path}: {err}; it records what the run's "
+                             f"PPO learned from: restore it, or delete it to decide from {config_path}") from err
+        if not isinstance(metrics, dict) or not isinstance(metrics.get("ppo", {}), dict):
+            raise ValueError(f"corrupt metrics.json {metrics_path}: not a JSON object with a \"ppo\" object "
+                             f"(as train.py writes it); restore it, or delete it to decide from {config_path}")
+        entry = metrics.get("ppo")
+    if entry is not None:
+        return "oracle" if "dagger" in entry else "reward"
+    # read_run_config has checked config.json; its raw "train" says which train.py wrote it
+    if RECORDS_REWARD_ONLY_PPO in json.loads(config_path.read_text())["train"]:
+        return "reward"
+    older = (f"{config_path} was written before PPO learned from reward alone (it has no "
+             f"{RECORDS_REWARD_ONLY_PPO!r}), when PPO could start from a DAgger warm start that only "
+             f"metrics.json's \"ppo\" entry records")
+    if metrics_path.exists():
+        raise ValueError(f"cannot tell what the PPO policy of {run_dir} learned from: {metrics_path} has "
+                         f"no \"ppo\" entry and {older}; restore the run's metrics.json")
+    raise FileNotFoundError(f"cannot tell what the PPO policy of {run_dir} learned from: no {metrics_path} "
+                            f"(train.py writes it when a run ends; a killed run has none) and {older}; "
+                            f"restore the run's metrics.json")

@@ -298,6 +298,21 @@ def _corrupt_mlp(run):
     (run / "mlp.pt").write_bytes(b"not a torch file")
 
 
+def _ppo_with_corrupt_metrics(run):
+    add_policy(run, "ppo")
+    (run / "metrics.json").write_text('{"ppo": {"timesteps": 12')
+
+
+def _ppo_of_an_old_killed_run(run):
+    """A PPO policy in a run folder from before PPO learned from reward alone (config.json without
+    action_modes), killed before train.py wrote metrics.json: nothing says whether it was warm-started."""
+    add_policy(run, "ppo")
+    config = json.loads((run / "config.json").read_text())
+    del config["train"]["action_modes"]
+    (run / "config.json").write_text(json.dumps(config))
+    (run / "metrics.json").unlink()
+
+
 def _text_as_image(run):
     (run / "hand.jpg").write_text("this is not a picture")
 
@@ -323,6 +338,13 @@ BAD = {
                                  "controller 'dagger' cannot be evaluated: no dagger policy at .*dagger/model.zip "
                                  r"\(train one with `python train.py --algo dagger`\)"),
     "corrupt mlp.pt": (_corrupt_mlp, lambda run: EvalConfig(run=str(run)), "not a valid saved PaperMLP"),
+    # what the policy learned from is never assumed: neither skipped nor labelled "reward"
+    "corrupt metrics.json": (_ppo_with_corrupt_metrics, lambda run: EvalConfig(run=str(run), episodes=1, video=False),
+                             r"corrupt metrics.json .*run/metrics\.json"),
+    "ppo of an old killed run": (_ppo_of_an_old_killed_run,
+                                 lambda run: EvalConfig(run=str(run), controllers="ppo", episodes=1, video=False),
+                                 r"controller 'ppo' cannot be evaluated: cannot tell what the PPO policy .*"
+                                 r"no .*run/metrics\.json"),
     "non-image --image": (_text_as_image, lambda run: EvalConfig(image=str(run / "hand.jpg")),
                           "not an image file"),
     "missing --image": (None, lambda run: EvalConfig(image=str(run / "none.png")), "does not exist"),

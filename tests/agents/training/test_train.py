@@ -2,6 +2,7 @@
 resume, and bad input."""
 
 import json
+import re
 import shutil
 from dataclasses import replace
 
@@ -181,6 +182,44 @@ def test_legacy_warm_started_ppo_is_reported_as_imitation(trained, tmp_path):
     metrics["ppo"]["dagger"] = {"rounds": []}  # what runs before the split recorded
     (run / "metrics.json").write_text(json.dumps(metrics))
     assert load_policy_controller(run, "ppo").trained_from == "oracle"
+
+
+def without_action_modes(run):
+    """Make run's config.json look written before PPO learned from reward alone (no action_modes field)."""
+    config = json.loads((run / "config.json").read_text())
+    del config["train"]["action_modes"]  # the tiny run's 6 is also what such a config reads back as
+    (run / "config.json").write_text(json.dumps(config))
+
+
+def test_ppo_provenance_is_never_guessed(trained, tmp_path):
+    """metrics.json records what PPO learned from; where it is missing, config.json decides only
+    if it was written since PPO learns from reward alone; otherwise an error naming the file."""
+    cfg, run = copy_run(trained, tmp_path)
+    metrics = run / "metrics.json"
+    for text in ("{not json", "[]", '{"ppo": [1]}', '{"ppo": null}'):
+        metrics.write_text(text)
+        with pytest.raises(ValueError, match=f"corrupt.*{re.escape(str(metrics))}"):
+            load_policy_controller(run, "ppo")
+    metrics.unlink()
+    metrics.mkdir()  # there, but unreadable
+    with pytest.raises(ValueError, match=f"unreadable.*{re.escape(str(metrics))}"):
+        load_policy_controller(run, "ppo")
+    metrics.rmdir()
+    # A run killed before train.py wrote metrics.json: this train.py never warm-starts PPO.
+    assert load_policy_controller(run, "ppo").trained_from == "reward"
+    metrics.write_text(json.dumps({"mlp": {}}))
+    assert load_policy_controller(run, "ppo").trained_from == "reward"
+    # A run from before the split may have started PPO from a DAgger warm start: only its
+    # metrics.json's "ppo" entry can tell.
+    without_action_modes(run)
+    with pytest.raises(ValueError, match=f'{re.escape(str(metrics))} has no "ppo" entry'):
+        load_policy_controller(run, "ppo")
+    metrics.unlink()
+    missing = f"cannot tell what the PPO policy.*no {re.escape(str(metrics))}.*restore"
+    with pytest.raises(FileNotFoundError, match=missing):
+        load_policy_controller(run, "ppo")
+    metrics.write_text(json.dumps({"ppo": {"timesteps": 128}}))
+    assert load_policy_controller(run, "ppo").trained_from == "reward"
 
 
 def test_reload_gives_identical_actions(trained, tmp_path):
