@@ -90,11 +90,65 @@ def test_throughput_splits_the_ppo_wall_time(trained):
     assert figures["env_steps"] == 128  # 64 steps of 2 envs
     parts = figures["seconds"]
     assert all(v >= 0 for k, v in parts.items() if k != "other") and parts["evaluation"] > 0
-    assert sum(parts.values()) == pytest.approx(figures["wall_s"], rel=1e-9)
+    # "other" is the remainder (the parts sum to the wall time by construction): it is >= 0 only
+    # if the timed phases do not overlap or count time twice
+    assert parts["other"] >= 0
+    assert all(0.0 <= v <= 1.0 for v in figures["share"].values())
+    assert 0 < parts["env"] + parts["evaluation"] <= figures["wall_s"]
     assert figures["ppo_env_steps_per_s"] == pytest.approx(figures["env_steps"] / figures["wall_s"])
+    assert figures["env_alone_env_steps_per_s"] == pytest.approx(figures["env_steps"] / parts["env"])
     # the env alone is faster than PPO as a whole, which also runs the policy and its updates
     assert figures["env_alone_env_steps_per_s"] > figures["ppo_env_steps_per_s"]
-    assert sum(figures["share"].values()) == pytest.approx(1.0)
+
+
+def test_throughput_counts_what_the_env_timer_measured(monkeypatch):
+    """ThroughputCallback against a clock the test drives: the env part is the EnvTimer's time
+    during learn (not the reset before it), each phase lands in its own part."""
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.training import throughput
+
+    clock = [100.0]
+    monkeypatch.setattr(throughput.time, "perf_counter", lambda: clock[0])
+
+    class Slow(gym.Env):
+        observation_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+        def reset(self, *, seed=None, options=None):
+            clock[0] += 1.0
+            return np.zeros(1, np.float32), {}
+
+        def step(self, action):
+            clock[0] += 0.25
+            return np.zeros(1, np.float32), 0.0, False, False, {}
+
+    timer = throughput.EnvTimer(DummyVecEnv([Slow, Slow]))
+    timer.reset()  # before learn: 2 s and one step of env time that are not the run's
+    timer.step_async(np.zeros((2, 1), np.float32))
+    timer.step_wait()
+    callback = throughput.ThroughputCallback(timer)
+    callback._on_training_start()
+    clock[0] += 0.125  # learn's own bookkeeping before the first rollout
+    for _ in range(2):
+        callback._on_rollout_start()
+        for _ in range(3):
+            clock[0] += 0.0625  # the policy's forward pass
+            timer.step_async(np.zeros((2, 1), np.float32))
+            timer.step_wait()  # 2 envs x 0.25 s
+        clock[0] += 0.5  # a held-out evaluation
+        callback._on_rollout_end()
+        clock[0] += 0.75  # the PPO update (to the next rollout or the end of training)
+    callback._on_training_end()
+    assert timer.seconds == 2.5 + 3.0 and timer.env_steps == 2 + 12
+    figures = callback.summary(evaluation_s=1.0)
+    assert figures["env_steps"] == 12 and figures["wall_s"] == pytest.approx(6.0)
+    assert figures["seconds"] == pytest.approx({"env": 3.0, "policy_forward_and_buffer": 0.375, "evaluation": 1.0,
+                                                "ppo_update": 1.5, "other": 0.125})
+    assert figures["env_alone_env_steps_per_s"] == pytest.approx(12 / 3.0)
+    assert figures["ppo_env_steps_per_s"] == pytest.approx(12 / 6.0)
+    assert figures["share"]["env"] == pytest.approx(3.0 / 6.0)
 
 
 def test_dagger_is_its_own_policy(imitated):
