@@ -44,14 +44,17 @@ def test_reached_levels_hold(figures):
         assert rho is not None and rho >= 0.25, (kind, rho)  # 10 images a class: coarse
 
 
-@pytest.mark.xfail(strict=True, reason="issue 10's targets are not reached on photos yet "
-                                       "(segmentation of cluttered, skin-coloured scenes)")
+@pytest.mark.xfail(strict=True, raises=AssertionError,  # any other error is a failure, not the expected one
+                   reason="issue 10's targets are not reached on photos yet "
+                          "(segmentation of cluttered, skin-coloured scenes)")
 def test_issue_targets(figures):
     assert figures["pattern_right"] >= 0.97
     assert min(figures["pattern_right_per_class"].values()) >= 0.93
     assert min(figures["pattern_right_per_style"].values()) >= 0.93
     assert figures["mlp_class_right"] >= 0.97
-    assert min(figures["aperture_spearman"].values()) >= 0.9
+    # None: fewer than 3 apertures read in a class, the target not reached (min() would raise TypeError)
+    assert all(rho is not None and rho >= 0.9 for rho in figures["aperture_spearman"].values()), \
+        figures["aperture_spearman"]
 
 
 def test_project_renderer_stays_right(model):
