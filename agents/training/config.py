@@ -162,7 +162,7 @@ class TrainConfig:
     per force component (agents.controllers.actions.force_modes: 2 * 6^2 = 72 actions instead of the env's
     128 region entries); 0: on the raw region entries. The oracle restricted to 4 x 4 modes
     still reaches 0.84 mean final IoU (3 x 3: 0.51, 6 x 6: 0.92, unrestricted: 0.93;
-    ``python -m agents.controllers.actions --modes 0,3,4,6``, 10 episodes): the basis can form the shapes."""
+    ``python -m agents.evaluation.capacity --modes 0,3,4,6``, 10 episodes): the basis can form the shapes."""
     action_repeat: int | None = None
     """None: 4 for sb3 PPO, 1 for DAgger and on backend "rllib" (resolved at construction; a
     saved config without the field, written before it existed, reads back as 1). The policy's
