@@ -1,18 +1,20 @@
 """Evaluate SwarmHand controllers on a seeded held-out set, or run the paper's pipeline on a photo.
 
-    python eval.py --run runs/<name> [runs/<other> ...] [--controllers zero,random,mlp,ppo,dagger,oracle]
+    python eval.py --run runs/<name> [runs/<other> ...] [--controllers zero,random,mlp,ppo,apg,dagger,oracle]
                    [--episodes N] [--seed S] [--out DIR] [--no-video]
-    python eval.py --image hand.jpg [--controller mlp|oracle|ppo|dagger] [--run runs/<name>] [--out DIR]
+    python eval.py --image hand.jpg [--controller mlp|oracle|ppo|apg|dagger] [--run runs/<name>] [--out DIR]
 
 The first writes report.json, report.md, formations.png, iou_curves.png and a video per class
 for the best controller into DIR (default <first run>/report; an existing folder gets a "-2",
 "-3", ... sibling instead). With several run folders (same env options), each learned controller
-(mlp, ppo, dagger) comes from the first run that has it: ``--run runs/all_seed0 runs/dagger_seed0``
-reports the paper MLP, reward-only PPO and the DAgger imitation side by side. Every controller's
-entry says what it learned from (``trained_from``: reward, oracle, paper or none). The second
+(mlp, ppo, apg, dagger) comes from the first run that has it: ``--run runs/all_seed0 runs/dagger_seed0``
+reports the paper MLP, the reward-trained APG and PPO and the DAgger imitation side by side. Every
+controller's entry says what it learned from (``trained_from``: reward, oracle, paper or none)
+and how (``learned_via``: simulator gradients, model-free RL, supervised imitation, supervised
+fit or nothing). The second
 makes the photo's own segmented hand the swarm's target and runs the chosen controller on it
 (mlp, the default, is the paper's path: the MLP's class of the photo's features -> that class's
-force pattern; ppo and dagger need --run, the run folder that holds that policy); it writes
+force pattern; ppo, apg and dagger need --run, the run folder that holds that policy); it writes
 side_by_side.png (photo | vision stages | target | final formation), the feature debug picture,
 the final formation, the video and image_report.json with the final IoU against the photo's
 silhouette. The run folder itself is only read. See agents/evaluation/evaluate.py
@@ -44,7 +46,7 @@ def parse_args(argv: list[str] | None = None) -> EvalConfig:
     parser.add_argument("--image", help="a hand photo: the swarm forms its segmented hand")
     parser.add_argument("--controller", choices=IMAGE_CONTROLLERS, default=defaults["controller"],
                         help="controller of the --image episode (default mlp: the paper's path, "
-                             "MLP class -> force pattern; ppo and dagger need --run)")
+                             "MLP class -> force pattern; ppo, apg and dagger need --run)")
     args = parser.parse_args(argv)
     try:
         return EvalConfig(run=tuple(args.run) if args.run else None, controllers=args.controllers,

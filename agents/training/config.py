@@ -104,7 +104,10 @@ class APGConfig:
 
     env_steps: int = 576_000
     """Budget in env steps summed over the envs (rounded up to whole batch episodes); with
-    resume: the total, counting the steps already done."""
+    resume: the total, counting the steps already done. The linear learning-rate schedule spans
+    it: a run resumed with a larger budget goes on with the schedule stretched, so it is not the
+    run that budget would have given from the start. APG's share of the default job's 20
+    minutes, beside PPO's (total_timesteps; README)."""
     num_envs: int = 32
     """Swarms per batch: each gradient step averages over them."""
     window: int = 16

@@ -1,10 +1,11 @@
-"""Learning curves of PPO runs: held-out mean final IoU against env steps and wall time.
+"""Learning curves of APG and PPO runs: held-out mean final IoU against env steps and wall time.
 
     python -m agents.training.curves runs/ppo_seed0 runs/ppo_seed1 runs/ppo_seed2 --out learning_curve.png \
         --reference runs/all_seed0/report/report.json [--ref oracle=0.93 ...]
 
-Each run folder's ``metrics.json`` holds ``ppo.eval_history`` (train.py evaluates the
-deterministic policy on its held-out eval env every ``eval_every`` steps and at 0 steps).
+Each run folder's ``metrics.json`` holds ``<learner>.eval_history`` for ``apg`` and/or ``ppo``
+(train.py evaluates the deterministic policy on its held-out eval env every ``eval_every`` steps
+and at 0 steps); a run that trained both (train.py's "all") gives a curve for each.
 Runs whose folder names differ only by a ``_seed<k>`` suffix are seeds of one variant: drawn as
 their mean with a band of +-1 std across seeds (on the evaluation steps they share). Reference
 lines (dashed) are the mean final IoU of the paper MLP, dagger and oracle from a report.json
@@ -29,17 +30,35 @@ REFERENCE_CONTROLLERS = ("mlp", "dagger", "oracle")
 _SEED_SUFFIX = re.compile(r"_seed\d+$")
 
 
-def read_history(run) -> list[dict]:
-    """metrics.json's ppo.eval_history of a run folder; ValueError naming what is missing."""
+LEARNERS = ("apg", "ppo")
+"""The learners whose eval_history a run folder's metrics.json may hold."""
+
+
+def _metrics(run) -> dict:
     path = Path(run) / "metrics.json"
     if not path.is_file():
         raise ValueError(f"no metrics.json in {run} (is it a train.py run folder?)")
     try:
-        history = json.loads(path.read_text()).get("ppo", {}).get("eval_history")
-    except (OSError, ValueError, AttributeError) as err:
+        metrics = json.loads(path.read_text())
+        if not isinstance(metrics, dict):
+            raise ValueError("not a JSON object")
+    except (OSError, ValueError) as err:
         raise ValueError(f"{path} is not readable train.py metrics: {err}") from None
+    return metrics
+
+
+def learners_of(run) -> list[str]:
+    """The LEARNERS with an eval_history in the run's metrics.json."""
+    metrics = _metrics(run)
+    return [name for name in LEARNERS if isinstance(metrics.get(name), dict) and metrics[name].get("eval_history")]
+
+
+def read_history(run, learner: str = "ppo") -> list[dict]:
+    """metrics.json's <learner>.eval_history of a run folder; ValueError naming what is missing."""
+    entry = _metrics(run).get(learner)
+    history = entry.get("eval_history") if isinstance(entry, dict) else None
     if not history:
-        raise ValueError(f"{path} has no ppo eval_history (did the run train PPO?)")
+        raise ValueError(f"{Path(run) / 'metrics.json'} has no {learner} eval_history (did the run train {learner}?)")
     return history
 
 
@@ -88,8 +107,13 @@ def read_references(report: str | None, given: dict[str, float]) -> dict[str, fl
 def learning_curves(runs, out, references: dict[str, float] | None = None) -> Path:
     """Draw learning_curve.png-style figure of the runs (grouped by group_runs) into out:
     IoU against env steps (left) and against training wall time (right)."""
-    groups = group_runs(runs)
-    histories = {label: [read_history(p) for p in paths] for label, paths in groups.items()}
+    histories = {}
+    for label, paths in group_runs(runs).items():
+        names = learners_of(paths[0])
+        if not names:
+            raise ValueError(f"{Path(paths[0]) / 'metrics.json'} has no eval_history of {' or '.join(LEARNERS)}")
+        for learner in names:
+            histories[label if len(names) == 1 else f"{label} ({learner})"] = [read_history(p, learner) for p in paths]
     fig = Figure(figsize=(11, 4.2), dpi=110)
     axes = fig.subplots(1, 2)
     for ax, key, xlabel, scale in ((axes[0], "env_steps", "env steps", 1.0),
@@ -111,7 +135,7 @@ def learning_curves(runs, out, references: dict[str, float] | None = None) -> Pa
         ax.set_ylim(0, 1)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8, loc="upper right")
-    fig.suptitle("PPO from reward alone on SwarmHand-v0 (curves: train.py's held-out eval env, mean ± std "
+    fig.suptitle("Learned from reward on SwarmHand-v0 (curves: train.py's held-out eval env, mean ± std "
                  "over seeds; dashed: eval.py's held-out set)", fontsize=9)
     fig.tight_layout()
     out = Path(out)

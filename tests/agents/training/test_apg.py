@@ -247,3 +247,21 @@ def test_train_cli_apg_flags(capsys):
         with pytest.raises(SystemExit):
             train.parse_args(argv)
         assert match in capsys.readouterr().err
+
+
+def test_learning_curves_and_study_read_apg_runs(trained, tmp_path):
+    from agents.evaluation import study
+    from agents.training import curves
+
+    cfg, metrics = trained
+    assert curves.learners_of(cfg.run_dir) == ["apg"]
+    assert curves.read_history(cfg.run_dir, "apg") == metrics["apg"]["eval_history"]
+    assert curves.main([str(cfg.run_dir), "--out", str(tmp_path / "curve.png")]).is_file()
+    run = tmp_path / "tiny_seed0"
+    shutil.copytree(cfg.run_dir, run)
+    evaluate(EvalConfig(run=str(run), controllers=("apg",), episodes=1, video=False))
+    result = study.study([run], record=str(tmp_path / "records"))
+    arm = result["arms"]["tiny"]
+    assert arm["env_steps"] == [3 * EPISODE] and arm["decisions"] == [3 * EPISODE // 4]
+    kept = study.study([tmp_path / "records" / "tiny_seed0.json"])  # the record alone gives the same
+    assert kept["arms"]["tiny"]["iqm"] == arm["iqm"] and kept["arms"]["tiny"]["per_class"] == arm["per_class"]

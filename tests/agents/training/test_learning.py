@@ -72,7 +72,7 @@ def test_curves_bad_input_is_a_clear_error(tmp_path, capsys):
     with pytest.raises(SystemExit, match="no metrics.json"):
         curves.main([str(tmp_path), "--out", str(tmp_path / "x.png")])
     (tmp_path / "metrics.json").write_text(json.dumps({"mlp": {}}))
-    with pytest.raises(SystemExit, match="no ppo eval_history"):
+    with pytest.raises(SystemExit, match="no eval_history of apg or ppo"):
         curves.main([str(tmp_path), "--out", str(tmp_path / "x.png")])
     with pytest.raises(SystemExit):
         curves.main([str(tmp_path), "--ref", "oracle"])

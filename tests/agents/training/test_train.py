@@ -11,17 +11,22 @@ import pytest
 
 import train
 from agents.training import callbacks
-from agents.training.config import TrainConfig, read_run_config
+from agents.training import apg
+from agents.training.config import APGConfig, TrainConfig, read_run_config
 from agents.training.ppo import latest_checkpoint, load_policy_controller, make_vec_env, resume_state_path
 from swarm_env.env import SwarmHandEnv
 
 TINY_ENV = {"n_particles": 36, "max_episode_steps": 16}
 
 
+TINY_APG = APGConfig(env_steps=64, num_envs=2, window=8, net_arch=(32, 32), eval_every=64, checkpoint_every=32)
+"""Two batch episodes of two 16-step swarms (algo "all" trains APG before PPO)."""
+
+
 def tiny(tmp_path, **overrides) -> TrainConfig:
     base = dict(out=str(tmp_path), name="tiny", algo="ppo", total_timesteps=128, num_envs=2,
                 n_steps=32, batch_size=32, n_epochs=1, net_arch=(32, 32), checkpoint_every=64, action_repeat=1,
-                eval_every=64, eval_episodes=2, dagger_rounds=0, progress_bar=False, env=TINY_ENV)
+                eval_every=64, eval_episodes=2, dagger_rounds=0, progress_bar=False, env=TINY_ENV, apg=TINY_APG)
     return TrainConfig(**{**base, **overrides})
 
 
@@ -68,9 +73,13 @@ def test_end_to_end_artefacts(trained):
     assert (run / "ppo" / "model.zip").is_file() and (run / "ppo" / "vecnormalize.pkl").is_file()
     assert latest_checkpoint(run / "checkpoints")[0] == 128
     assert list((run / "tb").rglob("events.out.tfevents.*"))
+    assert sorted(p.name for p in (run / "tb").iterdir()) == ["apg_1", "ppo_1"]
     assert (run / "eval" / "evaluations.npz").is_file()
     on_disk = json.loads((run / "metrics.json").read_text())
     assert on_disk == json.loads(json.dumps(metrics))
+    assert list(on_disk)[:4] == ["run_dir", "mlp", "apg", "ppo"]  # the stages in order
+    assert on_disk["apg"]["env_steps"] == 64 and (run / "apg" / "policy.pt").is_file()
+    assert apg.latest_checkpoint(run / "checkpoints")[0] == 64
     ppo = on_disk["ppo"]
     assert ppo["timesteps"] == 128 and not ppo["interrupted"]
     assert "dagger" not in on_disk and "dagger" not in ppo and not (run / "dagger").exists()
@@ -373,6 +382,28 @@ def test_missing_or_corrupt_run_folder(trained, tmp_path):
     (run / "config.json").unlink()
     with pytest.raises(FileNotFoundError, match="config.json"):
         load_policy_controller(run)
+
+
+def test_all_interrupted_in_apg_resumes_apg_then_trains_ppo(trained, tmp_path, monkeypatch):
+    cfg, metrics = trained
+    cut = replace(cfg, out=str(tmp_path))
+    real = apg.run_episode
+
+    def interrupted_in_the_second_episode(learner, *args, **kwargs):
+        if learner.episodes == 1:
+            raise KeyboardInterrupt
+        return real(learner, *args, **kwargs)
+
+    monkeypatch.setattr(apg, "run_episode", interrupted_in_the_second_episode)
+    first = train.main(cut)
+    monkeypatch.undo()
+    assert first["apg"]["interrupted"] and "ppo" not in first  # Ctrl-C stops the job
+    assert json.loads((cut.run_dir / "metrics.json").read_text())["apg"]["env_steps"] == 32
+    resumed = train.main(replace(cut, resume=True))
+    for name in ("apg/policy.pt", "ppo/model.zip"):
+        assert (cut.run_dir / name).is_file()
+    assert resumed["apg"]["eval_history"][-1]["mean_final_iou"] == metrics["apg"]["eval_history"][-1]["mean_final_iou"]
+    assert resumed["ppo"]["timesteps"] == 128 and len(resumed["ppo"]["sessions"]) == 1  # PPO began now
 
 
 def test_resume_without_checkpoint_is_a_clear_error(trained, tmp_path):
