@@ -204,14 +204,8 @@ class APGConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "APGConfig":
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ValueError(f"unknown APGConfig field(s) {unknown}")
-        data = dict(data)
-        if "net_arch" in data:
-            data["net_arch"] = tuple(data["net_arch"])
-        return cls(**data)
+        """Inverse of asdict (lists back to tuples, as JSON stores them); unknown keys raise."""
+        return cls(**_known_fields(cls, data))
 
 
 @dataclass(frozen=True)
@@ -491,19 +485,24 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, data: dict) -> "TrainConfig":
         """Inverse of to_dict (lists back to tuples, as JSON stores them); unknown keys raise."""
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ValueError(f"unknown TrainConfig field(s) {unknown}")
-        data = dict(data)
+        data = _known_fields(cls, data)
         data.setdefault("action_repeat", 1)
-        if "net_arch" in data:
-            data["net_arch"] = tuple(data["net_arch"])
         if "apg" in data:
             data["apg"] = APGConfig.from_dict(data["apg"])
         if "env" in data:
             data["env"] = {k: tuple(v) if isinstance(v, list) else v for k, v in data["env"].items()}
         return cls(**data)
+
+
+def _known_fields(cls, data: dict) -> dict:
+    """A copy of data for cls(**...): unknown keys raise ValueError, net_arch back to a tuple."""
+    unknown = sorted(set(data) - {f.name for f in fields(cls)})
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} field(s) {unknown}")
+    data = dict(data)
+    if "net_arch" in data:
+        data["net_arch"] = tuple(data["net_arch"])
+    return data
 
 
 def _is_real(value) -> bool:
