@@ -27,7 +27,7 @@ import argparse
 import dataclasses
 import sys
 
-from agents.evaluation.evaluate import CONTROLLERS, IMAGE_CONTROLLERS, EvalConfig, evaluate
+from swarm_env.agents.evaluation.evaluate import CONTROLLERS, IMAGE_CONTROLLERS, EvalConfig, evaluate
 
 
 def parse_args(argv: list[str] | None = None) -> EvalConfig:

@@ -6,7 +6,7 @@ then PPO from the reward alone, model-free (the baseline); neither sees the orac
 demonstrations (TrainConfig's defaults are the tuned hyperparameters, agents/training/config.py).
 ``--algo dagger`` trains the imitation baseline: a policy fitted by DAgger to the privileged
 oracle's actions, reported as ``dagger`` (trained from the oracle), never as ``ppo``. The
-pipeline is agents.training.pipeline.main; this file parses the flags into a TrainConfig and calls it.
+pipeline is swarm_env.agents.training.pipeline.main; this file parses the flags into a TrainConfig and calls it.
 
     python train.py                      # the default job: MLP, APG, then PPO with the default budgets
     python train.py --algo apg --apg-env-steps 400000 --name grad1   # the gradient learner alone
@@ -27,7 +27,7 @@ and tb/ has ``rllib_1``.
 Run folder ``<out>/<name>/`` (default ``runs/<algo>_seed<seed>``):
     config.json         {"train": TrainConfig fields, "env": EnvConfig fields}
     mlp.pt, mlp_table.json   the paper's MLP and its test table (algo mlp / all)
-    apg/policy.pt       the APG policy (algo apg / all; agents.controllers.apg)
+    apg/policy.pt       the APG policy (algo apg / all; swarm_env.agents.controllers.apg)
     ppo/model.zip, ppo/vecnormalize.pkl   the final PPO policy and its observation statistics
     dagger/model.zip, dagger/vecnormalize.pkl   the DAgger policy (algo dagger)
     checkpoints/        apg_<env steps>_steps.pt (APG: policy, optimiser, critic, episodes done, eval history),
@@ -54,8 +54,8 @@ import argparse
 import sys
 from dataclasses import replace
 
-from agents.training.config import ALGOS, BACKENDS, TrainConfig
-from agents.training.pipeline import main
+from swarm_env.agents.training.config import ALGOS, BACKENDS, TrainConfig
+from swarm_env.agents.training.pipeline import main
 
 
 def parse_args(argv: list[str] | None = None) -> TrainConfig:

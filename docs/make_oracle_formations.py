@@ -6,7 +6,7 @@
 
 For each swarm size the single env is built with ``n_particles`` only, so its substeps are
 derived (EnvConfig.step_duration) and every episode lasts the same 1.06 s of physical time.
-Episodes are agents.evaluation.episodes' held-out set (its default apertures and seeds, the first
+Episodes are swarm_env.agents.evaluation.episodes' held-out set (its default apertures and seeds, the first
 ``episodes`` per class); one JSON line per size gives the per-class mean final IoU, and the
 picture shows the final state of each class's first episode, one row per size. The oracle's
 assignment is O(N^3) (seconds per step at 2,304 particles): --reassign-every 10 there keeps an
@@ -19,9 +19,9 @@ import argparse
 import json
 import time
 
-from agents.controllers.oracle import OracleConfig, OracleController
-from agents.evaluation.episodes import held_out_set, run_episode, summarise
-from agents.evaluation.evaluate import EvalConfig
+from swarm_env.agents.controllers.oracle import OracleConfig, OracleController
+from swarm_env.agents.evaluation.episodes import held_out_set, run_episode, summarise
+from swarm_env.agents.evaluation.evaluate import EvalConfig
 from swarm_env.env import SwarmHandEnv
 
 

@@ -3,7 +3,7 @@
     python docs/soft_iou_correlation.py --episodes 5 --sharpness 10,20,50
 
 Rollouts run in the benchmark's own env (SwarmHand-v0, default config, numba engine): the
-oracle (agents.controllers.oracle.OracleController), uniform random actions, and a random walk of actions
+oracle (swarm_env.agents.controllers.oracle.OracleController), uniform random actions, and a random walk of actions
 (a_t = clip(0.9 a_{t-1} + 0.3 N(0, 1)), which moves the swarm about). At every state the
 benchmark's IoU (info["iou"]) and swarm_env.diff.soft_iou of the same particles are recorded.
 One JSON object: per policy and pooled, for each sharpness, the Pearson and Spearman
@@ -21,7 +21,7 @@ import time
 import numpy as np
 import torch
 
-from agents.controllers.oracle import OracleController
+from swarm_env.agents.controllers.oracle import OracleController
 from swarm_env import diff
 from swarm_env.env import SwarmHandEnv
 

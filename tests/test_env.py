@@ -15,7 +15,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import swarm_env
-from agents.controllers.oracle import OracleController, goal_sites
+from swarm_env.agents.controllers.oracle import OracleController, goal_sites
 from swarm_env import task
 from swarm_env.env import SwarmHandEnv
 from swarm_env.vision.preshapes import PRESHAPES
@@ -467,7 +467,7 @@ def test_larger_swarm_is_a_config_of_the_registered_env():
 
 
 def test_oracle_reassigns_goals_at_its_configured_interval(monkeypatch):
-    from agents.controllers import oracle as oracle_module
+    from swarm_env.agents.controllers import oracle as oracle_module
 
     with pytest.raises(ValueError, match="reassign_every"):
         oracle_module.OracleConfig(reassign_every=0)

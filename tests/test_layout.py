@@ -8,32 +8,39 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+# "agents" is the folder's name, never an import name: the folder is the package swarm_env.agents.
 PROJECT = ("swarm_env", "agents", "train", "eval")
 
 ENV = {"swarm_env", "swarm_env.physics", "swarm_env.vision"}
+AGENTS = "swarm_env.agents"
 # Each layer may import from itself and the layers listed for it (plus stdlib/third party).
-# agents/ has three rooms: controllers act, training learns (and defines the run folders it
-# writes), evaluation reads run folders and reports; the package itself holds no module.
+# agents/ (the package swarm_env.agents) has three rooms: controllers act, training learns (and
+# defines the run folders it writes), evaluation reads run folders and reports; the package itself
+# holds no module. The command lines swarm-train and swarm-eval live in their rooms (training.cli,
+# evaluation.cli): each uses only its own room and those below it.
 ALLOWED = {
     "swarm_env.physics": {"swarm_env.physics"},
     "swarm_env.vision": {"swarm_env.vision"},
     "swarm_env": ENV,
-    "agents": {"agents"},
-    "agents.controllers": ENV | {"agents.controllers"},
-    "agents.training": ENV | {"agents.controllers", "agents.training"},
-    "agents.evaluation": ENV | {"agents.controllers", "agents.training", "agents.evaluation"},
+    AGENTS: {AGENTS},
+    f"{AGENTS}.controllers": ENV | {f"{AGENTS}.controllers"},
+    f"{AGENTS}.training": ENV | {f"{AGENTS}.controllers", f"{AGENTS}.training"},
+    f"{AGENTS}.evaluation": ENV | {f"{AGENTS}.controllers", f"{AGENTS}.training", f"{AGENTS}.evaluation"},
 }
 
 
 def module_name(path: Path) -> str:
+    """The import name of a project file: agents/x.py is swarm_env.agents.x (README, "Layout")."""
     parts = path.relative_to(ROOT).with_suffix("").parts
+    if parts[0] == "agents":
+        parts = ("swarm_env", *parts)
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
 def project_modules() -> dict[str, Path]:
     files = [ROOT / "train.py", ROOT / "eval.py"]
     for package in ("swarm_env", "agents"):
-        files += sorted((ROOT / package).rglob("*.py"))
+        files += sorted((ROOT / package).rglob("*.py"))  # rglob does not follow the swarm_env/agents link
     return {module_name(f): f for f in files}
 
 
@@ -91,6 +98,7 @@ def test_imports_only_downward(module):
     for name in imported(tree):
         target = layer(name)
         assert name.split(".")[0] not in ("train", "eval"), f"{module} imports the CLI {name}"
+        assert name.split(".")[0] != "agents", f"{module} imports {name}: the package is {AGENTS}"
         assert target is None or target in ALLOWED[own], f"{module} (layer {own}) imports {name} (layer {target})"
 
 
@@ -156,13 +164,27 @@ def _names(path: Path) -> set[str]:
 
 
 def test_agents_modules_live_in_rooms():
-    loose = [m for m in MODULES if layer(m) == "agents" and m != "agents"]
+    loose = [m for m in MODULES if layer(m) == AGENTS and m != AGENTS]
     assert not loose, f"modules outside agents' rooms (controllers, training, evaluation): {loose}"
 
 
 def test_import_swarm_env_is_light():
     code = ("import sys, swarm_env, gymnasium as gym; spec = gym.spec('SwarmHand-v0'); "
-            "heavy = [m for m in ('numba', 'cv2', 'torch', 'stable_baselines3', 'agents') if m in sys.modules]; "
+            "heavy = [m for m in ('numba', 'cv2', 'torch', 'stable_baselines3', 'swarm_env.agents') if m in sys.modules]; "
             "print(','.join(heavy))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
     assert out.stdout.strip() == "", f"import swarm_env loaded {out.stdout.strip()}"
+
+
+def test_agents_folder_is_swarm_env_agents():
+    """The checkout reaches agents/ as swarm_env.agents through the link swarm_env/agents, and the
+    name agents itself (another project's, e.g. the OpenAI Agents SDK's) is refused, even from the
+    repository's root folder where the folder lies on sys.path."""
+    link = ROOT / "swarm_env" / "agents"
+    assert link.is_symlink() and link.resolve() == (ROOT / "agents").resolve()
+    code = ("import swarm_env.agents.controllers.baselines as b; print(b.__file__)\n"
+            "try:\n    import agents\nexcept ImportError as err:\n    print(err)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    path, refusal = out.stdout.splitlines()
+    assert Path(path).resolve() == ROOT / "agents" / "controllers" / "baselines.py"
+    assert "import it by that name" in refusal

@@ -14,7 +14,7 @@ interval: the benchmark's env and its step are unchanged, as with Atari's frame 
 ``HeldDecisions``, the base of the learned policies' controllers, holds their actions the same
 way when they are evaluated.
 
-How much the basis gives up: ``python -m agents.evaluation.capacity`` runs the closed-loop
+How much the basis gives up: ``python -m swarm_env.agents.evaluation.capacity`` runs the closed-loop
 oracle with its forces restricted to m x m modes on a held-out set (mean final IoU per m).
 """
 

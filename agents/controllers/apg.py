@@ -1,13 +1,13 @@
 """The gradient learner's policy (``APGPolicy``) and its controller (``APGController``).
 
 ``APGPolicy`` is a deterministic torch MLP on the env's observation whose tanh outputs are the
-coefficients of the smoothest force fields (``agents.controllers.actions.force_modes``; or the
+coefficients of the smoothest force fields (``swarm_env.agents.controllers.actions.force_modes``; or the
 raw region entries with ``action_modes`` 0), mapped to the env's 128 region forces by the fixed
-basis. ``agents.training.apg`` trains it by backpropagating the smooth reward through the SPH
+basis. ``swarm_env.agents.training.apg`` trains it by backpropagating the smooth reward through the SPH
 engine's exact adjoint (``swarm_env.diff``); here it only acts. ``save_apg_policy`` /
 ``load_apg_policy`` read and write its file, refusing a file of another format or version,
 or a damaged one, with an error naming the file; where a run folder keeps it is
-``agents.training.apg``'s business.
+``swarm_env.agents.training.apg``'s business.
 """
 
 from __future__ import annotations
@@ -17,11 +17,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agents.controllers.actions import HeldDecisions, force_modes
+from swarm_env.agents.controllers.actions import HeldDecisions, force_modes
 from swarm_env.task import EnvConfig
 
 POLICY_FORMAT = "agents.controllers.apg.APGPolicy/1"
-"""The format tag saved with every policy file (a file with another tag is refused)."""
+"""The format tag saved with every policy file (a file with another tag is refused); a tag, not an
+import path: it kept its name when the package became swarm_env.agents."""
 ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
 OUTPUT_INIT_SCALE = 0.01
 """The output layer's weights start at this scale (its bias at 0): the first actions are small,

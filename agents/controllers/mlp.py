@@ -5,7 +5,7 @@ Tilki, Erkmen & Erkmen map six image features to a body-force class with a 6-5-1
 line_curve 20); the swarm then gets that class's body-force distribution. ``PaperMLP`` is the
 trained network with its normalisation and config (saved as ``mlp.pt`` in a run folder),
 ``PaperMLPController`` acts with it in SwarmHand-v0. Fitting it on the paper's 13 preshapes
-(Levenberg-Marquardt) is ``agents.training.paper_mlp``.
+(Levenberg-Marquardt) is ``swarm_env.agents.training.paper_mlp``.
 """
 
 from __future__ import annotations
@@ -32,7 +32,8 @@ N_FEATURES = 6
 KINDS: tuple[str, ...] = tuple(BODY_FORCE_CLASS)
 """The preshape kinds in ``BODY_FORCE_CLASS`` order (the order of MLPConfig's aperture rows)."""
 _CLASS_VALUES = np.array([BODY_FORCE_CLASS[k] for k in KINDS], dtype=np.float64)
-# The saved file's format tag predates the agents/ rooms; kept so earlier mlp.pt files load.
+# The saved file's format tag predates the agents/ rooms and the name swarm_env.agents; a tag, not an
+# import path: kept so earlier mlp.pt files load.
 _SAVE_FORMAT = "agents.mlp.PaperMLP/1"
 
 

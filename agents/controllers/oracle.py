@@ -91,7 +91,7 @@ def action_towards(goals: np.ndarray, pos: np.ndarray, vel: np.ndarray, cfg: Env
                    oracle: OracleConfig = OracleConfig(), fields: np.ndarray | None = None) -> np.ndarray:
     """The region forces (float32 (action_dim,) in [-1, 1]) that best deliver each particle's
     PD acceleration towards its goal (see the module docstring). fields: (rows * cols, K)
-    region-force fields (e.g. agents.controllers.actions.mode_fields) the forces are restricted to, both
+    region-force fields (e.g. swarm_env.agents.controllers.actions.mode_fields) the forces are restricted to, both
     components alike; None: every region free."""
     desired = oracle.gain * (goals - pos) - oracle.damping * vel
     weights = region_weights(pos, cfg.region_rows, cfg.region_cols, cfg.box_size, cfg.box_size)

@@ -1,11 +1,11 @@
 """A policy saved by stable-baselines3 as a controller: ``PolicyController`` acts with a PPO
 model's mean action on observations normalised by its frozen VecNormalize statistics, mapped
-to region forces when the policy acts with force modes (``agents.controllers.actions``), and
+to region forces when the policy acts with force modes (``swarm_env.agents.controllers.actions``), and
 held for ``action_repeat`` env steps when it was trained to decide that seldom
 (``ActionRepeatVecEnv``).
 
 ``load_ppo_model`` and ``load_vecnormalize`` read the two files, naming a missing or corrupt
-one; where a run folder keeps them is ``agents.training.ppo``'s business
+one; where a run folder keeps them is ``swarm_env.agents.training.ppo``'s business
 (``load_policy_controller``).
 """
 
@@ -18,7 +18,7 @@ import numpy as np
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.controllers.actions import HeldDecisions, region_forces
+from swarm_env.agents.controllers.actions import HeldDecisions, region_forces
 from swarm_env.task import EnvConfig
 
 
@@ -56,7 +56,7 @@ class PolicyController(HeldDecisions):
     """A trained SB3 policy as an eval controller: ``act(env) -> action`` (deterministic).
 
     ``name`` is the algo ("ppo", "dagger"); ``trained_from`` what it learned from and
-    ``learned_via`` how (agents.training.ppo names both);
+    ``learned_via`` how (swarm_env.agents.training.ppo names both);
     ``env_config`` the EnvConfig it was trained on, where eval should run it; ``basis`` the
     force-mode basis its actions are coefficients of (None: raw region entries);
     ``action_repeat`` the env steps each decision is held for (HeldDecisions).

@@ -1,8 +1,8 @@
 """How much the force-mode action basis gives up: the closed-loop oracle with its forces
-restricted to m x m modes (``agents.controllers.actions.mode_fields``) on a held-out set,
+restricted to m x m modes (``swarm_env.agents.controllers.actions.mode_fields``) on a held-out set,
 mean final IoU overall and per class for each m (0: every region free).
 
-``python -m agents.evaluation.capacity --modes 0,3,4,6 --episodes 2 [--env '{"n_particles": 576}']``
+``python -m swarm_env.agents.evaluation.capacity --modes 0,3,4,6 --episodes 2 [--env '{"n_particles": 576}']``
 
 ``--env`` takes SwarmHand-v0 options (EnvConfig fields) as a JSON object; default the benchmark's env.
 """
@@ -14,9 +14,9 @@ import json
 
 import numpy as np
 
-from agents.controllers.actions import mode_fields
-from agents.controllers.oracle import OracleController
-from agents.evaluation.episodes import held_out_set, run_episode
+from swarm_env.agents.controllers.actions import mode_fields
+from swarm_env.agents.controllers.oracle import OracleController
+from swarm_env.agents.evaluation.episodes import held_out_set, run_episode
 from swarm_env.env import SwarmHandEnv
 from swarm_env.task import EnvConfig
 
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> dict[int, dict[str, float]]:
     """Mean final IoU of the oracle restricted to m x m force modes (0: unrestricted), overall
     and per class, on eval.py's held-out set layout (seed 20000 on: away from eval.py's).
     Bad arguments exit with a usage error (status 2) naming the option."""
-    parser = argparse.ArgumentParser(prog="python -m agents.evaluation.capacity",
+    parser = argparse.ArgumentParser(prog="python -m swarm_env.agents.evaluation.capacity",
                                      description=main.__doc__.split(",")[0])
     parser.add_argument("--modes", default="0,3,4,6", help="comma-separated m (0: every region free)")
     parser.add_argument("--episodes", type=int, default=2, help="episodes per class")

@@ -1,12 +1,12 @@
 """The two modes of ``eval.py``: controllers on a run's held-out set, or a hand photo as the target.
 
-``evaluate_run(cfg)`` runs the controllers on the held-out set (``agents.evaluation.episodes``:
+``evaluate_run(cfg)`` runs the controllers on the held-out set (``swarm_env.agents.evaluation.episodes``:
 episode j resets a single ``SwarmHandEnv``, configured as in the run's ``config.json``, with
 ``seed = EvalConfig.seed + j``, so targets and starting blocks are identical across
 controllers and disjoint from training's seeds, which start at 0) and summarises them;
 ``evaluate_image(cfg)`` runs the paper's pipeline on a hand photo (features -> paper MLP class
 -> the swarm forms that class's preshape). Both hand their results to
-``agents.evaluation.reporting``, which writes the files (report.json, report.md, figures,
+``swarm_env.agents.evaluation.reporting``, which writes the files (report.json, report.md, figures,
 videos). ``eval.py`` is the command line over both.
 """
 
@@ -22,9 +22,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from agents.evaluation import reporting
-from agents.evaluation.episodes import EpisodeSpec, evaluate_controller, held_out_set, run_episode, summarise
-from agents.evaluation.runs import (CONTROLLERS, LEARNED, LEARNED_VIA, MLP_FILE, RUN_CONFIG, TRAINED_FROM,
+from swarm_env.agents.evaluation import reporting
+from swarm_env.agents.evaluation.episodes import EpisodeSpec, evaluate_controller, held_out_set, run_episode, summarise
+from swarm_env.agents.evaluation.runs import (CONTROLLERS, LEARNED, LEARNED_VIA, MLP_FILE, RUN_CONFIG, TRAINED_FROM,
                                     RunFolder, build_controller, load_paper_mlp, load_run, load_runs)
 from swarm_env import task
 from swarm_env.env import SwarmHandEnv
@@ -208,7 +208,7 @@ def select_controllers(cfg: EvalConfig, runs: list[RunFolder]) -> tuple[list, di
 
 def evaluate_run(cfg: EvalConfig) -> dict:
     """Evaluate the controllers on the run's held-out set and write the report folder
-    (agents.evaluation.reporting.write_run_report).
+    (swarm_env.agents.evaluation.reporting.write_run_report).
 
     Everything is loaded and validated before the output folder is created. Returns the
     report (as written to report.json) with "out" added."""
@@ -221,7 +221,7 @@ def evaluate_run(cfg: EvalConfig) -> dict:
     mlp_run = next((c.run for c in controllers if c.name == "mlp"), None)
     with_mlp = [r for r in runs if str(r.path) == mlp_run] or [r for r in runs if (r.path / MLP_FILE).is_file()]
     if with_mlp:
-        from agents.training.paper_mlp import paper_table
+        from swarm_env.agents.training.paper_mlp import paper_table
 
         table = paper_table(load_paper_mlp(with_mlp[0]))
     out = reporting.fresh_dir(cfg.out if cfg.out is not None else run.path / REPORT_DIR)
@@ -267,8 +267,8 @@ def image_controller(cfg: EvalConfig, run: RunFolder | None):
     env_cfg = run.env_config if run is not None else task.EnvConfig()
     name = cfg.controller
     if name == "mlp":
-        from agents.controllers.mlp import PaperMLPController
-        from agents.training.paper_mlp import train_paper_mlp
+        from swarm_env.agents.controllers.mlp import PaperMLPController
+        from swarm_env.agents.training.paper_mlp import train_paper_mlp
 
         if run is None:
             print("training the paper MLP (seed 0)...", flush=True)
@@ -278,7 +278,7 @@ def image_controller(cfg: EvalConfig, run: RunFolder | None):
         except FileNotFoundError as err:
             raise ValueError(f"controller 'mlp' needs the run's paper MLP: {err}") from None
     if name == "oracle":
-        from agents.controllers.oracle import OracleController
+        from swarm_env.agents.controllers.oracle import OracleController
 
         return OracleController(), env_cfg, "oracle (privileged: reads the target mask)"
     try:
@@ -305,10 +305,10 @@ def evaluate_image(cfg: EvalConfig) -> dict:
 
     With mlp (the paper's path) the MLP classifies the photo's features and the swarm gets
     that class's force pattern. The score is the final IoU against the photo's own silhouette.
-    Writes (agents.evaluation.reporting.write_image_report) side_by_side.png (photo | vision stages |
+    Writes (swarm_env.agents.evaluation.reporting.write_image_report) side_by_side.png (photo | vision stages |
     target | final formation), features_debug.png, formation.png, the video and
     image_report.json."""
-    from agents.controllers.mlp import BODY_FORCE_CLASS
+    from swarm_env.agents.controllers.mlp import BODY_FORCE_CLASS
 
     info = analyse(cfg.image)
     features = info["features"]

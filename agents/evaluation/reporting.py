@@ -1,6 +1,6 @@
 """Reports of an evaluation: the output folder, figures, videos, markdown and JSON.
 
-``agents.evaluation.evaluate`` runs the episodes and summarises them; ``write_run_report`` and
+``swarm_env.agents.evaluation.evaluate`` runs the episodes and summarises them; ``write_run_report`` and
 ``write_image_report`` turn its results into files. Nothing here runs an env.
 """
 
@@ -19,8 +19,8 @@ from swarm_env import task
 from swarm_env.render import render_frame
 from swarm_env.vision.features import debug_picture
 
-if TYPE_CHECKING:  # agents.evaluation.evaluate imports this module
-    from agents.evaluation.episodes import Episode
+if TYPE_CHECKING:  # swarm_env.agents.evaluation.evaluate imports this module
+    from swarm_env.agents.evaluation.episodes import Episode
 
 VIDEO_FPS = 30  # SwarmHandEnv.metadata["render_fps"]
 
@@ -259,7 +259,7 @@ def write_run_report(out: Path, report: dict, results: dict[str, list[Episode]],
     """Write the held-out evaluation into out: formations.png, iou_curves.png, a video per class
     of the report's best controller (when video), report.json and report.md; print the table.
 
-    report: agents.evaluation.evaluate.evaluate_run's summary; results: each controller's episodes (the
+    report: swarm_env.agents.evaluation.evaluate.evaluate_run's summary; results: each controller's episodes (the
     first of each class recorded). Returns report with "figures" and "videos" added."""
     kinds, best = env_cfg.preshapes, report["best_controller"]
     recorded = {name: {e.spec.kind: e for e in eps if e.states is not None} for name, eps in results.items()}

@@ -1,7 +1,7 @@
 """Run folders and the controllers they hold: which controllers eval knows, what each learned
 from, and how a run folder written by train.py is read and turned into controllers.
 
-``agents.evaluation.evaluate`` builds its held-out evaluation on these; nothing here runs an env.
+``swarm_env.agents.evaluation.evaluate`` builds its held-out evaluation on these; nothing here runs an env.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.controllers.baselines import RandomController, ZeroController
+from swarm_env.agents.controllers.baselines import RandomController, ZeroController
 from swarm_env import task
 
 CONTROLLERS = ("zero", "random", "mlp", "ppo", "apg", "dagger", "oracle")
@@ -29,8 +29,8 @@ simulator's exact adjoint (apg), a model-free policy gradient from sampled retur
 regression on the oracle's actions (dagger) or on the paper's data set (mlp), or not at all."""
 
 MLP_FILE = "mlp.pt"
-"""The paper MLP in a run folder (agents.controllers.mlp.PaperMLP.save); PPO and DAgger policies
-are found by agents.training.ppo, the APG policy by agents.training.apg."""
+"""The paper MLP in a run folder (swarm_env.agents.controllers.mlp.PaperMLP.save); PPO and DAgger policies
+are found by swarm_env.agents.training.ppo, the APG policy by swarm_env.agents.training.apg."""
 RUN_CONFIG = "config.json"
 
 @dataclass(frozen=True)
@@ -68,9 +68,9 @@ def load_run(run) -> RunFolder:
 
 
 def load_paper_mlp(run: RunFolder):
-    """The run's paper MLP (agents.controllers.mlp.PaperMLP from mlp.pt); FileNotFoundError if it has none,
+    """The run's paper MLP (swarm_env.agents.controllers.mlp.PaperMLP from mlp.pt); FileNotFoundError if it has none,
     ValueError if the file is corrupt."""
-    from agents.controllers.mlp import PaperMLP
+    from swarm_env.agents.controllers.mlp import PaperMLP
 
     return PaperMLP.load(run.path / MLP_FILE)
 
@@ -97,26 +97,26 @@ def build_controller(name: str, run: RunFolder, seed: int):
     if name == "random":
         return RandomController(np.random.default_rng(seed))
     if name == "oracle":
-        from agents.controllers.oracle import OracleController
+        from swarm_env.agents.controllers.oracle import OracleController
 
         return OracleController()
     if name == "mlp":
-        from agents.controllers.mlp import PaperMLPController
+        from swarm_env.agents.controllers.mlp import PaperMLPController
 
         return PaperMLPController(load_paper_mlp(run))
     if name == "ppo" and run.config["train"].get("backend") == "rllib":
         try:
-            from agents.training.rllib import load_rllib_controller
+            from swarm_env.agents.training.rllib import load_rllib_controller
         except ModuleNotFoundError as err:
             raise ValueError(f"{run.path} was trained on Ray RLlib; its policy needs the ray extra "
                              f"({err}): pip install -e \".[ray]\"") from None
         return load_rllib_controller(run.path)
     if name == "apg":
-        from agents.training.apg import load_apg_controller
+        from swarm_env.agents.training.apg import load_apg_controller
 
         return load_apg_controller(run.path)
     if name in ("ppo", "dagger"):
-        from agents.training.ppo import load_policy_controller
+        from swarm_env.agents.training.ppo import load_policy_controller
 
         return load_policy_controller(run.path, name)
     raise ValueError(f"unknown controller {name!r}; choose from {list(CONTROLLERS)}")

@@ -1,11 +1,11 @@
 """A study's summary over seeds: the held-out scores of train.py runs grouped by arm.
 
-    python -m agents.evaluation.study runs/study/ppo_seed0 runs/study/ppo_seed1 ... [--json]
+    python -m swarm_env.agents.evaluation.study runs/study/ppo_seed0 runs/study/ppo_seed1 ... [--json]
         [--report report] [--reps 2000] [--seed 0] [--curves study_curves.png] [--record docs/study]
-    python -m agents.evaluation.study docs/study/*.json      # the same from the kept records
+    python -m swarm_env.agents.evaluation.study docs/study/*.json      # the same from the kept records
 
 Runs whose folder names differ only by a ``_seed<k>`` suffix are seeds of one arm (as
-``agents.training.curves`` groups them). Each run's score is its eval.py report
+``swarm_env.agents.training.curves`` groups them). Each run's score is its eval.py report
 (``<run>/<report>/report.json``, controller ``apg`` or ``ppo``, whichever the run trained; a
 run that trained both, train.py's "all", gives the arms ``<arm>:apg`` and ``<arm>:ppo``): the
 per-class means of the final IoU over the held-out episodes. ``--record DIR`` keeps each run's
@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.training.curves import group_runs, learning_curves
+from swarm_env.agents.training.curves import group_runs, learning_curves
 
 LEARNERS = ("apg", "ppo")
 """The report.json controllers a study scores: each run's learners (a run of train.py's "all"
@@ -166,7 +166,7 @@ def summarise_arm(runs: list[dict], reps: int, seed: int) -> dict:
 def study(runs, report: str = "report", reps: int = 2000, seed: int = 0, curves: str | None = None,
           record: str | None = None) -> dict:
     """{"arms": {arm: summarise_arm}, ...} of run folders or record files, grouped by name without
-    the _seed<k> suffix (agents.training.curves.group_runs); record: also write each run's
+    the _seed<k> suffix (swarm_env.agents.training.curves.group_runs); record: also write each run's
     record to DIR/<run name>.json."""
     records = {}
     for paths in group_runs(runs).values():
@@ -222,7 +222,7 @@ def main(argv: list[str] | None = None) -> dict:
     try:
         result = study(args.runs, args.report, args.reps, args.seed, args.curves, args.record)
     except ValueError as err:
-        sys.exit(f"agents.evaluation.study: error: {err}")
+        sys.exit(f"swarm_env.agents.evaluation.study: error: {err}")
     print(json.dumps(result, indent=2) if args.json else format_study(result))
     return result
 

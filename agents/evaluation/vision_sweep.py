@@ -1,11 +1,11 @@
 """How well the vision pipeline generalises: one command, figures as JSON.
 
-    python -m agents.evaluation.vision_sweep --json [--set test|dev] [--n 500] [--project-n 500]
+    python -m swarm_env.agents.evaluation.vision_sweep --json [--set test|dev] [--n 500] [--project-n 500]
                                                 [--seed 0] [--out vision-sweep]
 
 runs ``analyse`` on two sources and prints, per source: the share of images whose five
 indicator entries follow the paper's pattern (overall, per class, per style), the share the
-paper MLP (``agents.training.paper_mlp.train_paper_mlp``, trained on the project renderer's
+paper MLP (``swarm_env.agents.training.paper_mlp.train_paper_mlp``, trained on the project renderer's
 canonical hands) assigns to the right body-force class, the Spearman rank correlation of the aperture feature
 with the true aperture per class (``line`` has no aperture), the exceptions raised on these
 valid images, the median milliseconds per 256 x 256 image (the pipeline only, measured in
@@ -33,7 +33,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from agents.training.paper_mlp import train_paper_mlp
+from swarm_env.agents.training.paper_mlp import train_paper_mlp
 from swarm_env.vision import handgen
 from swarm_env.vision.features import INDICATOR_PATTERN as PATTERN
 from swarm_env.vision.features import LOW_CONFIDENCE, analyse, debug_picture, pattern_class
@@ -241,7 +241,7 @@ def run(split: str = "test", n: int = 500, project_n: int = 500, seed: int = 0,
     sources = {"independent": (independent_samples(split, n, seed), n),
                "project": (project_samples(project_n, seed), project_n)}
     report = {"settings": {"independent_split": split, "n": n, "project_n": project_n, "seed": seed,
-                           "mlp": "agents.training.paper_mlp.train_paper_mlp(seed=0)",
+                           "mlp": "swarm_env.agents.training.paper_mlp.train_paper_mlp(seed=0)",
                            # timings are wall clock: a busy machine inflates them
                            "load_average_1min": os.getloadavg()[0], "cpu_count": os.cpu_count()}}
     folder = None if out is None else Path(out)
@@ -268,7 +268,7 @@ def run(split: str = "test", n: int = 500, project_n: int = 500, seed: int = 0,
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m agents.evaluation.vision_sweep",
+    parser = argparse.ArgumentParser(prog="python -m swarm_env.agents.evaluation.vision_sweep",
                                      description="Measure the vision pipeline on an independent hand "
                                                  "renderer and on the project's own; print JSON.")
     parser.add_argument("--json", action="store_true", help="print the full report as JSON")

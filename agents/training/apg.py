@@ -15,7 +15,7 @@ back to the policy's weights; the graph is cut between windows (DiffSwarmEnv.det
 critic, when on, is fitted after each window to TD(lambda) targets of the target critic.
 
 ``train_apg(cfg, run_dir, previous)`` writes into the run folder (train.py's docstring):
-``apg/policy.pt`` (agents.controllers.apg.save_apg_policy), ``checkpoints/apg_<env steps>_steps.pt``
+``apg/policy.pt`` (swarm_env.agents.controllers.apg.save_apg_policy), ``checkpoints/apg_<env steps>_steps.pt``
 (everything resume needs), TensorBoard scalars in ``tb/apg_1`` and metrics (eval_history in env
 steps and wall time, the time split). ``load_apg_controller(run_dir)`` reads the policy back as
 an eval controller for the benchmark env. Same seed and config: the same bits (torch on the
@@ -37,14 +37,16 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from agents.controllers.apg import ACTIVATIONS, APGController, APGPolicy, load_apg_policy, save_apg_policy
-from agents.training.callbacks import evaluate_batch_policy
-from agents.training.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
+from swarm_env.agents.controllers.apg import ACTIVATIONS, APGController, APGPolicy, load_apg_policy, save_apg_policy
+from swarm_env.agents.training.callbacks import evaluate_batch_policy
+from swarm_env.agents.training.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
 from swarm_env import diff
 
 POLICY_PATH = Path("apg") / "policy.pt"
 """The final policy inside a run folder."""
 CHECKPOINT_FORMAT = "agents.training.apg.checkpoint/1"
+"""The format tag of a checkpoint file; a tag, not an import path (it kept its name when the
+package became swarm_env.agents)."""
 _CHECKPOINT = re.compile(r"apg_(\d+)_steps\.pt")
 
 

@@ -16,8 +16,8 @@ from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import sync_envs_normalization
 
-from agents.training.config import EVAL_SEED_OFFSET, TrainConfig
-from agents.training.ppo import restore_resume_state, resume_state, save_checkpoint
+from swarm_env.agents.training.config import EVAL_SEED_OFFSET, TrainConfig
+from swarm_env.agents.training.ppo import restore_resume_state, resume_state, save_checkpoint
 from swarm_env.vector import SwarmHandVectorEnv
 
 

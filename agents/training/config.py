@@ -1,6 +1,6 @@
 """``TrainConfig``: everything a training run needs, and the run folder's saved config.
 
-``python train.py`` runs ``TrainConfig()``; ``agents.training.pipeline.main(cfg)`` runs any other. A run
+``python train.py`` runs ``TrainConfig()``; ``swarm_env.agents.training.pipeline.main(cfg)`` runs any other. A run
 folder holds ``config.json`` = {"train": TrainConfig fields, "env": EnvConfig fields}, which
 ``read_run_config`` reads back.
 
@@ -26,7 +26,7 @@ unchanged env (action_repeat 4: ActionRepeatVecEnv, rewards summed) with 6 x 6 f
 against the default before (every step, 4 x 4 modes), at equal env steps (401,408 per run,
 seeds 0-2, everything else default; eval.py's held-out set, 8 episodes per class; IQM over
 the (seeds x classes) per-class means with a 95 % stratified-bootstrap CI,
-``python -m agents.evaluation.study RUN ...``):
+``python -m swarm_env.agents.evaluation.study RUN ...``):
 
 | arm | mean final IoU per seed | IQM [95 % CI] | wall per run, 2 side by side |
 |---|---|---|---|
@@ -51,7 +51,7 @@ line_curve 0.32; the paper MLP 0.428); the default 1.5M steps (``python train.py
 the eval env's curve flattening near 0.48-0.50 from 1M steps. On the engine before, 500k steps
 over seeds 0, 1, 2 gave 0.436 +- 0.019 (seed 0: 0.463): run-to-run variance is larger than that.
 The speeds differ mostly with the machine's load (the mode map adds one 32 x 128 matrix
-product per step). Each row is ``agents.training.pipeline.main(TrainConfig(algo="ppo",
+product per step). Each row is ``swarm_env.agents.training.pipeline.main(TrainConfig(algo="ppo",
 total_timesteps=300_000, eval_every=50_000, checkpoint_every=0, <the row's fields>))``.
 """
 
@@ -69,7 +69,7 @@ from swarm_env.task import EnvConfig
 
 ALGOS = ("mlp", "apg", "ppo", "dagger", "all")
 """What train.py can train: the paper MLP, the analytic policy gradient through the simulator
-(APG, from reward: agents.training.apg), PPO from reward alone, DAgger imitation of the oracle,
+(APG, from reward: swarm_env.agents.training.apg), PPO from reward alone, DAgger imitation of the oracle,
 or "all" (the MLP, then APG, then PPO)."""
 LR_SCHEDULES = ("linear", "constant")
 """APGConfig.lr_schedule: decayed linearly from learning_rate to final_learning_rate over the
@@ -79,9 +79,9 @@ DEFAULT_ACTION_MODES = 6
 """TrainConfig.action_modes on backend "sb3" (the notes above)."""
 DEFAULT_ACTION_REPEAT = 4
 """TrainConfig.action_repeat of sb3 PPO (the notes above)."""
-"""Where PPO runs: stable-baselines3 in this process, or Ray RLlib (agents.training.rllib) on a Ray cluster."""
+"""Where PPO runs: stable-baselines3 in this process, or Ray RLlib (swarm_env.agents.training.rllib) on a Ray cluster."""
 ACTIVATIONS = ("tanh", "relu")
-"""Hidden activations of the PPO networks (agents.training.ppo maps them to torch modules)."""
+"""Hidden activations of the PPO networks (swarm_env.agents.training.ppo maps them to torch modules)."""
 # The eval env's seeds are offset from the training seed so its targets are held out
 # from the training episodes' first draws.
 EVAL_SEED_OFFSET = 10_000
@@ -91,7 +91,7 @@ DAGGER_SEED_OFFSET = 1_000_000
 
 @dataclass(frozen=True)
 class APGConfig:
-    """The gradient learner (agents.training.apg): a deterministic policy trained by
+    """The gradient learner (swarm_env.agents.training.apg): a deterministic policy trained by
     backpropagating the smooth reward of ``swarm_env.diff`` through the SPH engine's exact
     adjoint over short windows of env steps (short-horizon analytic policy gradient; with
     ``critic``, SHAC: a learned value closes each window). It learns from the env's reward
@@ -118,7 +118,7 @@ class APGConfig:
     """Env steps each decision is held for (the controller holds it the same in eval.py)."""
     action_modes: int = 6
     """The policy acts with the coefficients of action_modes x action_modes force modes per
-    component (agents.controllers.actions.force_modes); 0: on the raw region entries."""
+    component (swarm_env.agents.controllers.actions.force_modes); 0: on the raw region entries."""
     net_arch: tuple[int, ...] = (256, 256)
     """Hidden layers of the policy (and of the critic)."""
     activation: str = "tanh"
@@ -234,7 +234,7 @@ class TrainConfig:
     learns from the privileged oracle, not from reward."""
     backend: str = "sb3"
     """PPO's backend: "sb3" (stable-baselines3 in this process) or "rllib" (Ray RLlib's PPO,
-    sampled by env runners on a Ray cluster: agents.training.rllib). rllib trains PPO from reward only
+    sampled by env runners on a Ray cluster: swarm_env.agents.training.rllib). rllib trains PPO from reward only
     (algo "dagger" is sb3's), on the raw region entries (action_modes 0, no gSDE) and does not
     normalise observations (norm_obs must be False)."""
     ray_address: str | None = None
@@ -290,15 +290,15 @@ class TrainConfig:
     action_modes: int | None = None
     """None: 6 on backend "sb3", 0 on "rllib" (resolved at construction). PPO acts with the
     coefficients of the action_modes x action_modes smoothest force fields
-    per force component (agents.controllers.actions.force_modes: 2 * 6^2 = 72 actions instead of the env's
+    per force component (swarm_env.agents.controllers.actions.force_modes: 2 * 6^2 = 72 actions instead of the env's
     128 region entries); 0: on the raw region entries. The oracle restricted to 4 x 4 modes
     still reaches 0.84 mean final IoU (3 x 3: 0.51, 6 x 6: 0.92, unrestricted: 0.93;
-    ``python -m agents.evaluation.capacity --modes 0,3,4,6``, 10 episodes): the basis can form the shapes."""
+    ``python -m swarm_env.agents.evaluation.capacity --modes 0,3,4,6``, 10 episodes): the basis can form the shapes."""
     action_repeat: int | None = None
     """None: 4 for sb3 PPO, 1 for DAgger and on backend "rllib" (resolved at construction; a
     saved config without the field, written before it existed, reads back as 1). The policy's
     decision interval in env steps: each PPO action is held for this many steps
-    of the benchmark's unchanged env, their rewards summed (agents.controllers.actions.
+    of the benchmark's unchanged env, their rewards summed (swarm_env.agents.controllers.actions.
     ActionRepeatVecEnv, training and eval envs alike; PolicyController holds its actions the
     same way in eval.py). SB3's step counts (total_timesteps, eval_every, checkpoint_every,
     checkpoint names, eval_history's "timesteps") then count decisions: the env runs
@@ -318,7 +318,7 @@ class TrainConfig:
     clip_obs: float = 10.0
     """Clip of the normalised observations."""
     dagger_rounds: int = 24
-    """Rounds of DAgger (algo "dagger"). Round 0 follows the oracle (agents.controllers.oracle), later
+    """Rounds of DAgger (algo "dagger"). Round 0 follows the oracle (swarm_env.agents.controllers.oracle), later
     rounds the current policy; every visited observation is labelled with the oracle's action
     and the policy mean (net_arch, activation; on the raw region entries, the oracle's action
     space, whatever action_modes says) is fitted to all labels so far. 8 rounds reached 0.757
@@ -334,7 +334,7 @@ class TrainConfig:
     """Save model + VecNormalize + the resume state to checkpoints/ at the first rollout boundary
     at or after every multiple of this many SB3 steps (decisions; 100k env steps at action_repeat
     4; 0: only at the end and on Ctrl-C); resumed from such a checkpoint, a run goes on
-    bit-identically (agents.training.pipeline)."""
+    bit-identically (swarm_env.agents.training.pipeline)."""
     eval_every: int = 12_500
     """Evaluate the deterministic policy every this many SB3 steps (decisions; 50k env steps at
     action_repeat 4; 0: only at the end)."""

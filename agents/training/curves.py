@@ -1,6 +1,6 @@
 """Learning curves of APG and PPO runs: held-out mean final IoU against env steps and wall time.
 
-    python -m agents.training.curves runs/ppo_seed0 runs/ppo_seed1 runs/ppo_seed2 --out learning_curve.png \
+    python -m swarm_env.agents.training.curves runs/ppo_seed0 runs/ppo_seed1 runs/ppo_seed2 --out learning_curve.png \
         --reference runs/all_seed0/report/report.json [--ref oracle=0.93 ...]
 
 Each run folder's ``metrics.json`` holds ``<learner>.eval_history`` for ``apg`` and/or ``ppo``
@@ -165,7 +165,7 @@ def main(argv: list[str] | None = None) -> Path:
     try:
         path = learning_curves(args.runs, args.out, read_references(args.reference, dict(args.ref)))
     except ValueError as err:
-        sys.exit(f"agents.training.curves: error: {err}")
+        sys.exit(f"swarm_env.agents.training.curves: error: {err}")
     print(f"wrote {path}")
     return path
 

@@ -1,4 +1,4 @@
-"""DAgger imitation of the privileged oracle (agents.controllers.oracle): the ``dagger`` controller.
+"""DAgger imitation of the privileged oracle (swarm_env.agents.controllers.oracle): the ``dagger`` controller.
 
 Round 0 follows the oracle, later rounds the current policy; every visited observation is
 labelled with the oracle's action and the policy's mean is fitted to all labels so far. The
@@ -14,8 +14,8 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.controllers.oracle import OracleController
-from agents.training.config import DAGGER_SEED_OFFSET, TrainConfig
+from swarm_env.agents.controllers.oracle import OracleController
+from swarm_env.agents.training.config import DAGGER_SEED_OFFSET, TrainConfig
 from swarm_env.env import SwarmHandEnv
 
 

@@ -1,6 +1,6 @@
 """Fitting the paper's MLP: its training and test preshapes, Levenberg-Marquardt, its table.
 
-Tilki, Erkmen & Erkmen train the 6-5-1 network (``agents.controllers.mlp.PaperMLP``) on 13
+Tilki, Erkmen & Erkmen train the 6-5-1 network (``swarm_env.agents.controllers.mlp.PaperMLP``) on 13
 hand preshapes (1 line, 3 u, 3 v, 3 two_curves, 3 line_curve) and test it on one preshape
 per class at an unseen aperture; their printed test outputs are ``PAPER_Y``.
 
@@ -10,7 +10,7 @@ Here the same network is trained on features extracted by
 Levenberg-Marquardt as in MATLAB's ``trainlm`` (the toolbox default the paper
 most likely used), in float64, deterministically under a seed.
 
-``python -m agents.training.paper_mlp`` trains the model and prints the paper's test table and
+``python -m swarm_env.agents.training.paper_mlp`` trains the model and prints the paper's test table and
 the rounding accuracy over generated images as JSON.
 """
 
@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.controllers.mlp import (BODY_FORCE_CLASS, KINDS, N_FEATURES, MLPConfig, PaperMLP, build_network,
+from swarm_env.agents.controllers.mlp import (BODY_FORCE_CLASS, KINDS, N_FEATURES, MLPConfig, PaperMLP, build_network,
                                     check_features, normalise_target)
 
 PAPER_Y: tuple[float, ...] = (1.0958, 4.8286, 9.9974, 15.0178, 20.2348)

@@ -1,9 +1,9 @@
 """The training pipeline behind ``train.py``: ``main(cfg)`` trains the paper's MLP, the gradient
-learner (APG through the simulator's adjoint, agents.training.apg), PPO from reward alone, or
+learner (APG through the simulator's adjoint, swarm_env.agents.training.apg), PPO from reward alone, or
 the DAgger imitation of the oracle into a run folder (layout in train.py's
 docstring), with checkpoints, resume, TensorBoard and held-out evaluation against env steps
-and wall time (metrics.json's ``eval_history``, drawn by ``python -m agents.training.curves``). PPO runs
-on stable-baselines3 here, or, with ``cfg.backend == "rllib"``, on Ray RLlib (agents.training.rllib,
+and wall time (metrics.json's ``eval_history``, drawn by ``python -m swarm_env.agents.training.curves``). PPO runs
+on stable-baselines3 here, or, with ``cfg.backend == "rllib"``, on Ray RLlib (swarm_env.agents.training.rllib,
 imported only then).
 
 An existing run folder is never overwritten: a fresh run into one raises FileExistsError.
@@ -13,7 +13,7 @@ from the latest checkpoint with the step count going on (Ctrl-C before PPO's fir
 the MLP or DAgger stage, leaves no checkpoint: start a new run). Same seed, config and machine
 (CPU): the same run gives the same bits (torch on CPU, one thread, seeded by SB3). Checkpoints
 taken at a rollout boundary (the periodic ones and the one at the end of a budget) also keep
-the resume state (agents.training.ppo.resume_state): resumed from one, a run goes on bit-identically to
+the resume state (swarm_env.agents.training.ppo.resume_state): resumed from one, a run goes on bit-identically to
 an uninterrupted run. A Ctrl-C checkpoint lands mid-rollout or mid-update and has none: resumed
 from it, a run drops the unfinished rollout and starts fresh episodes (seed + steps done).
 """
@@ -28,19 +28,19 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agents.controllers.policy import load_ppo_model, load_vecnormalize
-from agents.training.apg import train_apg
-from agents.training.callbacks import IoUEvalCallback, IoULogCallback, RolloutCheckpoints, final_evaluation
-from agents.training.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
-from agents.training.dagger import dagger_imitation
-from agents.training.ppo import (latest_checkpoint, load_resume_state, make_ppo, make_vec_env, resume_state,
+from swarm_env.agents.controllers.policy import load_ppo_model, load_vecnormalize
+from swarm_env.agents.training.apg import train_apg
+from swarm_env.agents.training.callbacks import IoUEvalCallback, IoULogCallback, RolloutCheckpoints, final_evaluation
+from swarm_env.agents.training.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
+from swarm_env.agents.training.dagger import dagger_imitation
+from swarm_env.agents.training.ppo import (latest_checkpoint, load_resume_state, make_ppo, make_vec_env, resume_state,
                                  resume_state_path, save_checkpoint, save_policy)
-from agents.training.throughput import ThroughputCallback, find_env_timer
+from swarm_env.agents.training.throughput import ThroughputCallback, find_env_timer
 
 
 def train_mlp(cfg: TrainConfig, run_dir: Path) -> dict:
     """Train the paper's MLP (seeded by cfg.seed) into mlp.pt and its test table into mlp_table.json."""
-    from agents.training.paper_mlp import paper_table, train_paper_mlp
+    from swarm_env.agents.training.paper_mlp import paper_table, train_paper_mlp
 
     start = time.perf_counter()
     model = train_paper_mlp(seed=cfg.seed)
@@ -182,10 +182,10 @@ def _prepare_run(cfg: TrainConfig) -> tuple[TrainConfig, dict]:
 
 
 def _rllib_trainer(cfg: TrainConfig):
-    """agents.training.rllib.train_rllib_ppo once cfg.ray_address answers; ValueError naming the extra
+    """swarm_env.agents.training.rllib.train_rllib_ppo once cfg.ray_address answers; ValueError naming the extra
     when ray is not installed, or the address when nobody listens there."""
     try:
-        from agents.training.rllib import check_ray_address, train_rllib_ppo
+        from swarm_env.agents.training.rllib import check_ray_address, train_rllib_ppo
     except ModuleNotFoundError as err:
         raise ValueError(f"backend 'rllib' needs Ray RLlib ({err}): pip install -e \".[ray]\"") from None
     check_ray_address(cfg.ray_address)

@@ -1,8 +1,8 @@
 """SB3 PPO on SwarmHand-v0: the training vector env, the model, checkpoints, and the policies
 a run folder keeps.
 
-``agents.training.pipeline`` trains with these pieces; ``load_policy_controller(run_dir, algo)``
-reads a trained policy back as a controller (``agents.controllers.policy.PolicyController``).
+``swarm_env.agents.training.pipeline`` trains with these pieces; ``load_policy_controller(run_dir, algo)``
+reads a trained policy back as a controller (``swarm_env.agents.controllers.policy.PolicyController``).
 A run folder (see ``train.py``) holds ``config.json`` and, per policy, ``<algo>/model.zip`` and
 ``<algo>/vecnormalize.pkl``: ``ppo/`` (PPO from reward alone, with ``checkpoints/``) and
 ``dagger/`` (the DAgger imitation of the oracle, an SB3 PPO model of the same kind).
@@ -21,20 +21,20 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor, VecNormalize
 
-from agents.controllers.actions import ActionRepeatVecEnv, ModeActionVecEnv, force_modes
-from agents.controllers.policy import PolicyController, load_ppo_model, load_vecnormalize
-from agents.training.config import TrainConfig, read_run_config
-from agents.training.throughput import EnvTimer
+from swarm_env.agents.controllers.actions import ActionRepeatVecEnv, ModeActionVecEnv, force_modes
+from swarm_env.agents.controllers.policy import PolicyController, load_ppo_model, load_vecnormalize
+from swarm_env.agents.training.config import TrainConfig, read_run_config
+from swarm_env.agents.training.throughput import EnvTimer
 from swarm_env.sb3 import SwarmHandSB3VecEnv
 
 ACTIVATION_MODULES = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
-"""torch modules of agents.training.config.ACTIVATIONS."""
+"""torch modules of swarm_env.agents.training.config.ACTIVATIONS."""
 _CHECKPOINT_PREFIX = "ppo"
 
 
 def make_vec_env(cfg: TrainConfig, *, num_envs: int | None = None, seed: int | None = None,
                  training: bool = True, stats: VecNormalize | None = None) -> VecNormalize:
-    """SwarmHandSB3VecEnv -> EnvTimer (agents.training.throughput: the env's own time) [-> ActionRepeatVecEnv
+    """SwarmHandSB3VecEnv -> EnvTimer (swarm_env.agents.training.throughput: the env's own time) [-> ActionRepeatVecEnv
     when cfg.action_repeat > 1] [-> ModeActionVecEnv
     when cfg.action_modes] -> VecMonitor (episode IoU in ``info["episode"]["iou"]``) -> VecNormalize.
 
@@ -184,7 +184,7 @@ def latest_checkpoint(checkpoint_dir: Path) -> tuple[int, Path, Path] | None:
 POLICY_ALGOS = ("ppo", "dagger")
 """The algos whose policy a run folder keeps in ``<algo>/``."""
 TRAINED_FROM = {"ppo": "reward", "dagger": "oracle"}
-"""What each policy learned from (agents.evaluation.evaluate reports it as ``trained_from``)."""
+"""What each policy learned from (swarm_env.agents.evaluation.evaluate reports it as ``trained_from``)."""
 LEARNED_VIA = {"ppo": "model-free RL", "dagger": "supervised imitation"}
 """How each policy learned (``learned_via``): PPO's policy gradient from sampled returns, or a
 regression on the oracle's actions."""

@@ -41,6 +41,7 @@ import re
 import socket
 import sys
 import time
+import types
 from pathlib import Path
 
 import gymnasium as gym
@@ -56,9 +57,9 @@ from ray.rllib.utils.metrics import (ENV_RUNNER_RESULTS, ENV_RUNNER_SAMPLING_TIM
                                     SYNCH_WORKER_WEIGHTS_TIMER, TIMERS)
 from ray.tune.registry import register_env
 
-from agents.controllers.policy import PolicyController
-from agents.training.callbacks import evaluate_batch_policy
-from agents.training.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
+from swarm_env.agents.controllers.policy import PolicyController
+from swarm_env.agents.training.callbacks import evaluate_batch_policy
+from swarm_env.agents.training.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
 from swarm_env.env import SwarmHandEnv
 from swarm_env.task import EnvConfig
 from swarm_env.vector import SwarmHandVectorEnv
@@ -290,18 +291,26 @@ class RLlibPPOController(PolicyController):
                          learned_via="model-free RL")
 
 
-FORMER_MODULE_NAMES = ("agents.rllib",)
-"""Where this module lived before agents/ had rooms: checkpoints of that time pickled their
-module class as ``agents.rllib.SB3MlpPPOModule``."""
+FORMER_MODULE_NAMES = ("agents.rllib", "agents.training.rllib")
+"""Where this module lived before: checkpoints pickle their module class by its module's name,
+``agents.rllib.SB3MlpPPOModule`` before agents/ had rooms, ``agents.training.rllib.SB3MlpPPOModule``
+before the package was installed as ``swarm_env.agents`` (README, "Layout")."""
 
 
 @contextlib.contextmanager
 def _former_module_names():
     """While a checkpoint loads, the former names resolve to this module, so that run folders
-    trained before the move still load (the names are not importable otherwise)."""
-    added = [name for name in FORMER_MODULE_NAMES if name not in sys.modules]
+    trained before a move still load (the names are not importable otherwise). Their parent
+    packages (``agents``, ``agents.training``) get bare stand-ins where no module of that name is
+    loaded, since unpickling imports a name's parents first."""
+    stand_ins = {}
+    for name in FORMER_MODULE_NAMES:
+        parts = name.split(".")
+        stand_ins.update({".".join(parts[:i]): types.ModuleType(".".join(parts[:i])) for i in range(1, len(parts))})
+    aliases = {**stand_ins, **dict.fromkeys(FORMER_MODULE_NAMES, sys.modules[__name__])}
+    added = [name for name in aliases if name not in sys.modules]
     for name in added:
-        sys.modules[name] = sys.modules[__name__]
+        sys.modules[name] = aliases[name]
     try:
         yield
     finally:

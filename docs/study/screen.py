@@ -3,7 +3,7 @@
 docs/study/<arm>_<minutes>min_seed<k>.json.
 
     python docs/study/screen.py --arms apg_base,apg_shac,ppo_default --minutes 5 --seeds 0
-    python -m agents.evaluation.study docs/study/*.json        # the table (IQM, 95 % CI)
+    python -m swarm_env.agents.evaluation.study docs/study/*.json        # the table (IQM, 95 % CI)
 
 Equal wall time, reproducible runs: each arm's budget is fixed in env steps (APG) or decisions
 (PPO) from its own measured speed, a short calibration run of the arm's config just before
@@ -23,11 +23,11 @@ from pathlib import Path
 
 import torch
 
-from agents.evaluation.evaluate import EvalConfig, evaluate
-from agents.evaluation.study import study
-from agents.training import apg
-from agents.training.config import APGConfig, TrainConfig
-from agents.training.pipeline import main as train
+from swarm_env.agents.evaluation.evaluate import EvalConfig, evaluate
+from swarm_env.agents.evaluation.study import study
+from swarm_env.agents.training import apg
+from swarm_env.agents.training.config import APGConfig, TrainConfig
+from swarm_env.agents.training.pipeline import main as train
 
 HERE = Path(__file__).resolve().parent
 APG_ARMS = {

@@ -2,7 +2,7 @@
 extractor and its debug CLI (``features``; ``python -m swarm_env.vision.features IMAGE``),
 its numba kernels (``kernels``: thinning, skeleton paths, the wrist walk), and an independent
 hand renderer the pipeline is measured on (``handgen``: articulated fingers, photo conditions,
-dev and test splits; ``python -m agents.evaluation.vision_sweep --json`` reports the figures).
+dev and test splits; ``python -m swarm_env.agents.evaluation.vision_sweep --json`` reports the figures).
 
 It knows nothing of the RL task: ``swarm_env.task`` builds on it. The public entry points
 are importable from here (``from swarm_env.vision import extract_features, render_preshape``);

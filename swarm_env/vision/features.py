@@ -102,7 +102,7 @@ RIVAL_OVERLAP = 0.5  # a photo region overlapping the chosen one this much (IoU)
 LOW_CONFIDENCE = 0.3
 """Below this ``analyse(...)["confidence"]`` the reading is unsure: on 1,000 images of the dev
 split of ``handgen`` 9 % fall below it and 53 % of those are misread, against 9 % of the rest
-(``python -m agents.evaluation.vision_sweep --set dev --n 1000`` reports a split's figures)."""
+(``python -m swarm_env.agents.evaluation.vision_sweep --set dev --n 1000`` reports a split's figures)."""
 # GrabCut's refinement of the chosen photo region (see _grabcut_refine).
 GRABCUT_CORE = 0.25
 GRABCUT_BAND = 0.04

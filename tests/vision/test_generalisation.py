@@ -1,12 +1,12 @@
 """The vision pipeline on hands it was not built on (swarm_env.vision.handgen), a CI-sized
 sample of the dev and test splits at fixed seeds; the full sweep is
-``python -m agents.evaluation.vision_sweep --json``."""
+``python -m swarm_env.agents.evaluation.vision_sweep --json``."""
 
 import numpy as np
 import pytest
 
-from agents.evaluation.vision_sweep import independent_samples, measure, project_samples
-from agents.training.paper_mlp import train_paper_mlp
+from swarm_env.agents.evaluation.vision_sweep import independent_samples, measure, project_samples
+from swarm_env.agents.training.paper_mlp import train_paper_mlp
 
 N = 100  # images per split here (20 per class, half masks, half photos)
 

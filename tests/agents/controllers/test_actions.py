@@ -4,8 +4,9 @@ restricted to the basis."""
 import numpy as np
 import pytest
 
-from agents.controllers.actions import ActionRepeatVecEnv, ModeActionVecEnv, force_modes, mode_fields, region_forces
-from agents.controllers.oracle import OracleConfig, OracleController
+from swarm_env.agents.controllers.actions import (ActionRepeatVecEnv, ModeActionVecEnv, force_modes, mode_fields,
+                                                 region_forces)
+from swarm_env.agents.controllers.oracle import OracleConfig, OracleController
 from swarm_env.env import SwarmHandEnv
 from swarm_env.sb3 import SwarmHandSB3VecEnv
 

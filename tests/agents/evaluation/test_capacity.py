@@ -1,4 +1,4 @@
-"""agents.evaluation.capacity (the oracle restricted to m x m force modes) on a tiny swarm: its
+"""swarm_env.agents.evaluation.capacity (the oracle restricted to m x m force modes) on a tiny swarm: its
 unrestricted column is the oracle's own figure, the restriction costs what it should, the CLI."""
 
 import json
@@ -7,9 +7,9 @@ import re
 import numpy as np
 import pytest
 
-from agents.controllers.oracle import OracleController
-from agents.evaluation import capacity
-from agents.evaluation.episodes import evaluate_controller, held_out_set, summarise
+from swarm_env.agents.controllers.oracle import OracleController
+from swarm_env.agents.evaluation import capacity
+from swarm_env.agents.evaluation.episodes import evaluate_controller, held_out_set, summarise
 from swarm_env.env import SwarmHandEnv
 from swarm_env.task import EnvConfig
 

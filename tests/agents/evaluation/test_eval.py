@@ -1,4 +1,5 @@
-"""eval.py / agents.evaluation.evaluate and agents.evaluation.reporting: end to end on a tiny env, the photo pipeline, bad inputs, determinism."""
+"""eval.py / swarm_env.agents.evaluation.evaluate and swarm_env.agents.evaluation.reporting: end to end on
+a tiny env, the photo pipeline, bad inputs, determinism."""
 
 import hashlib
 import json
@@ -10,14 +11,14 @@ import numpy as np
 import pytest
 
 import eval as eval_script
-from agents.controllers.baselines import ZeroController
-from agents.controllers.oracle import OracleController
-from agents.evaluation.episodes import evaluate_controller, held_out_set
-from agents.controllers.apg import APGPolicy, save_apg_policy
-from agents.evaluation.evaluate import CONTROLLERS, EvalConfig
-from agents.training.config import TrainConfig
-from agents.training.paper_mlp import train_paper_mlp
-from agents.training.ppo import make_ppo, make_vec_env
+from swarm_env.agents.controllers.baselines import ZeroController
+from swarm_env.agents.controllers.oracle import OracleController
+from swarm_env.agents.evaluation.episodes import evaluate_controller, held_out_set
+from swarm_env.agents.controllers.apg import APGPolicy, save_apg_policy
+from swarm_env.agents.evaluation.evaluate import CONTROLLERS, EvalConfig
+from swarm_env.agents.training.config import TrainConfig
+from swarm_env.agents.training.paper_mlp import train_paper_mlp
+from swarm_env.agents.training.ppo import make_ppo, make_vec_env
 from swarm_env.env import SwarmHandEnv
 from swarm_env.task import EnvConfig
 from swarm_env.vision.preshapes import PRESHAPES, render_preshape
@@ -403,7 +404,7 @@ def test_command_line(tmp_path):
 
 
 def test_video_falls_back_to_gif_when_ffmpeg_fails(tmp_path, monkeypatch):
-    from agents.evaluation import reporting
+    from swarm_env.agents.evaluation import reporting
 
     def broken_writer(*args, **kwargs):
         raise RuntimeError("no ffmpeg here")
@@ -418,7 +419,7 @@ def test_video_falls_back_to_gif_when_ffmpeg_fails(tmp_path, monkeypatch):
 def test_image_warns_when_the_vision_reading_is_unsure(tmp_path, monkeypatch, capsys):
     """eval.py --image says so (stderr and image_report.json) when analyse's confidence is
     below LOW_CONFIDENCE, and stays quiet on a confident reading."""
-    from agents.evaluation import evaluate
+    from swarm_env.agents.evaluation import evaluate
 
     photo = tmp_path / "hand.png"
     assert cv2.imwrite(str(photo), render_preshape("u", 0.5, size=256, canonical=True))

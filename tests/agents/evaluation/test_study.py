@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from agents.evaluation import study
+from swarm_env.agents.evaluation import study
 
 KINDS = ("line", "u")
 HELD_OUT = {"kinds": list(KINDS), "n_episodes": 4, "episodes": []}

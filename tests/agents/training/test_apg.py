@@ -1,4 +1,4 @@
-"""The gradient learner (agents.training.apg) end to end on a tiny budget: the run folder, the
+"""The gradient learner (swarm_env.agents.training.apg) end to end on a tiny budget: the run folder, the
 exactness of its step (a small step along the gradient lowers the window's loss), bit-identical
 runs and resume, the critic's TD(lambda) targets, its controller in the benchmark env and in
 eval.py, and bad input."""
@@ -12,10 +12,10 @@ import pytest
 import torch
 
 import train
-from agents.controllers.apg import load_apg_policy
-from agents.evaluation.evaluate import EvalConfig, evaluate
-from agents.training import apg
-from agents.training.config import APGConfig, TrainConfig, read_run_config
+from swarm_env.agents.controllers.apg import load_apg_policy
+from swarm_env.agents.evaluation.evaluate import EvalConfig, evaluate
+from swarm_env.agents.training import apg
+from swarm_env.agents.training.config import APGConfig, TrainConfig, read_run_config
 from swarm_env import diff
 from swarm_env.env import SwarmHandEnv
 
@@ -201,7 +201,7 @@ def test_a_damaged_or_foreign_policy_file_is_refused(trained, tmp_path):
         load_apg_policy(truncated)
     saved = torch.load(path, weights_only=True)
     older = tmp_path / "older.pt"
-    torch.save({**saved, "format": "agents.controllers.apg.APGPolicy/0"}, older)
+    torch.save({**saved, "format": "swarm_env.agents.controllers.apg.APGPolicy/0"}, older)
     with pytest.raises(ValueError, match="older.pt is not an APG policy of this version"):
         load_apg_policy(older)
     with pytest.raises(FileNotFoundError, match="no APG policy"):
@@ -250,8 +250,8 @@ def test_train_cli_apg_flags(capsys):
 
 
 def test_learning_curves_and_study_read_apg_runs(trained, tmp_path):
-    from agents.evaluation import study
-    from agents.training import curves
+    from swarm_env.agents.evaluation import study
+    from swarm_env.agents.training import curves
 
     cfg, metrics = trained
     assert curves.learners_of(cfg.run_dir) == ["apg"]

@@ -12,9 +12,9 @@ import pytest
 
 import eval as eval_script
 import train
-from agents.evaluation.evaluate import EvalConfig
-from agents.training import curves
-from agents.training.config import TrainConfig
+from swarm_env.agents.evaluation.evaluate import EvalConfig
+from swarm_env.agents.training import curves
+from swarm_env.agents.training.config import TrainConfig
 
 # 8 substeps: 10.6 ms per env step, so that 40 steps give the small swarm time to stretch.
 LINE_ENV = {"preshapes": ("line",), "n_particles": 36, "max_episode_steps": 40, "substeps": 8,

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from agents.controllers.mlp import BODY_FORCE_CLASS, MLPConfig, PaperMLP
-from agents.training.paper_mlp import (PAPER_Y, fit_mlp, levenberg_marquardt, paper_table, rounding_report,
+from swarm_env.agents.controllers.mlp import BODY_FORCE_CLASS, MLPConfig, PaperMLP
+from swarm_env.agents.training.paper_mlp import (PAPER_Y, fit_mlp, levenberg_marquardt, paper_table, rounding_report,
                                        train_paper_mlp)
 
 KINDS = tuple(BODY_FORCE_CLASS)

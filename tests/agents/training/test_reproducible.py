@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 import train
-from agents.controllers.policy import load_ppo_model, load_vecnormalize
-from agents.training import callbacks
-from agents.training.config import TrainConfig
-from agents.training.ppo import latest_checkpoint, policy_paths, resume_state_path
+from swarm_env.agents.controllers.policy import load_ppo_model, load_vecnormalize
+from swarm_env.agents.training import callbacks
+from swarm_env.agents.training.config import TrainConfig
+from swarm_env.agents.training.ppo import latest_checkpoint, policy_paths, resume_state_path
 
 # The issue's env (every 4 default step durations, distance shaping): with the shaping
 # potential's distance map from cv2's precise transform (bits that depended on the heap), two

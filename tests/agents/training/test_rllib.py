@@ -21,8 +21,8 @@ import pytest
 
 import eval as eval_cli
 import train
-from agents.training import pipeline
-from agents.training.config import TrainConfig
+from swarm_env.agents.training import pipeline
+from swarm_env.agents.training.config import TrainConfig
 
 HAS_RAY = importlib.util.find_spec("ray") is not None
 requires_ray = pytest.mark.skipif(not HAS_RAY, reason="needs the ray extra (pip install -e '.[ray]')")
@@ -134,8 +134,8 @@ def test_network_is_sb3s_mlp_policy(tmp_path):
     import torch
     from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
-    from agents.training.ppo import make_ppo, make_vec_env
-    from agents.training.rllib import SB3MlpPPOModule, model_config
+    from swarm_env.agents.training.ppo import make_ppo, make_vec_env
+    from swarm_env.agents.training.rllib import SB3MlpPPOModule, model_config
 
     cfg = tiny(tmp_path, backend="sb3", action_modes=0, num_env_runners=2, log_std_init=-1.5)
     venv = make_vec_env(cfg)
@@ -188,7 +188,7 @@ def test_env_runner_steps_the_native_vector_env(tmp_path):
     envs (k - 1) * n .. k * n - 1 (seed + index), and the rewards are VecNormalize-scaled."""
     from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
 
-    from agents.training.rllib import ppo_config
+    from swarm_env.agents.training.rllib import ppo_config
     from swarm_env.env import SwarmHandEnv
     from swarm_env.vector import SwarmHandVectorEnv
 
@@ -226,7 +226,7 @@ def local_run(tmp_path_factory):
 def test_local_run_artefacts(local_run):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    from agents.training.rllib import latest_checkpoint
+    from swarm_env.agents.training.rllib import latest_checkpoint
 
     cfg, metrics = local_run
     run = cfg.run_dir
@@ -253,7 +253,7 @@ def test_restore_and_evaluate(local_run, tmp_path):
     policy on the held-out set with the backend named in the report."""
     import torch
 
-    from agents.training.rllib import checkpoint_path, load_module, load_rllib_controller, mean_actions
+    from swarm_env.agents.training.rllib import checkpoint_path, load_module, load_rllib_controller, mean_actions
 
     cfg, metrics = local_run
     shutil.copytree(cfg.run_dir, tmp_path / cfg.run_name)
@@ -322,16 +322,20 @@ def test_env_runners_on_both_nodes_of_a_two_node_cluster(tmp_path):
 
 @pytest.mark.ray
 @requires_ray
-def test_checkpoint_from_before_the_rooms_still_loads(tmp_path):
-    """A module saved when its class lived at agents.rllib (run folders trained before agents/
-    had rooms) loads with the same weights; the former name is gone again afterwards."""
+@pytest.mark.parametrize("former", ["agents.rllib", "agents.training.rllib"])
+def test_checkpoint_from_before_a_move_still_loads(tmp_path, former):
+    """A module saved when its class lived at agents.rllib (run folders trained before agents/ had
+    rooms) or agents.training.rllib (before the package was installed as swarm_env.agents) loads
+    with the same weights; the former names (and their parents' stand-ins) are gone afterwards."""
+    import pickletools
     import sys
+    import types
 
     import torch
     from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
-    from agents.training import rllib
-    from agents.training.ppo import make_vec_env
+    from swarm_env.agents.training import rllib
+    from swarm_env.agents.training.ppo import make_vec_env
 
     cfg = tiny(tmp_path, action_modes=0)
     venv = make_vec_env(cfg)
@@ -341,10 +345,14 @@ def test_checkpoint_from_before_the_rooms_still_loads(tmp_path):
     module = spec.build()
     checkpoint = tmp_path / "old"
     with pytest.MonkeyPatch.context() as patch:
-        patch.setitem(sys.modules, "agents.rllib", rllib)
-        patch.setattr(rllib.SB3MlpPPOModule, "__module__", "agents.rllib")
+        for parent in ("agents", "agents.training")[:former.count(".")]:  # pickling imports the parents
+            patch.setitem(sys.modules, parent, types.ModuleType(parent))
+        patch.setitem(sys.modules, former, rllib)
+        patch.setattr(rllib.SB3MlpPPOModule, "__module__", former)
         module.save_to_path(checkpoint.joinpath(*rllib._MODULE_PATH))
-    assert b"agents.rllib" in checkpoint.joinpath(*rllib._MODULE_PATH, "class_and_ctor_args.pkl").read_bytes()
+    pickled = checkpoint.joinpath(*rllib._MODULE_PATH, "class_and_ctor_args.pkl").read_bytes()
+    strings = {arg for _, arg, _ in pickletools.genops(pickled) if isinstance(arg, str)}
+    assert former in strings and not any(s.startswith("swarm_env.agents") for s in strings)
     loaded = rllib.load_module(checkpoint)
-    assert "agents.rllib" not in sys.modules
+    assert not {"agents", "agents.training", *rllib.FORMER_MODULE_NAMES} & set(sys.modules)
     assert all(torch.equal(a, b) for a, b in zip(module.parameters(), loaded.parameters()))

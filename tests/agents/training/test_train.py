@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 import train
-from agents.training import callbacks
-from agents.training import apg
-from agents.training.config import APGConfig, TrainConfig, read_run_config
-from agents.training.ppo import latest_checkpoint, load_policy_controller, make_vec_env, resume_state_path
+from swarm_env.agents.training import callbacks
+from swarm_env.agents.training import apg
+from swarm_env.agents.training.config import APGConfig, TrainConfig, read_run_config
+from swarm_env.agents.training.ppo import latest_checkpoint, load_policy_controller, make_vec_env, resume_state_path
 from swarm_env.env import SwarmHandEnv
 
 TINY_ENV = {"n_particles": 36, "max_episode_steps": 16}
@@ -116,7 +116,7 @@ def test_throughput_counts_what_the_env_timer_measured(monkeypatch):
     import gymnasium as gym
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from agents.training import throughput
+    from swarm_env.agents.training import throughput
 
     clock = [100.0]
     monkeypatch.setattr(throughput.time, "perf_counter", lambda: clock[0])
@@ -200,8 +200,8 @@ def test_gsde_and_raw_actions_are_honoured(tmp_path):
 def test_action_repeat_is_trained_saved_and_held_at_evaluation(tmp_path):
     """A policy trained with action_repeat 2 decides at env steps 0, 2, 4, ... of every episode,
     in training (the wrapper), in train.py's eval env and through load_policy_controller."""
-    from agents.controllers.actions import ActionRepeatVecEnv
-    from agents.evaluation.episodes import EpisodeSpec, run_episode
+    from swarm_env.agents.controllers.actions import ActionRepeatVecEnv
+    from swarm_env.agents.evaluation.episodes import EpisodeSpec, run_episode
 
     cfg = tiny(tmp_path, action_repeat=2, total_timesteps=64, eval_every=32, checkpoint_every=0)
     metrics = train.main(cfg)
