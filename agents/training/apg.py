@@ -14,7 +14,7 @@ through the observations, the held actions and the engine's states (engine_step'
 back to the policy's weights; the graph is cut between windows (DiffSwarmEnv.detach). The
 critic, when on, is fitted after each window to TD(lambda) targets of the target critic.
 
-``train_apg(cfg, run_dir, previous)`` writes into the run folder (train.py's docstring):
+``train_apg(cfg, run_dir, previous)`` writes into the run folder (training.cli's docstring):
 ``apg/policy.pt`` (swarm_env.agents.controllers.apg.save_apg_policy), ``checkpoints/apg_<env steps>_steps.pt``
 (everything resume needs), TensorBoard scalars in ``tb/apg_1`` and metrics (eval_history in env
 steps and wall time, the time split). ``load_apg_controller(run_dir)`` reads the policy back as

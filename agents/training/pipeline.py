@@ -1,7 +1,7 @@
 """The training pipeline behind ``train.py``: ``main(cfg)`` trains the paper's MLP, the gradient
 learner (APG through the simulator's adjoint, swarm_env.agents.training.apg), PPO from reward alone, or
-the DAgger imitation of the oracle into a run folder (layout in train.py's
-docstring), with checkpoints, resume, TensorBoard and held-out evaluation against env steps
+the DAgger imitation of the oracle into a run folder (layout in
+swarm_env.agents.training.cli's docstring), with checkpoints, resume, TensorBoard and held-out evaluation against env steps
 and wall time (metrics.json's ``eval_history``, drawn by ``python -m swarm_env.agents.training.curves``). PPO runs
 on stable-baselines3 here, or, with ``cfg.backend == "rllib"``, on Ray RLlib (swarm_env.agents.training.rllib,
 imported only then).
