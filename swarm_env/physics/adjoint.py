@@ -5,7 +5,8 @@ time and keeps the state at the start of each and the final one: the same bits a
 see step_swarm_in); step_adjoint_swarms walks the substeps backwards, recomputes each one's
 intermediates from its recorded start (density, pressure, the pair and image entries,
 through the engine's own density_pass and image_pass; the final reflection's branch is read
-off the recorded end state) and applies the transpose of its Jacobian. With the state
+off the recorded end state; the Verlet list starts from the one the forward's workspace held
+after its last substep, saved_lists) and applies the transpose of its Jacobian. With the state
 after a substep s' = S(s, F) and an adjoint g' = dL/ds', a substep (see sph's module doc) is
 
     drift:   x1 = R(x + dt/2 v), v1 = R'(v)        (reflection backstop; R, R' piecewise linear)
@@ -150,6 +151,47 @@ def _entry_adjoint(rx, ry, w, dvx, dvy, pt_sum, rho_a, rho_b, gdx, gdy, h, eps, 
             gs * fw * (-0.5 * pi_ab * q))
 
 
+# rows of substep_adjoint's per-entry scratch: inputs rx, ry, w, dvx, dvy, pterm_a + pterm_b,
+# rho_a + rho_b, gdx, gdy; outputs (_entry_adjoint's) g_rx, g_ry, c, g_pterm, g_rho
+ENTRY_ROWS = 14
+
+
+@njit(cache=True, error_model="numpy")
+def _entries_adjoint(ent, count, h, eps, f_scale, visc, beta, inv_h2):
+    """_entry_adjoint over the first count columns of ent (ENTRY_ROWS, capacity): the same
+    operations, its branch on v_ab.r < 0 as selects, so that the loop vectorises and every
+    entry has _entry_adjoint's bits. numpy's error model: the divisors r^2 + eps and
+    rho_a + rho_b are > 0 (no ZeroDivisionError test)."""
+    for k in range(count):
+        rx = ent[0, k]
+        ry = ent[1, k]
+        w = ent[2, k]
+        dvx = ent[3, k]
+        dvy = ent[4, k]
+        pt_sum = ent[5, k]
+        gdx = ent[7, k]
+        gdy = ent[8, k]
+        r2 = rx * rx + ry * ry
+        den = r2 + eps
+        vr = dvx * rx + dvy * ry
+        approaching = vr < 0.0
+        mu = h * vr / den if approaching else 0.0
+        dmu_dvr = h / den if approaching else 0.0
+        q = 2.0 / ent[6, k]
+        pi_ab = (visc * mu + beta * mu * mu) * q
+        fw = f_scale * w
+        s = (pt_sum + pi_ab) * fw
+        gs = gdx * rx + gdy * ry
+        g_mu = gs * fw * (visc + 2.0 * beta * mu) * q
+        c = g_mu * dmu_dvr
+        coef = gs * (pt_sum + pi_ab) * fw * (-2.0 * inv_h2) - g_mu * 2.0 * mu / den
+        ent[9, k] = s * gdx + coef * rx + c * dvx
+        ent[10, k] = s * gdy + coef * ry + c * dvy
+        ent[11, k] = c
+        ent[12, k] = gs * fw
+        ent[13, k] = gs * fw * (-0.5 * pi_ab * q)
+
+
 @njit(cache=True)
 def _second_drift_slopes(x1, x_out, v_out, half):
     """Slopes (dx'/dx, dv'/dv) of the substep's final reflect_into_box(x1 + dt/2 v2, v2), read
@@ -216,6 +258,9 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
     cap = nbr_start[n]
     nwall = meta[2]
     pair_f = np.empty((sph.PAIR_ROWS, cap))
+    act_i = np.empty(cap, dtype=np.int32)
+    act_q = np.empty(cap, dtype=np.int32)
+    ent = np.empty((ENTRY_ROWS, cap))
     rho = np.empty(n)
     sph.density_pass(x1, y1, h, nbr_start, nbr, rho, pair_f)
     flags = np.empty(n, dtype=np.int64)
@@ -257,32 +302,53 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
         gy1[k] = gyd + by + gay[k] * wall_slope(y1[k], height, gap, c0)
     g_pt = np.zeros(n)
     g_rho = np.zeros(n)
-    # the pair forces: real pairs act on both particles, image entries on their target only
+    # the pair forces: real pairs act on both particles, image entries on their target only.
+    # The candidates within 2h (w != 0; beyond it, inside w >= e^-4) are listed first,
+    # branch-free, in the list's order; their entries' adjoints are then gathered, computed
+    # in one flat loop that LLVM vectorises (_entry_adjoint's operations, selects for its
+    # branch) and scattered in the same order, so the sums are the per-pair loop's bits
+    active = 0
     for i in range(n):
         for q in range(nbr_start[i], nbr_start[i + 1]):
-            w = pair_f[2, q]
-            if w == 0.0:  # beyond 2h (inside, w >= e^-4)
-                continue
-            j = np.uint64(nbr[q])  # unsigned: no wraparound test (sph.density_pass)
-            rx = pair_f[0, q]
-            ry = pair_f[1, q]
-            dvx = vx1[i] - vx1[j]
-            dvy = vy1[i] - vy1[j]
-            grx, gry, c, gpt, grho = _entry_adjoint(rx, ry, w, dvx, dvy, pterm[i] + pterm[j], rho[i], rho[j],
-                                                    gax[i] - gax[j], gay[i] - gay[j], h, eps, f_scale, visc,
-                                                    beta, inv_h2)
-            gx1[i] += grx
-            gx1[j] -= grx
-            gy1[i] += gry
-            gy1[j] -= gry
-            gvx1[i] += c * rx
-            gvx1[j] -= c * rx
-            gvy1[i] += c * ry
-            gvy1[j] -= c * ry
-            g_pt[i] += gpt
-            g_pt[j] += gpt
-            g_rho[i] += grho
-            g_rho[j] += grho
+            act_i[active] = i
+            act_q[active] = q
+            active += pair_f[2, q] != 0.0
+    for k in range(active):
+        i = np.uint64(act_i[k])  # unsigned: no wraparound test (sph.density_pass)
+        q = np.uint64(act_q[k])
+        j = np.uint64(nbr[q])
+        ent[0, k] = pair_f[0, q]
+        ent[1, k] = pair_f[1, q]
+        ent[2, k] = pair_f[2, q]
+        ent[3, k] = vx1[i] - vx1[j]
+        ent[4, k] = vy1[i] - vy1[j]
+        ent[5, k] = pterm[i] + pterm[j]
+        ent[6, k] = rho[i] + rho[j]
+        ent[7, k] = gax[i] - gax[j]
+        ent[8, k] = gay[i] - gay[j]
+    _entries_adjoint(ent, active, h, eps, f_scale, visc, beta, inv_h2)
+    for k in range(active):
+        i = np.uint64(act_i[k])
+        j = np.uint64(nbr[np.uint64(act_q[k])])
+        grx = ent[9, k]
+        gry = ent[10, k]
+        c = ent[11, k]
+        crx = c * ent[0, k]
+        cry = c * ent[1, k]
+        gpt = ent[12, k]
+        grho = ent[13, k]
+        gx1[i] += grx
+        gx1[j] -= grx
+        gy1[i] += gry
+        gy1[j] -= gry
+        gvx1[i] += crx
+        gvx1[j] -= crx
+        gvy1[i] += cry
+        gvy1[j] -= cry
+        g_pt[i] += gpt
+        g_pt[j] += gpt
+        g_rho[i] += grho
+        g_rho[j] += grho
     for e in range(nghost):
         a = ghost_ts[2 * e]
         b = ghost_ts[2 * e + 1]
@@ -315,17 +381,16 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
     for k in range(n):
         g_rho[k] += g_pt[k] * dpterm[k]
     slope = -2.0 * inv_h2 * w_scale
-    for i in range(n):
-        for q in range(nbr_start[i], nbr_start[i + 1]):
-            w = pair_f[2, q]
-            if w == 0.0:
-                continue
-            j = np.uint64(nbr[q])  # unsigned: no wraparound test (sph.density_pass)
-            coef = (g_rho[i] + g_rho[j]) * slope * w
-            gx1[i] += coef * pair_f[0, q]
-            gx1[j] -= coef * pair_f[0, q]
-            gy1[i] += coef * pair_f[1, q]
-            gy1[j] -= coef * pair_f[1, q]
+    for k in range(active):
+        i = np.uint64(act_i[k])
+        j = np.uint64(nbr[np.uint64(act_q[k])])
+        coef = (g_rho[i] + g_rho[j]) * slope * ent[2, k]
+        cx = coef * ent[0, k]
+        cy = coef * ent[1, k]
+        gx1[i] += cx
+        gx1[j] -= cx
+        gy1[i] += cy
+        gy1[j] -= cy
     for e in range(nghost):
         a = ghost_ts[2 * e]
         b = ghost_ts[2 * e + 1]
@@ -367,20 +432,55 @@ def step_swarms_recorded(pos, vel, field, width, height, h, mass, rho0, b_const,
         vel_hist[b, n_substeps] = vel[b]
 
 
+@njit(cache=True)
+def _adjoint_workspace(n, lists, b):
+    """substep_adjoint's workspace for swarm b: a new one holding saved_lists' list of b when
+    that list was valid and kept (else none: the first substep builds one)."""
+    meta_s, built_s, start_s, nbr_s, wall_i_s, wall_j_s = lists
+    meta, built, nbr_start, nbr, wall_i, wall_j = sph.new_workspace(n)[:6]
+    count = start_s[b, n]
+    nwall = meta_s[b, 2]
+    if meta_s[b, 0] == 1 and count <= nbr_s.shape[1] and nwall <= wall_i_s.shape[1]:
+        meta[0] = 1
+        meta[1] = count
+        meta[2] = nwall
+        built[:, :] = built_s[b]
+        nbr_start[:] = start_s[b]
+        nbr[:count] = nbr_s[b, :count]
+        wall_i[:nwall] = wall_i_s[b, :nwall]
+        wall_j[:nwall] = wall_j_s[b, :nwall]
+    return meta, built, nbr_start, nbr, wall_i, wall_j
+
+
+def saved_lists(workspaces):
+    """The Verlet lists of a batch's workspaces (sph.new_batch_workspace) as they stand, copied
+    (each swarm's candidates and wall candidates up to the batch's longest): the forward's
+    last lists, for step_adjoint_swarms to start from."""
+    meta, built, nbr_start, nbr, wall_i, wall_j = workspaces[:6]
+    count = int(nbr_start[:, -1].max()) if nbr_start.shape[0] else 0
+    nwall = int(meta[:, 2].max()) if meta.shape[0] else 0
+    count = min(count, nbr.shape[1])
+    nwall = min(nwall, wall_i.shape[1])
+    return (meta.copy(), built.copy(), nbr_start.copy(), nbr[:, :count].copy(), wall_i[:, :nwall].copy(),
+            wall_j[:, :nwall].copy())
+
+
 @njit(cache=True, parallel=True)
 def step_adjoint_swarms(pos_hist, vel_hist, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
-                        c0, drag, dt, n_substeps, clip_negative, no_slip, gap, gpos, gvel, gfield):
+                        c0, drag, dt, n_substeps, clip_negative, no_slip, gap, gpos, gvel, gfield, lists):
     """Adjoint of step_swarms_recorded: pos_hist, vel_hist (B, S + 1, N, 2) as it recorded them;
     gpos, gvel (B, N, 2): dL/d(state after the S substeps), overwritten with dL/d(state before
-    them); gfield (B, Gy, Gx, 2): dL/d field, overwritten. Arguments as sph.step_swarm."""
+    them); gfield (B, Gy, Gx, 2): dL/d field, overwritten. Arguments as sph.step_swarm.
+    lists: the Verlet lists the forward's workspaces held after its last substep
+    (saved_lists), the start of each swarm's list here: valid for the last substeps (the
+    forward used it there), rebuilt on the forward's test further back."""
     for b in prange(pos_hist.shape[0]):
         gx = gpos[b, :, 0].copy()
         gy = gpos[b, :, 1].copy()
         gvx = gvel[b, :, 0].copy()
         gvy = gvel[b, :, 1].copy()
         gfield[b] = 0.0
-        ws = sph.new_workspace(pos_hist.shape[2])
-        workspace = (ws[0], ws[1], ws[2], ws[3], ws[4], ws[5])
+        workspace = _adjoint_workspace(pos_hist.shape[2], lists, b)
         for s in range(pos_hist.shape[1] - 2, -1, -1):
             substep_adjoint(pos_hist[b, s, :, 0].copy(), pos_hist[b, s, :, 1].copy(), vel_hist[b, s, :, 0].copy(),
                             vel_hist[b, s, :, 1].copy(), pos_hist[b, s + 1, :, 0].copy(),

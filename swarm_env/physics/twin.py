@@ -331,17 +331,17 @@ class _EngineStep(torch.autograd.Function):
         if workspaces is None:
             workspaces = sph.new_batch_workspace(p.shape[0], p.shape[1])
         adjoint.step_swarms_recorded(p, v, f, *args, hist_p, hist_v, workspaces)
-        ctx.saved = (hist_p, hist_v, f, args)
+        ctx.saved = (hist_p, hist_v, f, args, adjoint.saved_lists(workspaces))
         return torch.from_numpy(p).to(pos.device), torch.from_numpy(v).to(pos.device)
 
     @staticmethod
     def backward(ctx, g_pos, g_vel):
-        hist_p, hist_v, f, args = ctx.saved
+        hist_p, hist_v, f, args, lists = ctx.saved
         shape = hist_p.shape[:1] + hist_p.shape[2:]
         gp = np.zeros(shape) if g_pos is None else np.ascontiguousarray(g_pos.cpu().numpy(), dtype=np.float64).copy()
         gv = np.zeros(shape) if g_vel is None else np.ascontiguousarray(g_vel.cpu().numpy(), dtype=np.float64).copy()
         gf = np.empty_like(f)
-        adjoint.step_adjoint_swarms(hist_p, hist_v, f, *args, gp, gv, gf)
+        adjoint.step_adjoint_swarms(hist_p, hist_v, f, *args, gp, gv, gf, lists)
         device = (g_pos if g_pos is not None else g_vel).device
         return (torch.from_numpy(gp).to(device), torch.from_numpy(gv).to(device), torch.from_numpy(gf).to(device),
                 None, None)
