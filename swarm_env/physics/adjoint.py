@@ -74,12 +74,15 @@ def wall_slope(x, length, gap, c0):
 
 
 @njit(cache=True)
-def _cell_slope(x, length, cells):
-    # d f / d x of sph.interpolation_cell: cells / length between the end regions' centres
+def _cell_with_slope(x, length, cells):
+    # sph.interpolation_cell(x, length, cells) (the same operations, so the same f) and d f / d x:
+    # cells / length between the end regions' centres, 0 where f is clamped
     if cells == 1:
-        return 0.0
-    u = x * cells / length - 0.5
-    return cells / length if 0.0 < u < cells - 1.0 else 0.0
+        return 0, 0, 0.0, 0.0
+    u_raw = x * cells / length - 0.5
+    u = min(max(u_raw, 0.0), cells - 1.0)
+    k0 = min(max(int(u), 0), cells - 2)
+    return k0, k0 + 1, u - k0, (cells / length if 0.0 < u_raw < cells - 1.0 else 0.0)
 
 
 @njit(cache=True)
@@ -91,8 +94,13 @@ def body_accel_adjoint(field, x, y, width, height, gax, gay, gfield):
     """
     gy = field.shape[0]
     gx = field.shape[1]
-    i0, i1, fu = sph.interpolation_cell(x, width, gx)
-    j0, j1, fv = sph.interpolation_cell(y, height, gy)
+    i0, i1, fu, slope_x = _cell_with_slope(x, width, gx)
+    j0, j1, fv, slope_y = _cell_with_slope(y, height, gy)
+    # unsigned: no wraparound test
+    i0 = np.uint64(i0)
+    i1 = np.uint64(i1)
+    j0 = np.uint64(j0)
+    j1 = np.uint64(j1)
     w00 = (1.0 - fu) * (1.0 - fv)
     w10 = fu * (1.0 - fv)
     w01 = (1.0 - fu) * fv
@@ -111,16 +119,59 @@ def body_accel_adjoint(field, x, y, width, height, gax, gay, gfield):
     p11 = gax * field[j1, i1, 0] + gay * field[j1, i1, 1]
     d_fu = (1.0 - fv) * (p10 - p00) + fv * (p11 - p01)
     d_fv = (1.0 - fu) * (p01 - p00) + fu * (p11 - p10)
-    return d_fu * _cell_slope(x, width, gx), d_fv * _cell_slope(y, height, gy)
+    return d_fu * slope_x, d_fv * slope_y
 
 
 @njit(cache=True)
 def tait_slope(rho, rho0, b_const, gamma, clip_negative):
-    """d tait_pressure / d rho [Pa m^3/kg]: B gamma (rho/rho0)^(gamma-1) / rho0, 0 where clipped."""
+    """d tait_pressure / d rho [Pa m^3/kg]: B gamma (rho/rho0)^(gamma-1) / rho0, 0 where clipped.
+
+    For gamma = 7 the powers by multiplication, as sph.tait_pressure takes them (two pow calls
+    per particle cost more than the rest of its per-particle terms), so the clip is decided on
+    the very (rho/rho0)^7 the pressure was clipped on."""
     ratio = rho / rho0
-    if clip_negative and ratio ** gamma < 1.0:
+    if gamma == 7.0:
+        r2 = ratio * ratio
+        below = r2 * r2 * r2
+        powered = below * ratio
+    else:
+        below = ratio ** (gamma - 1.0)
+        powered = ratio ** gamma
+    if clip_negative and powered < 1.0:
         return 0.0
-    return b_const * gamma * ratio ** (gamma - 1.0) / rho0
+    return b_const * gamma * below / rho0
+
+
+@njit(cache=True)
+def pressure_terms(rho, w_scale, rho0, b_const, gamma, clip_negative, pterm, dpterm):
+    """rho (N,) scaled by w_scale in place (the density pass's units to kg/m^3); pterm = p/rho^2
+    (sph.tait_pressure's p, its bits) and dpterm = d pterm / d rho written.
+
+    The test of gamma = 7 stands outside the loop: inside it, LLVM turns the branch of
+    tait_pressure / tait_slope into selects to vectorise the loop and so calls pow for every
+    particle (measured: about 40 % of the adjoint's per-particle terms)."""
+    n = rho.shape[0]
+    if gamma == 7.0:
+        for k in range(n):
+            rho[k] *= w_scale
+            ratio = rho[k] / rho0
+            r2 = ratio * ratio
+            below = r2 * r2 * r2
+            powered = below * ratio
+            p = b_const * (powered - 1.0)
+            slope = b_const * gamma * below / rho0
+            if clip_negative and p < 0.0:
+                p = 0.0
+                slope = 0.0
+            pterm[k] = p / (rho[k] * rho[k])
+            dpterm[k] = slope / (rho[k] * rho[k]) - 2.0 * p / (rho[k] * rho[k] * rho[k])
+    else:
+        for k in range(n):
+            rho[k] *= w_scale
+            p = sph.tait_pressure(rho[k], rho0, b_const, gamma, clip_negative)
+            pterm[k] = p / (rho[k] * rho[k])
+            dpterm[k] = (tait_slope(rho[k], rho0, b_const, gamma, clip_negative) / (rho[k] * rho[k])
+                         - 2.0 * p / (rho[k] * rho[k] * rho[k]))
 
 
 @njit(cache=True)
@@ -273,12 +324,7 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
                             ghost_ts, ghost_f)
     pterm = np.empty(n)
     dpterm = np.empty(n)
-    for k in range(n):
-        rho[k] *= w_scale
-        p = sph.tait_pressure(rho[k], rho0, b_const, gamma, clip_negative)
-        pterm[k] = p / (rho[k] * rho[k])
-        dpterm[k] = (tait_slope(rho[k], rho0, b_const, gamma, clip_negative) / (rho[k] * rho[k])
-                     - 2.0 * p / (rho[k] * rho[k] * rho[k]))
+    pressure_terms(rho, w_scale, rho0, b_const, gamma, clip_negative, pterm, dpterm)
     # adjoints of x1, v1 and of the total acceleration, back through the second drift and the kick
     gx1 = np.empty(n)
     gy1 = np.empty(n)
@@ -286,6 +332,8 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
     gvy1 = np.empty(n)
     gax = np.empty(n)
     gay = np.empty(n)
+    kick_v = 1.0 - dt * drag
+    spring = -(c0 / gap) ** 2  # wall_slope within gap of a wall
     for k in range(n):
         jx, jvx = _second_drift_slopes(x1[k], xs_out[k], vxs_out[k], half)
         jy, jvy = _second_drift_slopes(y1[k], ys_out[k], vys_out[k], half)
@@ -295,11 +343,11 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
         gvy2 = jvy * gvy[k] + half * gyd
         gax[k] = dt * gvx2
         gay[k] = dt * gvy2
-        gvx1[k] = gvx2 * (1.0 - dt * drag)
-        gvy1[k] = gvy2 * (1.0 - dt * drag)
+        gvx1[k] = gvx2 * kick_v
+        gvy1[k] = gvy2 * kick_v
         bx, by = body_accel_adjoint(field, x1[k], y1[k], width, height, gax[k], gay[k], gfield)
-        gx1[k] = gxd + bx + gax[k] * wall_slope(x1[k], width, gap, c0)
-        gy1[k] = gyd + by + gay[k] * wall_slope(y1[k], height, gap, c0)
+        gx1[k] = gxd + bx + gax[k] * (spring if (x1[k] < gap or width - x1[k] < gap) else 0.0)
+        gy1[k] = gyd + by + gay[k] * (spring if (y1[k] < gap or height - y1[k] < gap) else 0.0)
     g_pt = np.zeros(n)
     g_rho = np.zeros(n)
     # the pair forces: real pairs act on both particles, image entries on their target only.
