@@ -309,8 +309,8 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
     cap = nbr_start[n]
     nwall = meta[2]
     pair_f = np.empty((sph.PAIR_ROWS, cap))
-    act_i = np.empty(cap, dtype=np.int32)
-    act_q = np.empty(cap, dtype=np.int32)
+    act_start = np.empty(n + 1, dtype=np.int64)
+    act_j = np.empty(cap, dtype=np.int32)
     ent = np.empty((ENTRY_ROWS, cap))
     rho = np.empty(n)
     sph.density_pass(x1, y1, h, nbr_start, nbr, rho, pair_f)
@@ -351,52 +351,70 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
     g_pt = np.zeros(n)
     g_rho = np.zeros(n)
     # the pair forces: real pairs act on both particles, image entries on their target only.
-    # The candidates within 2h (w != 0; beyond it, inside w >= e^-4) are listed first,
-    # branch-free, in the list's order; their entries' adjoints are then gathered, computed
-    # in one flat loop that LLVM vectorises (_entry_adjoint's operations, selects for its
-    # branch) and scattered in the same order, so the sums are the per-pair loop's bits
+    # The candidates within 2h (w != 0; beyond it, inside w >= e^-4) are listed with their
+    # inputs, branch-free (every candidate written, the count advanced only for those within
+    # 2h), particle by particle in the list's order; their adjoints are computed in one flat
+    # loop that LLVM vectorises (_entries_adjoint) and scattered particle by particle, i's
+    # own share summed in registers (a store-to-load chain on x_i's adjoint otherwise)
     active = 0
     for i in range(n):
+        act_start[i] = active
+        vxi = vx1[i]
+        vyi = vy1[i]
+        pti = pterm[i]
+        rhoi = rho[i]
+        gaxi = gax[i]
+        gayi = gay[i]
         for q in range(nbr_start[i], nbr_start[i + 1]):
-            act_i[active] = i
-            act_q[active] = q
-            active += pair_f[2, q] != 0.0
-    for k in range(active):
-        i = np.uint64(act_i[k])  # unsigned: no wraparound test (sph.density_pass)
-        q = np.uint64(act_q[k])
-        j = np.uint64(nbr[q])
-        ent[0, k] = pair_f[0, q]
-        ent[1, k] = pair_f[1, q]
-        ent[2, k] = pair_f[2, q]
-        ent[3, k] = vx1[i] - vx1[j]
-        ent[4, k] = vy1[i] - vy1[j]
-        ent[5, k] = pterm[i] + pterm[j]
-        ent[6, k] = rho[i] + rho[j]
-        ent[7, k] = gax[i] - gax[j]
-        ent[8, k] = gay[i] - gay[j]
+            j = np.uint64(nbr[q])  # unsigned: no wraparound test (sph.density_pass)
+            w = pair_f[2, q]
+            act_j[active] = nbr[q]
+            ent[0, active] = pair_f[0, q]
+            ent[1, active] = pair_f[1, q]
+            ent[2, active] = w
+            ent[3, active] = vxi - vx1[j]
+            ent[4, active] = vyi - vy1[j]
+            ent[5, active] = pti + pterm[j]
+            ent[6, active] = rhoi + rho[j]
+            ent[7, active] = gaxi - gax[j]
+            ent[8, active] = gayi - gay[j]
+            active += w != 0.0
+    act_start[n] = active
     _entries_adjoint(ent, active, h, eps, f_scale, visc, beta, inv_h2)
-    for k in range(active):
-        i = np.uint64(act_i[k])
-        j = np.uint64(nbr[np.uint64(act_q[k])])
-        grx = ent[9, k]
-        gry = ent[10, k]
-        c = ent[11, k]
-        crx = c * ent[0, k]
-        cry = c * ent[1, k]
-        gpt = ent[12, k]
-        grho = ent[13, k]
-        gx1[i] += grx
-        gx1[j] -= grx
-        gy1[i] += gry
-        gy1[j] -= gry
-        gvx1[i] += crx
-        gvx1[j] -= crx
-        gvy1[i] += cry
-        gvy1[j] -= cry
-        g_pt[i] += gpt
-        g_pt[j] += gpt
-        g_rho[i] += grho
-        g_rho[j] += grho
+    for i in range(n):
+        sx = 0.0
+        sy = 0.0
+        svx = 0.0
+        svy = 0.0
+        spt = 0.0
+        srho = 0.0
+        for k in range(act_start[i], act_start[i + 1]):
+            j = np.uint64(act_j[k])
+            grx = ent[9, k]
+            gry = ent[10, k]
+            c = ent[11, k]
+            crx = c * ent[0, k]
+            cry = c * ent[1, k]
+            gpt = ent[12, k]
+            grho = ent[13, k]
+            sx += grx
+            gx1[j] -= grx
+            sy += gry
+            gy1[j] -= gry
+            svx += crx
+            gvx1[j] -= crx
+            svy += cry
+            gvy1[j] -= cry
+            spt += gpt
+            g_pt[j] += gpt
+            srho += grho
+            g_rho[j] += grho
+        gx1[i] += sx
+        gy1[i] += sy
+        gvx1[i] += svx
+        gvy1[i] += svy
+        g_pt[i] += spt
+        g_rho[i] += srho
     for e in range(nghost):
         a = ghost_ts[2 * e]
         b = ghost_ts[2 * e + 1]
@@ -429,16 +447,21 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
     for k in range(n):
         g_rho[k] += g_pt[k] * dpterm[k]
     slope = -2.0 * inv_h2 * w_scale
-    for k in range(active):
-        i = np.uint64(act_i[k])
-        j = np.uint64(nbr[np.uint64(act_q[k])])
-        coef = (g_rho[i] + g_rho[j]) * slope * ent[2, k]
-        cx = coef * ent[0, k]
-        cy = coef * ent[1, k]
-        gx1[i] += cx
-        gx1[j] -= cx
-        gy1[i] += cy
-        gy1[j] -= cy
+    for i in range(n):
+        g_rho_i = g_rho[i]
+        sx = 0.0
+        sy = 0.0
+        for k in range(act_start[i], act_start[i + 1]):
+            j = np.uint64(act_j[k])
+            coef = (g_rho_i + g_rho[j]) * slope * ent[2, k]
+            cx = coef * ent[0, k]
+            cy = coef * ent[1, k]
+            sx += cx
+            gx1[j] -= cx
+            sy += cy
+            gy1[j] -= cy
+        gx1[i] += sx
+        gy1[i] += sy
     for e in range(nghost):
         a = ghost_ts[2 * e]
         b = ghost_ts[2 * e + 1]
