@@ -133,11 +133,9 @@ def benchmark_iou(pos, target_masks, cfg: task.EnvConfig) -> np.ndarray:
     phys = cfg.physics
     pos = np.ascontiguousarray(pos.detach().cpu().numpy() if isinstance(pos, torch.Tensor) else pos)
     masks = np.asarray(target_masks.cpu().numpy() if isinstance(target_masks, torch.Tensor) else target_masks)
-    density = np.empty((cfg.iou_cells, cfg.iou_cells))
     out = np.empty(pos.shape[0])
-    for b in range(pos.shape[0]):
-        raster.number_density_raster(pos[b], phys.dx, phys.h, phys.box_width, phys.box_height, density)
-        out[b] = raster.mask_iou(density >= 0.5, masks[b])
+    raster.iou_batch(np.asarray(pos, dtype=np.float64), phys.dx, phys.h, phys.box_width, phys.box_height,
+                     np.ascontiguousarray(masks, dtype=np.bool_), np.empty((cfg.iou_cells, cfg.iou_cells)), out)
     return out
 
 

@@ -306,6 +306,16 @@ def soft_iou_swarm(pos, h, width, height, n_rest, target, sharpness, density, gr
     return iou
 
 
+@njit(cache=True)
+def iou_batch(pos, dx, h, width, height, target_masks, density, iou):
+    """The benchmark's IoU of each of B swarms, serially: number_density_raster and mask_iou of
+    swarm b (summarise_swarm's IoU, its bits). pos float64 (B, N, 2); target_masks bool
+    (B, rows, cols); density float64 (rows, cols) scratch; iou (B,) written."""
+    for b in range(pos.shape[0]):
+        number_density_raster(pos[b], dx, h, width, height, density)
+        iou[b] = mask_iou(density >= 0.5, target_masks[b])
+
+
 @njit(cache=True, parallel=True)
 def soft_iou_batch(pos, h, width, height, n_rest, targets, sharpness, iou, grad):
     """soft_iou_swarm for each of B swarms, one thread per swarm: pos (B, N, 2), targets bool
