@@ -5,7 +5,8 @@ time and keeps the state at the start of each and the final one: the same bits a
 see step_swarm_in); step_adjoint_swarms walks the substeps backwards, recomputes each one's
 intermediates from its recorded start (density, pressure, the pair and image entries,
 through the engine's own density_pass and image_pass; the final reflection's branch is read
-off the recorded end state) and applies the transpose of its Jacobian. With the state
+off the recorded end state; the Verlet list starts from the one the forward's workspace held
+after its last substep, saved_lists) and applies the transpose of its Jacobian. With the state
 after a substep s' = S(s, F) and an adjoint g' = dL/ds', a substep (see sph's module doc) is
 
     drift:   x1 = R(x + dt/2 v), v1 = R'(v)        (reflection backstop; R, R' piecewise linear)
@@ -73,12 +74,15 @@ def wall_slope(x, length, gap, c0):
 
 
 @njit(cache=True)
-def _cell_slope(x, length, cells):
-    # d f / d x of sph.interpolation_cell: cells / length between the end regions' centres
+def _cell_with_slope(x, length, cells):
+    # sph.interpolation_cell(x, length, cells) (the same operations, so the same f) and d f / d x:
+    # cells / length between the end regions' centres, 0 where f is clamped
     if cells == 1:
-        return 0.0
-    u = x * cells / length - 0.5
-    return cells / length if 0.0 < u < cells - 1.0 else 0.0
+        return 0, 0, 0.0, 0.0
+    u_raw = x * cells / length - 0.5
+    u = min(max(u_raw, 0.0), cells - 1.0)
+    k0 = min(max(int(u), 0), cells - 2)
+    return k0, k0 + 1, u - k0, (cells / length if 0.0 < u_raw < cells - 1.0 else 0.0)
 
 
 @njit(cache=True)
@@ -90,8 +94,13 @@ def body_accel_adjoint(field, x, y, width, height, gax, gay, gfield):
     """
     gy = field.shape[0]
     gx = field.shape[1]
-    i0, i1, fu = sph.interpolation_cell(x, width, gx)
-    j0, j1, fv = sph.interpolation_cell(y, height, gy)
+    i0, i1, fu, slope_x = _cell_with_slope(x, width, gx)
+    j0, j1, fv, slope_y = _cell_with_slope(y, height, gy)
+    # unsigned: no wraparound test
+    i0 = np.uint64(i0)
+    i1 = np.uint64(i1)
+    j0 = np.uint64(j0)
+    j1 = np.uint64(j1)
     w00 = (1.0 - fu) * (1.0 - fv)
     w10 = fu * (1.0 - fv)
     w01 = (1.0 - fu) * fv
@@ -110,16 +119,59 @@ def body_accel_adjoint(field, x, y, width, height, gax, gay, gfield):
     p11 = gax * field[j1, i1, 0] + gay * field[j1, i1, 1]
     d_fu = (1.0 - fv) * (p10 - p00) + fv * (p11 - p01)
     d_fv = (1.0 - fu) * (p01 - p00) + fu * (p11 - p10)
-    return d_fu * _cell_slope(x, width, gx), d_fv * _cell_slope(y, height, gy)
+    return d_fu * slope_x, d_fv * slope_y
 
 
 @njit(cache=True)
 def tait_slope(rho, rho0, b_const, gamma, clip_negative):
-    """d tait_pressure / d rho [Pa m^3/kg]: B gamma (rho/rho0)^(gamma-1) / rho0, 0 where clipped."""
+    """d tait_pressure / d rho [Pa m^3/kg]: B gamma (rho/rho0)^(gamma-1) / rho0, 0 where clipped.
+
+    For gamma = 7 the powers by multiplication, as sph.tait_pressure takes them (two pow calls
+    per particle cost more than the rest of its per-particle terms), so the clip is decided on
+    the very (rho/rho0)^7 the pressure was clipped on."""
     ratio = rho / rho0
-    if clip_negative and ratio ** gamma < 1.0:
+    if gamma == 7.0:
+        r2 = ratio * ratio
+        below = r2 * r2 * r2
+        powered = below * ratio
+    else:
+        below = ratio ** (gamma - 1.0)
+        powered = ratio ** gamma
+    if clip_negative and powered < 1.0:
         return 0.0
-    return b_const * gamma * ratio ** (gamma - 1.0) / rho0
+    return b_const * gamma * below / rho0
+
+
+@njit(cache=True)
+def pressure_terms(rho, w_scale, rho0, b_const, gamma, clip_negative, pterm, dpterm):
+    """rho (N,) scaled by w_scale in place (the density pass's units to kg/m^3); pterm = p/rho^2
+    (sph.tait_pressure's p, its bits) and dpterm = d pterm / d rho written.
+
+    The test of gamma = 7 stands outside the loop: inside it, LLVM turns the branch of
+    tait_pressure / tait_slope into selects to vectorise the loop and so calls pow for every
+    particle (measured: about 40 % of the adjoint's per-particle terms)."""
+    n = rho.shape[0]
+    if gamma == 7.0:
+        for k in range(n):
+            rho[k] *= w_scale
+            ratio = rho[k] / rho0
+            r2 = ratio * ratio
+            below = r2 * r2 * r2
+            powered = below * ratio
+            p = b_const * (powered - 1.0)
+            slope = b_const * gamma * below / rho0
+            if clip_negative and p < 0.0:
+                p = 0.0
+                slope = 0.0
+            pterm[k] = p / (rho[k] * rho[k])
+            dpterm[k] = slope / (rho[k] * rho[k]) - 2.0 * p / (rho[k] * rho[k] * rho[k])
+    else:
+        for k in range(n):
+            rho[k] *= w_scale
+            p = sph.tait_pressure(rho[k], rho0, b_const, gamma, clip_negative)
+            pterm[k] = p / (rho[k] * rho[k])
+            dpterm[k] = (tait_slope(rho[k], rho0, b_const, gamma, clip_negative) / (rho[k] * rho[k])
+                         - 2.0 * p / (rho[k] * rho[k] * rho[k]))
 
 
 @njit(cache=True)
@@ -148,6 +200,47 @@ def _entry_adjoint(rx, ry, w, dvx, dvy, pt_sum, rho_a, rho_b, gdx, gdy, h, eps, 
     coef = gs * (pt_sum + pi_ab) * fw * (-2.0 * inv_h2) - g_mu * 2.0 * mu / den
     return (s * gdx + coef * rx + c * dvx, s * gdy + coef * ry + c * dvy, c, gs * fw,
             gs * fw * (-0.5 * pi_ab * q))
+
+
+# rows of substep_adjoint's per-entry scratch: inputs rx, ry, w, dvx, dvy, pterm_a + pterm_b,
+# rho_a + rho_b, gdx, gdy; outputs (_entry_adjoint's) g_rx, g_ry, c, g_pterm, g_rho
+ENTRY_ROWS = 14
+
+
+@njit(cache=True, error_model="numpy")
+def _entries_adjoint(ent, count, h, eps, f_scale, visc, beta, inv_h2):
+    """_entry_adjoint over the first count columns of ent (ENTRY_ROWS, capacity): the same
+    operations, its branch on v_ab.r < 0 as selects, so that the loop vectorises and every
+    entry has _entry_adjoint's bits. numpy's error model: the divisors r^2 + eps and
+    rho_a + rho_b are > 0 (no ZeroDivisionError test)."""
+    for k in range(count):
+        rx = ent[0, k]
+        ry = ent[1, k]
+        w = ent[2, k]
+        dvx = ent[3, k]
+        dvy = ent[4, k]
+        pt_sum = ent[5, k]
+        gdx = ent[7, k]
+        gdy = ent[8, k]
+        r2 = rx * rx + ry * ry
+        den = r2 + eps
+        vr = dvx * rx + dvy * ry
+        approaching = vr < 0.0
+        mu = h * vr / den if approaching else 0.0
+        dmu_dvr = h / den if approaching else 0.0
+        q = 2.0 / ent[6, k]
+        pi_ab = (visc * mu + beta * mu * mu) * q
+        fw = f_scale * w
+        s = (pt_sum + pi_ab) * fw
+        gs = gdx * rx + gdy * ry
+        g_mu = gs * fw * (visc + 2.0 * beta * mu) * q
+        c = g_mu * dmu_dvr
+        coef = gs * (pt_sum + pi_ab) * fw * (-2.0 * inv_h2) - g_mu * 2.0 * mu / den
+        ent[9, k] = s * gdx + coef * rx + c * dvx
+        ent[10, k] = s * gdy + coef * ry + c * dvy
+        ent[11, k] = c
+        ent[12, k] = gs * fw
+        ent[13, k] = gs * fw * (-0.5 * pi_ab * q)
 
 
 @njit(cache=True)
@@ -216,6 +309,9 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
     cap = nbr_start[n]
     nwall = meta[2]
     pair_f = np.empty((sph.PAIR_ROWS, cap))
+    act_start = np.empty(n + 1, dtype=np.int64)
+    act_j = np.empty(cap, dtype=np.int32)
+    ent = np.empty((ENTRY_ROWS, cap))
     rho = np.empty(n)
     sph.density_pass(x1, y1, h, nbr_start, nbr, rho, pair_f)
     flags = np.empty(n, dtype=np.int64)
@@ -228,12 +324,7 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
                             ghost_ts, ghost_f)
     pterm = np.empty(n)
     dpterm = np.empty(n)
-    for k in range(n):
-        rho[k] *= w_scale
-        p = sph.tait_pressure(rho[k], rho0, b_const, gamma, clip_negative)
-        pterm[k] = p / (rho[k] * rho[k])
-        dpterm[k] = (tait_slope(rho[k], rho0, b_const, gamma, clip_negative) / (rho[k] * rho[k])
-                     - 2.0 * p / (rho[k] * rho[k] * rho[k]))
+    pressure_terms(rho, w_scale, rho0, b_const, gamma, clip_negative, pterm, dpterm)
     # adjoints of x1, v1 and of the total acceleration, back through the second drift and the kick
     gx1 = np.empty(n)
     gy1 = np.empty(n)
@@ -241,6 +332,8 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
     gvy1 = np.empty(n)
     gax = np.empty(n)
     gay = np.empty(n)
+    kick_v = 1.0 - dt * drag
+    spring = -(c0 / gap) ** 2  # wall_slope within gap of a wall
     for k in range(n):
         jx, jvx = _second_drift_slopes(x1[k], xs_out[k], vxs_out[k], half)
         jy, jvy = _second_drift_slopes(y1[k], ys_out[k], vys_out[k], half)
@@ -250,39 +343,78 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
         gvy2 = jvy * gvy[k] + half * gyd
         gax[k] = dt * gvx2
         gay[k] = dt * gvy2
-        gvx1[k] = gvx2 * (1.0 - dt * drag)
-        gvy1[k] = gvy2 * (1.0 - dt * drag)
+        gvx1[k] = gvx2 * kick_v
+        gvy1[k] = gvy2 * kick_v
         bx, by = body_accel_adjoint(field, x1[k], y1[k], width, height, gax[k], gay[k], gfield)
-        gx1[k] = gxd + bx + gax[k] * wall_slope(x1[k], width, gap, c0)
-        gy1[k] = gyd + by + gay[k] * wall_slope(y1[k], height, gap, c0)
+        gx1[k] = gxd + bx + gax[k] * (spring if (x1[k] < gap or width - x1[k] < gap) else 0.0)
+        gy1[k] = gyd + by + gay[k] * (spring if (y1[k] < gap or height - y1[k] < gap) else 0.0)
     g_pt = np.zeros(n)
     g_rho = np.zeros(n)
-    # the pair forces: real pairs act on both particles, image entries on their target only
+    # the pair forces: real pairs act on both particles, image entries on their target only.
+    # The candidates within 2h (w != 0; beyond it, inside w >= e^-4) are listed with their
+    # inputs, branch-free (every candidate written, the count advanced only for those within
+    # 2h), particle by particle in the list's order; their adjoints are computed in one flat
+    # loop that LLVM vectorises (_entries_adjoint) and scattered particle by particle, i's
+    # own share summed in registers (a store-to-load chain on x_i's adjoint otherwise)
+    active = 0
     for i in range(n):
+        act_start[i] = active
+        vxi = vx1[i]
+        vyi = vy1[i]
+        pti = pterm[i]
+        rhoi = rho[i]
+        gaxi = gax[i]
+        gayi = gay[i]
         for q in range(nbr_start[i], nbr_start[i + 1]):
-            w = pair_f[2, q]
-            if w == 0.0:  # beyond 2h (inside, w >= e^-4)
-                continue
             j = np.uint64(nbr[q])  # unsigned: no wraparound test (sph.density_pass)
-            rx = pair_f[0, q]
-            ry = pair_f[1, q]
-            dvx = vx1[i] - vx1[j]
-            dvy = vy1[i] - vy1[j]
-            grx, gry, c, gpt, grho = _entry_adjoint(rx, ry, w, dvx, dvy, pterm[i] + pterm[j], rho[i], rho[j],
-                                                    gax[i] - gax[j], gay[i] - gay[j], h, eps, f_scale, visc,
-                                                    beta, inv_h2)
-            gx1[i] += grx
+            w = pair_f[2, q]
+            act_j[active] = nbr[q]
+            ent[0, active] = pair_f[0, q]
+            ent[1, active] = pair_f[1, q]
+            ent[2, active] = w
+            ent[3, active] = vxi - vx1[j]
+            ent[4, active] = vyi - vy1[j]
+            ent[5, active] = pti + pterm[j]
+            ent[6, active] = rhoi + rho[j]
+            ent[7, active] = gaxi - gax[j]
+            ent[8, active] = gayi - gay[j]
+            active += w != 0.0
+    act_start[n] = active
+    _entries_adjoint(ent, active, h, eps, f_scale, visc, beta, inv_h2)
+    for i in range(n):
+        sx = 0.0
+        sy = 0.0
+        svx = 0.0
+        svy = 0.0
+        spt = 0.0
+        srho = 0.0
+        for k in range(act_start[i], act_start[i + 1]):
+            j = np.uint64(act_j[k])
+            grx = ent[9, k]
+            gry = ent[10, k]
+            c = ent[11, k]
+            crx = c * ent[0, k]
+            cry = c * ent[1, k]
+            gpt = ent[12, k]
+            grho = ent[13, k]
+            sx += grx
             gx1[j] -= grx
-            gy1[i] += gry
+            sy += gry
             gy1[j] -= gry
-            gvx1[i] += c * rx
-            gvx1[j] -= c * rx
-            gvy1[i] += c * ry
-            gvy1[j] -= c * ry
-            g_pt[i] += gpt
+            svx += crx
+            gvx1[j] -= crx
+            svy += cry
+            gvy1[j] -= cry
+            spt += gpt
             g_pt[j] += gpt
-            g_rho[i] += grho
+            srho += grho
             g_rho[j] += grho
+        gx1[i] += sx
+        gy1[i] += sy
+        gvx1[i] += svx
+        gvy1[i] += svy
+        g_pt[i] += spt
+        g_rho[i] += srho
     for e in range(nghost):
         a = ghost_ts[2 * e]
         b = ghost_ts[2 * e + 1]
@@ -316,16 +448,20 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
         g_rho[k] += g_pt[k] * dpterm[k]
     slope = -2.0 * inv_h2 * w_scale
     for i in range(n):
-        for q in range(nbr_start[i], nbr_start[i + 1]):
-            w = pair_f[2, q]
-            if w == 0.0:
-                continue
-            j = np.uint64(nbr[q])  # unsigned: no wraparound test (sph.density_pass)
-            coef = (g_rho[i] + g_rho[j]) * slope * w
-            gx1[i] += coef * pair_f[0, q]
-            gx1[j] -= coef * pair_f[0, q]
-            gy1[i] += coef * pair_f[1, q]
-            gy1[j] -= coef * pair_f[1, q]
+        g_rho_i = g_rho[i]
+        sx = 0.0
+        sy = 0.0
+        for k in range(act_start[i], act_start[i + 1]):
+            j = np.uint64(act_j[k])
+            coef = (g_rho_i + g_rho[j]) * slope * ent[2, k]
+            cx = coef * ent[0, k]
+            cy = coef * ent[1, k]
+            sx += cx
+            gx1[j] -= cx
+            sy += cy
+            gy1[j] -= cy
+        gx1[i] += sx
+        gy1[i] += sy
     for e in range(nghost):
         a = ghost_ts[2 * e]
         b = ghost_ts[2 * e + 1]
@@ -367,20 +503,55 @@ def step_swarms_recorded(pos, vel, field, width, height, h, mass, rho0, b_const,
         vel_hist[b, n_substeps] = vel[b]
 
 
+@njit(cache=True)
+def _adjoint_workspace(n, lists, b):
+    """substep_adjoint's workspace for swarm b: a new one holding saved_lists' list of b when
+    that list was valid and kept (else none: the first substep builds one)."""
+    meta_s, built_s, start_s, nbr_s, wall_i_s, wall_j_s = lists
+    meta, built, nbr_start, nbr, wall_i, wall_j = sph.new_workspace(n)[:6]
+    count = start_s[b, n]
+    nwall = meta_s[b, 2]
+    if meta_s[b, 0] == 1 and count <= nbr_s.shape[1] and nwall <= wall_i_s.shape[1]:
+        meta[0] = 1
+        meta[1] = count
+        meta[2] = nwall
+        built[:, :] = built_s[b]
+        nbr_start[:] = start_s[b]
+        nbr[:count] = nbr_s[b, :count]
+        wall_i[:nwall] = wall_i_s[b, :nwall]
+        wall_j[:nwall] = wall_j_s[b, :nwall]
+    return meta, built, nbr_start, nbr, wall_i, wall_j
+
+
+def saved_lists(workspaces):
+    """The Verlet lists of a batch's workspaces (sph.new_batch_workspace) as they stand, copied
+    (each swarm's candidates and wall candidates up to the batch's longest): the forward's
+    last lists, for step_adjoint_swarms to start from."""
+    meta, built, nbr_start, nbr, wall_i, wall_j = workspaces[:6]
+    count = int(nbr_start[:, -1].max()) if nbr_start.shape[0] else 0
+    nwall = int(meta[:, 2].max()) if meta.shape[0] else 0
+    count = min(count, nbr.shape[1])
+    nwall = min(nwall, wall_i.shape[1])
+    return (meta.copy(), built.copy(), nbr_start.copy(), nbr[:, :count].copy(), wall_i[:, :nwall].copy(),
+            wall_j[:, :nwall].copy())
+
+
 @njit(cache=True, parallel=True)
 def step_adjoint_swarms(pos_hist, vel_hist, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
-                        c0, drag, dt, n_substeps, clip_negative, no_slip, gap, gpos, gvel, gfield):
+                        c0, drag, dt, n_substeps, clip_negative, no_slip, gap, gpos, gvel, gfield, lists):
     """Adjoint of step_swarms_recorded: pos_hist, vel_hist (B, S + 1, N, 2) as it recorded them;
     gpos, gvel (B, N, 2): dL/d(state after the S substeps), overwritten with dL/d(state before
-    them); gfield (B, Gy, Gx, 2): dL/d field, overwritten. Arguments as sph.step_swarm."""
+    them); gfield (B, Gy, Gx, 2): dL/d field, overwritten. Arguments as sph.step_swarm.
+    lists: the Verlet lists the forward's workspaces held after its last substep
+    (saved_lists), the start of each swarm's list here: valid for the last substeps (the
+    forward used it there), rebuilt on the forward's test further back."""
     for b in prange(pos_hist.shape[0]):
         gx = gpos[b, :, 0].copy()
         gy = gpos[b, :, 1].copy()
         gvx = gvel[b, :, 0].copy()
         gvy = gvel[b, :, 1].copy()
         gfield[b] = 0.0
-        ws = sph.new_workspace(pos_hist.shape[2])
-        workspace = (ws[0], ws[1], ws[2], ws[3], ws[4], ws[5])
+        workspace = _adjoint_workspace(pos_hist.shape[2], lists, b)
         for s in range(pos_hist.shape[1] - 2, -1, -1):
             substep_adjoint(pos_hist[b, s, :, 0].copy(), pos_hist[b, s, :, 1].copy(), vel_hist[b, s, :, 0].copy(),
                             vel_hist[b, s, :, 1].copy(), pos_hist[b, s + 1, :, 0].copy(),
