@@ -7,7 +7,7 @@ docs/study/<arm>_<minutes>min_seed<k>.json.
 
 Equal wall time, reproducible runs: each arm's budget is fixed in env steps (APG) or decisions
 (PPO) from its own measured speed, a short calibration run of the arm's config just before
-(APG: one batch episode; PPO: two rollouts), so the run itself is an ordinary seeded train.py
+(APG: the median of three batch episodes; PPO: two rollouts), so the run itself is an ordinary seeded train.py
 run. An arm whose record exists is skipped: a study spread over several sessions keeps what it
 measured, and what did not work stays in the table with its figure.
 """
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import statistics
 import tempfile
 import time
 from dataclasses import replace
@@ -63,17 +64,21 @@ def apg_config(arm: str, name: str, seed: int, out: Path, env_steps: int) -> Tra
                        progress_bar=False)
 
 
-def calibrate_apg(arm: str, seed: int) -> float:
-    """Seconds of one batch episode (forward, backward, critic) of the arm's config."""
+def calibrate_apg(arm: str, seed: int, episodes: int = 3) -> float:
+    """Seconds of one batch episode (forward, backward, critic) of the arm's config: the median of
+    ``episodes`` timed after a warm-up one (the machine's load moves single timings by 2x)."""
     cfg = apg_config(arm, "calibrate", seed, Path("unused"), 1)
     torch.set_num_threads(cfg.torch_threads)
     learner = apg.Learner(cfg)
     env = apg.diff.make(cfg.apg.num_envs, config=cfg.env_config, sharpness=cfg.apg.sharpness)
     seconds = {"forward": 0.0, "backward": 0.0, "critic": 0.0}
     apg.run_episode(learner, env, cfg, seconds, torch.Generator())  # warm-up (numba, allocator)
-    start = time.perf_counter()
-    apg.run_episode(learner, env, cfg, seconds, torch.Generator())
-    return time.perf_counter() - start
+    times = []
+    for _ in range(episodes):
+        start = time.perf_counter()
+        apg.run_episode(learner, env, cfg, seconds, torch.Generator())
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
 
 
 def calibrate_ppo(seed: int) -> float:
