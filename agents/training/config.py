@@ -102,7 +102,7 @@ class APGConfig:
     ``num_envs`` swarms runs a full episode (max_episode_steps) on new targets.
     """
 
-    env_steps: int = 576_000
+    env_steps: int = 896_000
     """Budget in env steps summed over the envs (rounded up to whole batch episodes); with
     resume: the total, counting the steps already done. The linear learning-rate schedule spans
     it: a run resumed with a larger budget goes on with the schedule stretched, so it is not the
