@@ -24,6 +24,7 @@ from pathlib import Path
 
 import torch
 
+from swarm_env import diff
 from swarm_env.agents.evaluation.evaluate import EvalConfig, evaluate
 from swarm_env.agents.evaluation.study import study
 from swarm_env.agents.training import apg
@@ -70,7 +71,7 @@ def calibrate_apg(arm: str, seed: int, episodes: int = 3) -> float:
     cfg = apg_config(arm, "calibrate", seed, Path("unused"), 1)
     torch.set_num_threads(cfg.torch_threads)
     learner = apg.Learner(cfg)
-    env = apg.diff.make(cfg.apg.num_envs, config=cfg.env_config, sharpness=cfg.apg.sharpness)
+    env = diff.make(cfg.apg.num_envs, config=cfg.env_config, sharpness=cfg.apg.sharpness)
     seconds = {"forward": 0.0, "backward": 0.0, "critic": 0.0}
     apg.run_episode(learner, env, cfg, seconds, torch.Generator())  # warm-up (numba, allocator)
     times = []
