@@ -29,6 +29,18 @@ OUTPUT_INIT_SCALE = 0.01
 so the first windows' gradients see the swarm near rest rather than saturated at the clip."""
 
 
+def mlp_layers(input_dim: int, hidden: tuple[int, ...], activation: str) -> tuple[list[torch.nn.Module], int]:
+    """The hidden layers (Linear then activation, per width) of an MLP on input_dim inputs, and
+    the last width; the gradient learner's policy and critic are built on them."""
+    if activation not in ACTIVATIONS:
+        raise ValueError(f"activation must be one of {tuple(ACTIVATIONS)}, got {activation!r}")
+    layers, width = [], input_dim
+    for w in hidden:
+        layers += [torch.nn.Linear(width, w), ACTIVATIONS[activation]()]
+        width = w
+    return layers, width
+
+
 class APGPolicy(torch.nn.Module):
     """obs float (B, observation_dim) -> region forces (B, 2 rows cols), float32.
 
@@ -40,8 +52,6 @@ class APGPolicy(torch.nn.Module):
     def __init__(self, observation_dim: int, region_grid: tuple[int, int], hidden: tuple[int, ...] = (256, 256),
                  activation: str = "tanh", action_modes: int = 6):
         super().__init__()
-        if activation not in ACTIVATIONS:
-            raise ValueError(f"activation must be one of {tuple(ACTIVATIONS)}, got {activation!r}")
         rows, cols = region_grid
         self.arch = {"observation_dim": int(observation_dim), "region_grid": [int(rows), int(cols)],
                      "hidden": [int(w) for w in hidden], "activation": activation,
@@ -51,10 +61,7 @@ class APGPolicy(torch.nn.Module):
         else:
             basis = torch.eye(2 * rows * cols)
         self.register_buffer("basis", basis)
-        layers, width = [], observation_dim
-        for w in hidden:
-            layers += [torch.nn.Linear(width, w), ACTIVATIONS[activation]()]
-            width = w
+        layers, width = mlp_layers(observation_dim, hidden, activation)
         out = torch.nn.Linear(width, basis.shape[1])
         with torch.no_grad():
             out.weight.mul_(OUTPUT_INIT_SCALE)
@@ -63,6 +70,12 @@ class APGPolicy(torch.nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.net(obs.to(torch.float32)) @ self.basis.T
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The env's actions for observations (..., observation_dim) without a graph: float32,
+        clipped to [-1, 1] as the env clips them."""
+        with torch.no_grad():
+            return np.clip(self(torch.as_tensor(obs)).numpy(), -1.0, 1.0).astype(np.float32)
 
 
 def save_apg_policy(path, policy: APGPolicy, info: dict | None = None) -> None:
@@ -124,6 +137,4 @@ class APGController(HeldDecisions):
         if obs.shape != (self.policy.arch["observation_dim"],):
             raise ValueError(f"this APG policy was trained on {self.policy.arch['observation_dim']}-entry "
                              f"observations, the env gives {obs.shape[0]}; use the run's env config")
-        with torch.no_grad():
-            action = self.policy(torch.as_tensor(obs[None]))[0].numpy()
-        return np.clip(action, -1.0, 1.0).astype(np.float32)
+        return self.policy.act(obs[None])[0]

@@ -37,7 +37,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from swarm_env.agents.controllers.apg import ACTIVATIONS, APGController, APGPolicy, load_apg_policy, save_apg_policy
+from swarm_env.agents.controllers.apg import APGController, APGPolicy, load_apg_policy, mlp_layers, save_apg_policy
 from swarm_env.agents.training.callbacks import evaluate_batch_policy
 from swarm_env.agents.training.config import EVAL_SEED_OFFSET, TrainConfig, read_run_config
 from swarm_env import diff
@@ -58,10 +58,7 @@ def episode_seed(seed: int, episode: int) -> int:
 
 def make_critic(observation_dim: int, hidden: tuple[int, ...], activation: str) -> torch.nn.Module:
     """V(obs): an MLP of the policy's widths to one value (float32)."""
-    layers, width = [], observation_dim
-    for w in hidden:
-        layers += [torch.nn.Linear(width, w), ACTIVATIONS[activation]()]
-        width = w
+    layers, width = mlp_layers(observation_dim, hidden, activation)
     return torch.nn.Sequential(*layers, torch.nn.Linear(width, 1))
 
 
@@ -134,11 +131,7 @@ def evaluate_apg(policy: APGPolicy, cfg: TrainConfig) -> dict:
     """Mean final IoU (and per class) of the policy on the benchmark's held-out eval envs (the
     numba vector env, hard IoU; cfg.eval_episodes envs seeded seed + EVAL_SEED_OFFSET + i)."""
 
-    def decide(obs):
-        with torch.no_grad():
-            return np.clip(policy(torch.as_tensor(obs)).numpy(), -1.0, 1.0)
-
-    return evaluate_batch_policy(decide, cfg, cfg.seed + EVAL_SEED_OFFSET, cfg.apg.action_repeat)
+    return evaluate_batch_policy(policy.act, cfg, cfg.seed + EVAL_SEED_OFFSET, cfg.apg.action_repeat)
 
 
 def td_lambda_targets(rewards: torch.Tensor, next_values: torch.Tensor, gamma: float, lam: float) -> torch.Tensor:
