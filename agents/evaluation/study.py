@@ -130,9 +130,11 @@ def read_record(path: Path, report: str) -> dict:
         return run_record(path, report)
     try:
         record = json.loads(path.read_text())
-        record["held_out"], record["learners"], record["controllers"]  # noqa: B018 (what a record has)
-    except (OSError, ValueError, KeyError, TypeError) as err:
+    except (OSError, ValueError) as err:
         raise ValueError(f"{path} is not a study record (written by --record): {err}") from None
+    missing = [k for k in ("held_out", "learners", "controllers") if not isinstance(record, dict) or k not in record]
+    if missing:
+        raise ValueError(f"{path} is not a study record (written by --record): no {missing}")
     return {**record, "source": str(path), "curve": str(path)}
 
 

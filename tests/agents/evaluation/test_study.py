@@ -98,3 +98,13 @@ def test_study_refuses_mixed_held_out_sets_and_missing_reports(tmp_path, capsys)
     (one / "report" / "report.json").unlink()
     with pytest.raises(SystemExit, match="no eval.py report.*eval.py --run"):
         study.main([str(one)])
+
+
+def test_a_file_that_is_not_a_record_is_named(tmp_path):
+    bad = tmp_path / "x_seed0.json"
+    bad.write_text(json.dumps({"run": "x_seed0", "held_out": HELD_OUT}))
+    with pytest.raises(ValueError, match=r"x_seed0.json is not a study record.*'learners', 'controllers'"):
+        study.study([bad])
+    bad.write_text("{not json")
+    with pytest.raises(ValueError, match="x_seed0.json is not a study record"):
+        study.study([bad])
