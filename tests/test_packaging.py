@@ -16,6 +16,8 @@ from pathlib import Path
 
 import pytest
 
+from swarm_env.agents.evaluation.pretrained import MANIFEST, SHIPPED_FILES
+
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = {"swarm-train": "swarm_env.agents.training.cli:run", "swarm-eval": "swarm_env.agents.evaluation.cli:run"}
 DIST_INFO = re.compile(r"swarm_env-[^/]+\.dist-info")
@@ -59,9 +61,11 @@ def test_wheel_holds_the_package_and_its_commands(wheel):
     tops = {n.split("/")[0] for n in names}
     assert {t for t in tops if not DIST_INFO.fullmatch(t)} == {"swarm_env"}, tops  # no train, eval, agents, tests
     package = {n for n in names if n.startswith("swarm_env/")}
-    # every module of the checkout, agents/ as swarm_env/agents/, and nothing else (no cache, no data)
+    # every module of the checkout, agents/ as swarm_env/agents/, the shipped pretrained policies with
+    # their manifest, and nothing else (no cache, no other data)
     expected = {p.relative_to(ROOT).as_posix() for p in (ROOT / "swarm_env").rglob("*.py")}
     expected |= {"swarm_env/" + p.relative_to(ROOT).as_posix() for p in (ROOT / "agents").rglob("*.py")}
+    expected |= {f"swarm_env/pretrained/{name}" for name in (*SHIPPED_FILES, MANIFEST)}
     assert package == expected, (sorted(package - expected), sorted(expected - package))
     kernels = {p.relative_to(ROOT).as_posix() for p in (ROOT / "swarm_env").rglob("*.py") if "@njit" in p.read_text()}
     assert {"swarm_env/physics/sph.py", "swarm_env/physics/adjoint.py", "swarm_env/raster.py",
@@ -87,8 +91,8 @@ def test_installed_commands_run_from_an_empty_folder(wheel, tmp_path):
     """The wheel installed (no deps) into a fresh venv whose dependencies are this venv's
     site-packages, read as plain paths (so the checkout's editable-install hook, a .pth file
     there, is not run): swarm_env and swarm_env.agents import from the fresh venv, the commands
-    answer --help, and swarm-eval runs the photo pipeline from an empty folder, compiling the numba
-    kernels into the installed package's __pycache__ folders."""
+    answer --help, and swarm-eval runs the photo pipeline and the shipped pretrained policies from an empty folder,
+    compiling the numba kernels into the installed package's __pycache__ folders."""
     import cv2
     import numpy as np
 
@@ -132,5 +136,15 @@ def test_installed_commands_run_from_an_empty_folder(wheel, tmp_path):
     report = json.loads((out / "image_report.json").read_text())
     assert report["controller"] == "mlp" and 0.0 <= report["final_iou"] <= 1.0
     assert (out / "side_by_side.png").is_file()
+
+    # the shipped policies, from the installed files: the first held-out episode (line, seed 10000,
+    # at any --episodes) ends where the manifest recorded it
+    pretrained_out = tmp_path / "pretrained-report"
+    run(bin_dir / "swarm-eval", "--pretrained", "--episodes", "1", "--no-video", "--out", pretrained_out, timeout=600)
+    report = json.loads((pretrained_out / "report.json").read_text())
+    recorded = json.loads((purelib / "swarm_env" / "pretrained" / MANIFEST).read_text())["figures"]
+    assert Path(report["run"]).is_relative_to(purelib)
+    for name in ("mlp", "ppo", "apg", "oracle"):
+        assert report["controllers"][name]["final_iou"][0] == recorded[name]["final_iou"][0], name
     assert not list(empty.iterdir())  # it wrote only into --out
     assert list((purelib / "swarm_env" / "physics" / "__pycache__").glob("sph.*.nbi"))

@@ -3,6 +3,11 @@
     python eval.py --run runs/<name> [runs/<other> ...] [--controllers zero,random,mlp,ppo,apg,dagger,oracle]
                    [--episodes N] [--seed S] [--out DIR] [--no-video]
     python eval.py --image hand.jpg [--controller mlp|oracle|ppo|apg|dagger] [--run runs/<name>] [--out DIR]
+    python eval.py --pretrained [--episodes N] [--image hand.jpg --controller apg]
+
+``--pretrained`` takes the policies shipped inside the package (swarm_env/pretrained: the paper MLP,
+APG and PPO of one train.py run, verified against their manifest) in place of a run folder, and
+writes into ./report-pretrained (./report-pretrained-image) unless --out; nothing is trained.
 
 The first writes report.json, report.md, formations.png, iou_curves.png and a video per class
 for the best controller into DIR (default <first run>/report; an existing folder gets a "-2",
@@ -46,6 +51,9 @@ def parse_args(argv: list[str] | None = None) -> EvalConfig:
     parser.add_argument("--seed", type=int, default=defaults["seed"], help="reset seed of held-out episode 0")
     parser.add_argument("--out", help="output folder (default <run>/report)")
     parser.add_argument("--no-video", dest="video", action="store_false", help="skip the videos")
+    parser.add_argument("--pretrained", action="store_true",
+                        help="the policies shipped in the package (paper MLP, APG, PPO) in place of --run; "
+                             "reports into ./report-pretrained unless --out")
     parser.add_argument("--image", help="a hand photo: the swarm forms its segmented hand")
     parser.add_argument("--controller", choices=IMAGE_CONTROLLERS, default=defaults["controller"],
                         help="controller of the --image episode (default mlp: the paper's path, "
@@ -54,7 +62,7 @@ def parse_args(argv: list[str] | None = None) -> EvalConfig:
     try:
         return EvalConfig(run=tuple(args.run) if args.run else None, controllers=args.controllers,
                           episodes=args.episodes, apertures=args.apertures, seed=args.seed, out=args.out, video=args.video,
-                          image=args.image, controller=args.controller)
+                          image=args.image, controller=args.controller, pretrained=args.pretrained)
     except ValueError as err:
         parser.error(str(err))
 

@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 
 from swarm_env.agents.evaluation import reporting
+from swarm_env.agents.evaluation.pretrained import pretrained_dir, verify_pretrained
 from swarm_env.agents.evaluation.episodes import EpisodeSpec, evaluate_controller, held_out_set, run_episode, summarise
 from swarm_env.agents.evaluation.runs import (CONTROLLERS, LEARNED, LEARNED_VIA, MLP_FILE, RUN_CONFIG, TRAINED_FROM,
                                     RunFolder, build_controller, load_paper_mlp, load_run, load_runs)
@@ -78,8 +79,19 @@ class EvalConfig:
     or "dagger" (these three need run)."""
     success_iou: float = 0.8
     """An episode succeeds when its final IoU is at least this."""
+    pretrained: bool = False
+    """Evaluate the policies shipped in the package (swarm_env/pretrained: the paper MLP, APG and
+    PPO of one run, checked against its manifest pretrained.json first) as the run; exclusive
+    with run. Reports go to ./report-pretrained (./report-pretrained-image) unless out is given."""
 
     def __post_init__(self):
+        if not isinstance(self.pretrained, bool):
+            raise ValueError(f"pretrained must be True or False, got {self.pretrained!r}")
+        if self.pretrained:
+            if self.run is not None:
+                raise ValueError("pretrained and run are exclusive: pretrained evaluates the policies "
+                                 "shipped in the package, run a train.py run folder")
+            object.__setattr__(self, "run", str(pretrained_dir()))
         if self.run is not None and not isinstance(self.run, (str, Path)):
             runs = tuple(self.run)
             if not runs:
@@ -138,7 +150,8 @@ class EvalConfig:
                 raise ValueError("controller applies with image only; the held-out mode takes controllers")
         else:
             if self.controller in LEARNED and self.controller != "mlp" and self.run is None:
-                raise ValueError(f"controller {self.controller!r} needs run: the run folder it was trained in")
+                raise ValueError(f"controller {self.controller!r} needs run (the run folder it was trained in) "
+                                 "or pretrained")
             if self.controllers is not None:
                 raise ValueError("controllers do not apply with image: the photo pipeline runs the paper MLP")
             if isinstance(self.run, tuple):
@@ -212,6 +225,7 @@ def evaluate_run(cfg: EvalConfig) -> dict:
 
     Everything is loaded and validated before the output folder is created. Returns the
     report (as written to report.json) with "out" added."""
+    manifest = verify_pretrained(cfg.run) if cfg.pretrained else None
     runs = load_runs(cfg.runs)
     run = runs[0]
     controllers, skipped = select_controllers(cfg, runs)
@@ -224,7 +238,8 @@ def evaluate_run(cfg: EvalConfig) -> dict:
         from swarm_env.agents.training.paper_mlp import paper_table
 
         table = paper_table(load_paper_mlp(with_mlp[0]))
-    out = reporting.fresh_dir(cfg.out if cfg.out is not None else run.path / REPORT_DIR)
+    default_out = Path(f"{REPORT_DIR}-pretrained") if cfg.pretrained else run.path / REPORT_DIR
+    out = reporting.fresh_dir(cfg.out if cfg.out is not None else default_out)
     print(f"evaluating {[c.name for c in controllers]} on {cfg.episodes} episodes x "
           f"{len(env_cfg.preshapes)} classes -> {out}", flush=True)
     specs = held_out_set(env_cfg.preshapes, cfg.episodes, cfg.apertures, cfg.seed)
@@ -254,6 +269,9 @@ def evaluate_run(cfg: EvalConfig) -> dict:
         "mlp_paper_table": table,
         "timing_s": {name: round(s, 3) for name, s in seconds.items()},
     }
+    if manifest is not None:  # what the shipped policies are, and what they scored when made
+        report["pretrained"] = {"trained_by": manifest["trained_by"], "source_run": manifest["source_run"],
+                                "recorded_mean_iou": {n: f["mean_iou"] for n, f in manifest["figures"].items()}}
     report = reporting.write_run_report(out, report, results, env_cfg, video=cfg.video)
     return {**report, "out": str(out)}
 
@@ -315,10 +333,14 @@ def evaluate_image(cfg: EvalConfig) -> dict:
     unsure = low_confidence_warning(info)
     if unsure:
         print(f"warning: {unsure}", file=sys.stderr, flush=True)
+    if cfg.pretrained:
+        verify_pretrained(cfg.run)
     run = load_run(cfg.run) if cfg.run is not None else None
     controller, env_cfg, source = image_controller(cfg, run)
     if cfg.out is not None:
         out_base = Path(cfg.out)
+    elif cfg.pretrained:
+        out_base = Path(f"{REPORT_DIR}-pretrained-image")
     else:
         out_base = Path(cfg.run) / f"{REPORT_DIR}-image" if cfg.run is not None else Path(f"{REPORT_DIR}-image")
     out = reporting.fresh_dir(out_base)

@@ -11,6 +11,7 @@ and calls it. It is the ``swarm-train`` command of an install (``run``) and, in 
 ``python train.py`` (the same flags).
 
     python train.py                      # the default job: MLP, APG, then PPO with the default budgets
+    python train.py --preset long        # the same at the long budgets into runs/all_long_seed0
     python train.py --algo apg --apg-env-steps 400000 --name grad1   # the gradient learner alone
     python train.py --algo dagger        # the DAgger baseline into runs/dagger_seed0
     python train.py --algo ppo --timesteps 200000 --num-envs 16 --seed 1 --name try1
@@ -57,7 +58,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from swarm_env.agents.training.config import ALGOS, BACKENDS, TrainConfig
+from swarm_env.agents.training.config import ALGOS, BACKENDS, PRESETS, TrainConfig
 from swarm_env.agents.training.pipeline import main
 
 __all__ = ["main", "parse_args", "run"]
@@ -70,12 +71,15 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
     parser.add_argument("--algo", choices=ALGOS, default=defaults.algo,
                         help="mlp, apg (from reward, through the simulator's gradients), ppo (from reward "
                              "alone, model-free), dagger (imitation of the oracle), all (mlp, apg, then ppo)")
+    parser.add_argument("--preset", choices=tuple(PRESETS), default="default",
+                        help="the budgets of APG and PPO (default: the ~15-minute job; long: the ~70-minute "
+                             "one that made the shipped policies); --apg-env-steps and --timesteps override")
     parser.add_argument("--timesteps", type=int, default=None,
                         help=f"PPO budget in policy decisions, each held for --action-repeat env steps "
-                             f"(default {defaults.total_timesteps}; with --resume: the new total)")
+                             f"(default: the preset's, {defaults.total_timesteps} in the default one; with --resume: the new total)")
     parser.add_argument("--apg-env-steps", type=int, default=None,
-                        help=f"APG budget in env steps over all its envs (default {defaults.apg.env_steps}; "
-                             "with --resume: the new total)")
+                        help=f"APG budget in env steps over all its envs (default: the preset's, {defaults.apg.env_steps} "
+                             "in the default one; with --resume: the new total)")
     parser.add_argument("--action-repeat", type=int, default=None,
                         help="env steps each PPO decision is held for (default 4 on sb3, 1 on rllib and "
                              "for dagger); with --algo apg, each APG decision (default 4)")
@@ -110,16 +114,20 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
         parser.error("--timesteps is PPO's budget; give the APG budget with --apg-env-steps")
     if args.algo in ("ppo", "dagger", "mlp") and args.apg_env_steps is not None:
         parser.error(f"--apg-env-steps is the APG budget; --algo {args.algo} trains no APG")
+    preset = PRESETS[args.preset]
+    name = args.name
+    if name is None and args.preset != "default":
+        name = f"{args.algo}_{args.preset}_seed{args.seed}"
     try:
-        apg = defaults.apg if args.apg_env_steps is None else replace(defaults.apg, env_steps=args.apg_env_steps)
+        apg = replace(defaults.apg, env_steps=preset.apg_env_steps if args.apg_env_steps is None else args.apg_env_steps)
         if args.algo == "apg":  # --num-envs and --action-repeat are the learner's being trained
             apg = replace(apg, num_envs=defaults.apg.num_envs if args.num_envs is None else num_envs,
                           action_repeat=args.action_repeat or apg.action_repeat)
             num_envs, args.action_repeat = defaults.num_envs, None
-        timesteps = defaults.total_timesteps if args.timesteps is None else args.timesteps
+        timesteps = preset.total_timesteps if args.timesteps is None else args.timesteps
         return TrainConfig(algo=args.algo, total_timesteps=timesteps, num_envs=num_envs, apg=apg,
                            action_repeat=args.action_repeat,
-                           seed=args.seed, out=args.out, name=args.name, resume=args.resume,
+                           seed=args.seed, out=args.out, name=name, resume=args.resume,
                            progress_bar=not args.no_progress, backend=args.backend,
                            ray_address=args.ray_address, num_env_runners=args.num_env_runners,
                            envs_per_runner=args.envs_per_runner)

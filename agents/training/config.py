@@ -494,6 +494,30 @@ class TrainConfig:
         return cls(**data)
 
 
+@dataclass(frozen=True)
+class Preset:
+    """A named pair of budgets, ``python train.py --preset NAME``: the job's learners at that size.
+    An explicit --apg-env-steps or --timesteps overrides its entry; every other option is the
+    defaults'. The run folder's default name is ``<algo>_<NAME>_seed<seed>`` (``<algo>_seed<seed>``
+    for "default")."""
+
+    apg_env_steps: int
+    """APGConfig.env_steps: APG's budget in env steps."""
+    total_timesteps: int
+    """TrainConfig.total_timesteps: PPO's budget in decisions (4 env steps each by default)."""
+
+
+PRESETS = {
+    "default": Preset(APGConfig.env_steps, TrainConfig.total_timesteps),
+    "long": Preset(apg_env_steps=3_600_000, total_timesteps=1_500_000),
+}
+"""The presets. "default" is ``python train.py``'s job (about 15 minutes here: APG 896k env steps,
+PPO 300k decisions = 1.2M env steps). "long" is 4x APG's and 5x PPO's budget (3.6M env steps,
+1.5M decisions = 6M env steps), sized from the default job's measured rates (APG 1,702
+env-steps/s, PPO 773 decisions/s, evaluations included) to about 35 + 32 minutes, within 90
+minutes on this 2-core machine; it makes the policies shipped in the package (README)."""
+
+
 def _known_fields(cls, data: dict) -> dict:
     """A copy of data for cls(**...): unknown keys raise ValueError, net_arch back to a tuple."""
     unknown = sorted(set(data) - {f.name for f in fields(cls)})

@@ -12,7 +12,7 @@ import pytest
 import train
 from swarm_env.agents.training import callbacks
 from swarm_env.agents.training import apg
-from swarm_env.agents.training.config import APGConfig, TrainConfig, read_run_config
+from swarm_env.agents.training.config import PRESETS, APGConfig, TrainConfig, read_run_config
 from swarm_env.agents.training.ppo import latest_checkpoint, load_policy_controller, make_vec_env, resume_state_path
 from swarm_env.env import SwarmHandEnv
 
@@ -433,6 +433,24 @@ def test_parse_args():
     assert TrainConfig(algo="dagger").run_name == "dagger_seed0"
     with pytest.raises(SystemExit):
         train.parse_args(["--num-envs", "0"])
+
+
+def test_presets():
+    """--preset sets both learners' budgets (an explicit budget wins) and the run folder's name;
+    the default preset is python train.py's job."""
+    default, long = PRESETS["default"], PRESETS["long"]
+    assert (default.apg_env_steps, default.total_timesteps) == (TrainConfig().apg.env_steps, TrainConfig().total_timesteps)
+    assert train.parse_args(["--preset", "default"]) == TrainConfig()
+    cfg = train.parse_args(["--preset", "long", "--seed", "2"])
+    assert (cfg.apg.env_steps, cfg.total_timesteps, cfg.run_name) == (long.apg_env_steps, long.total_timesteps,
+                                                                       "all_long_seed2")
+    assert cfg == TrainConfig(seed=2, name="all_long_seed2", total_timesteps=long.total_timesteps,
+                              apg=replace(TrainConfig().apg, env_steps=long.apg_env_steps))
+    cfg = train.parse_args(["--preset", "long", "--timesteps", "1000", "--name", "mine"])
+    assert (cfg.apg.env_steps, cfg.total_timesteps, cfg.run_name) == (long.apg_env_steps, 1000, "mine")
+    cfg = train.parse_args(["--preset", "long", "--algo", "apg", "--apg-env-steps", "5000"])
+    assert (cfg.apg.env_steps, cfg.run_name) == (5000, "apg_long_seed0")
+    assert long.apg_env_steps > default.apg_env_steps and long.total_timesteps > default.total_timesteps
 
 
 def test_unknown_algo_is_a_clear_error(capsys):
