@@ -5,11 +5,16 @@ docs/study/<arm>_<minutes>min_seed<k>.json.
     python docs/study/screen.py --arms apg_base,apg_shac,ppo_default --minutes 5 --seeds 0
     python -m swarm_env.agents.evaluation.study docs/study/*.json        # the table (IQM, 95 % CI)
 
-Equal wall time, reproducible runs: each arm's budget is fixed in env steps (APG) or decisions
-(PPO) from its own measured speed, a short calibration run of the arm's config just before
-(APG: the median of three batch episodes; PPO: two rollouts), so the run itself is an ordinary seeded train.py
-run. An arm whose record exists is skipped: a study spread over several sessions keeps what it
-measured, and what did not work stays in the table with its figure.
+Equal wall time on the idle machine, whatever the load when the study runs: each arm's budget is
+fixed in env steps (APG) or decisions (PPO) before its run, so the run itself is an ordinary seeded
+train.py run, the same bits on a busy machine as on an idle one. The budget is the arm's idle
+speed times --minutes: PPO's and apg_base's idle speeds were measured once on the idle machine
+(IDLE_PPO_DECISIONS_PER_S, IDLE_APG_BASE_EPISODE_S); another APG arm's is apg_base's scaled by
+the two configs' cost ratio, timed back to back just before the run (batch episodes of each,
+alternating, the medians), which the machine's load moves far less than either timing. So the
+study can run beside other work (at low priority: nice -n 19), and its records say what each run
+would have been on the idle machine. An arm whose record exists is skipped: a study spread over
+several sessions keeps what it measured, and what did not work stays in the table with its figure.
 """
 
 from __future__ import annotations
@@ -17,7 +22,6 @@ from __future__ import annotations
 import argparse
 import math
 import statistics
-import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -50,6 +54,14 @@ APG_ARMS = {
 }
 """APG arms: APGConfig fields changed from the defaults ("env": options added to the run's env)."""
 PPO_ARMS = {"ppo_default": {}}
+IDLE_APG_BASE_EPISODE_S = (303.446 + 211.435) / 140
+"""Seconds of one apg_base batch episode (32 swarms x 200 env steps, forward and backward) on the
+idle machine: python train.py --name default3_seed0's APG stage, metrics.json "apg" sessions[0]
+seconds, forward 303.4 s + backward 211.4 s over its 140 batch episodes (3.68 s)."""
+IDLE_PPO_DECISIONS_PER_S = 301_056 / (387.807 - 33.495)
+"""PPO's decisions per second at the defaults on the idle machine, its evaluations left out (the
+study's runs evaluate 4 times, the default job 24): the same run's "ppo" session, 301,056
+decisions in 387.8 s of which 33.5 s evaluation (850 decisions/s)."""
 
 
 def run_name(arm: str, minutes: float, seed: int) -> str:
@@ -65,30 +77,30 @@ def apg_config(arm: str, name: str, seed: int, out: Path, env_steps: int) -> Tra
                        progress_bar=False)
 
 
-def calibrate_apg(arm: str, seed: int, episodes: int = 3) -> float:
-    """Seconds of one batch episode (forward, backward, critic) of the arm's config: the median of
-    ``episodes`` timed after a warm-up one (the machine's load moves single timings by 2x)."""
-    cfg = apg_config(arm, "calibrate", seed, Path("unused"), 1)
-    torch.set_num_threads(cfg.torch_threads)
-    learner = apg.Learner(cfg)
-    env = diff.make(cfg.apg.num_envs, config=cfg.env_config, sharpness=cfg.apg.sharpness)
+def idle_apg_episode_seconds(arm: str, seed: int, episodes: int = 3) -> float:
+    """Seconds one batch episode (forward, backward, critic) of the arm's config would take on the
+    idle machine: IDLE_APG_BASE_EPISODE_S times the arm's cost relative to apg_base, from
+    ``episodes`` batch episodes of each timed alternately after a warm-up one of each (medians)."""
+    if arm == "apg_base":
+        return IDLE_APG_BASE_EPISODE_S
+    runners = []
+    for name in ("apg_base", arm):
+        cfg = apg_config(name, "calibrate", seed, Path("unused"), 1)
+        torch.set_num_threads(cfg.torch_threads)
+        learner = apg.Learner(cfg)
+        env = diff.make(cfg.apg.num_envs, config=cfg.env_config, sharpness=cfg.apg.sharpness)
+        runners.append((learner, env, cfg))
     seconds = {"forward": 0.0, "backward": 0.0, "critic": 0.0}
-    apg.run_episode(learner, env, cfg, seconds, torch.Generator())  # warm-up (numba, allocator)
-    times = []
-    for _ in range(episodes):
-        start = time.perf_counter()
-        apg.run_episode(learner, env, cfg, seconds, torch.Generator())
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
-
-
-def calibrate_ppo(seed: int) -> float:
-    """PPO's decisions per second at the defaults, from a two-rollout run."""
-    base = TrainConfig(algo="ppo", seed=seed, progress_bar=False, checkpoint_every=0, eval_every=0, eval_episodes=1)
-    decisions = 2 * base.num_envs * base.n_steps
-    with tempfile.TemporaryDirectory() as tmp:
-        metrics = train(replace(base, out=tmp, name="calibrate", total_timesteps=decisions))
-    return metrics["ppo"]["sessions"][0]["steps_per_s"]
+    times = ([], [])
+    for k in range(episodes + 1):
+        for (learner, env, cfg), timed in zip(runners, times):
+            start = time.perf_counter()
+            apg.run_episode(learner, env, cfg, seconds, torch.Generator())
+            if k:  # the first of each is the warm-up (numba, allocator)
+                timed.append(time.perf_counter() - start)
+    ratio = statistics.median(times[1]) / statistics.median(times[0])
+    print(f"{arm}: {ratio:.3f} x apg_base's batch episode", flush=True)
+    return IDLE_APG_BASE_EPISODE_S * ratio
 
 
 def run_arm(arm: str, seed: int, minutes: float, out: Path, record: Path) -> None:
@@ -99,10 +111,10 @@ def run_arm(arm: str, seed: int, minutes: float, out: Path, record: Path) -> Non
     budget = 60.0 * minutes
     if arm in APG_ARMS:
         per_episode = apg_config(arm, name, seed, out, 1).apg.num_envs * TrainConfig().env_config.max_episode_steps
-        episodes = max(1, math.floor(budget / calibrate_apg(arm, seed)))
+        episodes = max(1, math.floor(budget / idle_apg_episode_seconds(arm, seed)))
         cfg = apg_config(arm, name, seed, out, episodes * per_episode)
     else:
-        decisions = int(budget * calibrate_ppo(seed))
+        decisions = int(budget * IDLE_PPO_DECISIONS_PER_S)
         cfg = TrainConfig(algo="ppo", name=name, out=str(out), seed=seed, total_timesteps=decisions,
                           checkpoint_every=0, eval_every=max(decisions // 4, 1), progress_bar=False)
     train(cfg)
@@ -117,7 +129,8 @@ def main(argv=None) -> None:
     parser.add_argument("--arms", default=",".join(APG_ARMS) + ",ppo_default",
                         help=f"comma-separated, from {list(APG_ARMS) + list(PPO_ARMS)}")
     parser.add_argument("--seeds", default="0", help="comma-separated seeds")
-    parser.add_argument("--minutes", type=float, default=5.0, help="wall-time budget of each run")
+    parser.add_argument("--minutes", type=float, default=5.0,
+                        help="budget of each run: its wall time on the idle machine")
     parser.add_argument("--out", default="runs/study", help="folder of the run folders")
     parser.add_argument("--record", default=str(HERE), help="folder of the kept records")
     args = parser.parse_args(argv)
