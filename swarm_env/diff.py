@@ -32,6 +32,9 @@ numba raster of the twin's positions) is there to check against.
 ``target_distance()`` is the smooth counterpart of Phi for learners: the particles' mean distance
 to the target read bilinearly from the same distance map (``particle_distance``), so it has a
 gradient everywhere, also for particles far beyond the soft IoU's reach of 4h.
+``transport_distance()`` is the particles' root-mean-square distance to the target cells a
+minimum-cost assignment matches them to (the oracle's matching: an optimal-transport distance),
+so that its gradient spreads the swarm over the whole target.
 Actions are clipped to [-1, 1] as in the benchmark, so a saturated component gets no gradient.
 """
 
@@ -156,6 +159,17 @@ def particle_distance(pos, distance_maps, cfg: task.EnvConfig):
     return sampled[:, 0, :, 0].mean(dim=1)
 
 
+def goal_distance(pos, goals, cfg: task.EnvConfig):
+    """The particles' root-mean-square distance to their goals, (B,) [rest spacings],
+    differentiable in pos.
+
+    G = sqrt(mean_j |x_j - g_j|^2 + delta^2) / dx with delta = 1e-6 dx, so that the gradient,
+    (x_j - g_j) / (N G dx^2), stays finite with every particle on its goal. pos, goals: float64
+    (B, N, 2) [m] (goals constant)."""
+    delta2 = (1e-6 * cfg.dx) ** 2
+    return ((pos - goals).pow(2).sum(dim=2).mean(dim=1) + delta2).sqrt() / cfg.dx
+
+
 def observation(pos, vel, features, target_maps, cfg: task.EnvConfig):
     """The benchmark's observation (swarm_env.raster.summarise_swarm's layout) as float64 (B, dim).
 
@@ -227,6 +241,7 @@ class DiffSwarmEnv:
         self.distance_maps = tensor(self._distances)
         self.features = tensor([t.features for t in self.targets])
         self.target_maps = tensor([t.target_map for t in self.targets])
+        self._sites = [task.goal_sites(t, cfg) for t in self.targets]
         self._steps = 0
         self._soft = soft_iou(self.pos, self.masks, cfg, self.sharpness)
         self._phi = self._potential()
@@ -271,6 +286,20 @@ class DiffSwarmEnv:
         """The particles' mean distance to the target in rest spacings, (B,), differentiable
         (particle_distance: bilinear in the positions, unlike the shaping potential)."""
         return particle_distance(self.pos, self.distance_maps, self.config)
+
+    def transport_distance(self):
+        """The swarm's optimal-transport distance to the target, (B,) [rest spacings],
+        differentiable: the root-mean-square distance of the particles to the target cells a
+        minimum-cost assignment of squared distances matches them to, distinct cells where the
+        target has enough (task.assign_goals, the oracle's matching), i.e. the 2-Wasserstein
+        distance between the particles and the target's cells for equal counts. The matching is
+        computed at the current positions and held constant (goal_distance); since it minimises
+        the same sum, that gives the distance's own gradient wherever the matching is unique.
+        Unlike target_distance, which pulls each particle to its nearest target cell (so a
+        swarm may pile onto one arm), it spreads the swarm over the whole target."""
+        pos = self.pos.detach().cpu().numpy()
+        goals = np.stack([task.assign_goals(pos[b], self._sites[b]) for b in range(self.num_envs)])
+        return goal_distance(self.pos, torch.as_tensor(goals, device=self.device), self.config)
 
     def iou(self) -> np.ndarray:
         """The benchmark's IoU of the current positions (numba raster), float64 (B,)."""

@@ -16,6 +16,7 @@ from dataclasses import dataclass, fields
 import cv2
 import numpy as np
 from scipy.ndimage import distance_transform_edt
+from scipy.optimize import linear_sum_assignment
 
 from swarm_env import DEFAULT_MAX_EPISODE_STEPS
 from swarm_env.physics import PhysicsConfig, lattice_block, sph
@@ -347,6 +348,26 @@ def potential(pos: np.ndarray, distance_maps: np.ndarray, cfg: EnvConfig) -> np.
     index = np.clip((pos * (cells / cfg.box_size)).astype(np.int64), 0, cells - 1)
     batch = np.arange(pos.shape[0])[:, None]
     return -distance_maps[batch, index[..., 1], index[..., 0]].mean(axis=1, dtype=np.float64)
+
+
+def goal_sites(target: Target, cfg: EnvConfig) -> np.ndarray:
+    """Centres of the target's raster cells, float64 (M, 2) [m]."""
+    rows, cols = np.nonzero(target.mask)
+    cell = cfg.box_size / target.mask.shape[0]
+    return np.stack([(cols + 0.5) * cell, (rows + 0.5) * cell], axis=1)
+
+
+def assign_goals(pos: np.ndarray, sites: np.ndarray) -> np.ndarray:
+    """Each particle's goal, float64 (N, 2) [m]: a minimum-cost assignment of squared distances
+    to distinct sites; with more particles than sites the rest head for their nearest site."""
+    cost = ((pos[:, None, :] - sites[None, :, :]) ** 2).sum(axis=2)
+    particle, site = linear_sum_assignment(cost)
+    goals = pos.copy()
+    goals[particle] = sites[site]
+    if particle.size < pos.shape[0]:
+        free = np.setdiff1d(np.arange(pos.shape[0]), particle)
+        goals[free] = sites[cost[free].argmin(axis=1)]
+    return goals
 
 
 def image_target(image, cfg: EnvConfig, rng: np.random.Generator) -> Target:

@@ -162,3 +162,33 @@ def test_particle_distance_is_the_map_at_cell_centres_and_smooth_between():
         assert grad[b, j, k].item() == pytest.approx((plus - minus) / (2 * eps), rel=1e-5, abs=1e-9)
     assert grad.abs().sum() > 0
     assert torch.equal(env.target_distance(), diff.particle_distance(env.pos, env.distance_maps, cfg))
+
+
+def test_transport_distance_is_the_oracles_matching_and_its_gradient_points_to_the_goals():
+    env = diff.make(2, n_particles=36)
+    env.reset(seed=4)
+    cfg = env.config
+    pos = env.pos.numpy()
+    goals = np.stack([task.assign_goals(pos[b], task.goal_sites(env.targets[b], cfg)) for b in range(2)])
+    rms = np.sqrt(((pos - goals) ** 2).sum(axis=2).mean(axis=1)) / cfg.dx
+    np.testing.assert_allclose(env.transport_distance().numpy(), rms, rtol=1e-9)
+    # one particle per cell while the target has cells enough; the rest share
+    sites = [len(task.goal_sites(t, cfg)) for t in env.targets]
+    assert [len(np.unique(g, axis=0)) for g in goals] == [min(cfg.n_particles, m) for m in sites]
+    # goal_distance's gradient: central differences, and (x - g) / (N G dx^2)
+    x = torch.tensor(pos, requires_grad=True)
+    g = torch.as_tensor(goals)
+    (grad,) = torch.autograd.grad(diff.goal_distance(x, g, cfg).sum(), x)
+    expected = (pos - goals) / (cfg.n_particles * rms[:, None, None] * cfg.dx ** 2)
+    np.testing.assert_allclose(grad.numpy(), expected, rtol=1e-6)
+    eps = 1e-7
+    for b, j, k in ((0, 3, 0), (1, 17, 1)):
+        shifted = [x.detach().clone() for _ in range(2)]
+        shifted[0][b, j, k] += eps
+        shifted[1][b, j, k] -= eps
+        plus, minus = (diff.goal_distance(p, g, cfg)[b].item() for p in shifted)
+        assert grad[b, j, k].item() == pytest.approx((plus - minus) / (2 * eps), rel=1e-5)
+    # finite at a goal (the delta of goal_distance), and zero there
+    at = g.clone().requires_grad_()
+    (at_goal,) = torch.autograd.grad(diff.goal_distance(at, g, cfg).sum(), at)
+    assert torch.isfinite(at_goal).all() and at_goal.abs().max() == 0

@@ -15,7 +15,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import swarm_env
-from swarm_env.agents.controllers.oracle import OracleController, goal_sites
+from swarm_env.agents.controllers.oracle import OracleController
+from swarm_env.task import goal_sites
 from swarm_env import task
 from swarm_env.env import SwarmHandEnv
 from swarm_env.vision.preshapes import PRESHAPES

@@ -5,7 +5,8 @@ preshape at all) and the upper reference in evaluation reports. Each step it
 
 1. matches particles to the target's raster cells (``task.Target.mask``, one cell per rest
    spacing, so about one cell per particle) by a minimum-cost assignment of squared
-   distances: every particle gets a distinct goal where the target is under-filled;
+   distances (``task.assign_goals``): every particle gets a distinct goal where the target is
+   under-filled;
 2. asks each particle for the PD acceleration ``gain * (goal - x) - damping * v``;
 3. finds the region forces whose bilinear interpolation (the env's own,
    ``swarm_env.physics.sph.sample_body_accel``) best delivers those accelerations, by ridge-
@@ -18,10 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy.optimize import linear_sum_assignment
 
 from swarm_env.physics.sph import sample_body_accel
-from swarm_env.task import EnvConfig, Target
+from swarm_env.task import EnvConfig, Target, assign_goals, goal_sites
 
 
 @njit(cache=True)
@@ -65,26 +65,6 @@ class OracleConfig:
         every = self.reassign_every
         if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
             raise ValueError(f"reassign_every must be an integer >= 1, got {every!r}")
-
-
-def goal_sites(target: Target, cfg: EnvConfig) -> np.ndarray:
-    """Centres of the target's raster cells, float64 (M, 2) [m]."""
-    rows, cols = np.nonzero(target.mask)
-    cell = cfg.box_size / target.mask.shape[0]
-    return np.stack([(cols + 0.5) * cell, (rows + 0.5) * cell], axis=1)
-
-
-def assign_goals(pos: np.ndarray, sites: np.ndarray) -> np.ndarray:
-    """Each particle's goal, float64 (N, 2) [m]: a minimum-cost assignment of squared distances
-    to distinct sites; with more particles than sites the rest head for their nearest site."""
-    cost = ((pos[:, None, :] - sites[None, :, :]) ** 2).sum(axis=2)
-    particle, site = linear_sum_assignment(cost)
-    goals = pos.copy()
-    goals[particle] = sites[site]
-    if particle.size < pos.shape[0]:
-        free = np.setdiff1d(np.arange(pos.shape[0]), particle)
-        goals[free] = sites[cost[free].argmin(axis=1)]
-    return goals
 
 
 def action_towards(goals: np.ndarray, pos: np.ndarray, vel: np.ndarray, cfg: EnvConfig,

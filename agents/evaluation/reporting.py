@@ -154,6 +154,9 @@ def _apg_description(train: dict) -> str:
             + (f"actions: {modes} x {modes} force modes per component" if modes else "actions: the raw region forces"))
     if a.get("distance_weight"):
         text += f"; loss plus {a['distance_weight']} x the change of the particles' mean distance to the target"
+    if a.get("transport_weight"):
+        text += (f"; loss plus {a['transport_weight']} x the change of the swarm's optimal-transport "
+                 "distance to the target")
     return text
 
 

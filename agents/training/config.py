@@ -136,6 +136,13 @@ class APGConfig:
     the particles' mean distance to the target over the window (DiffSwarmEnv.target_distance,
     in rest spacings, bilinear, so particles beyond the soft IoU's 4h reach get a gradient
     too); 0: the reward alone."""
+    transport_weight: float = 0.0
+    """Weight of the transport term added to the window's loss: transport_weight x the change of
+    the swarm's optimal-transport distance to the target over the window (DiffSwarmEnv.
+    transport_distance: the particles' root-mean-square distance in rest spacings to the target
+    cells a minimum-cost assignment matches them to, the oracle's matching, recomputed at the
+    window's start and end), which spreads the swarm over the whole target where the distance
+    term pulls each particle to its nearest cell; 0: off."""
     sharpness: float = 20.0
     """The soft IoU's threshold slope (swarm_env.diff.DEFAULT_SHARPNESS)."""
     critic: bool = False
@@ -179,10 +186,10 @@ class APGConfig:
             value = getattr(self, name)
             if not _is_real(value) or not low < value <= high:
                 raise ValueError(f"apg.{name} must be a number in ({low}, {high}], got {value!r}")
-        for name in ("distance_weight", "target_critic_alpha"):
+        for name in ("distance_weight", "transport_weight", "target_critic_alpha"):
             value = getattr(self, name)
             if not _is_real(value) or value < 0 or (name == "target_critic_alpha" and value >= 1):
-                raise ValueError(f"apg.{name} must be a finite number >= 0{' and < 1' * (name != 'distance_weight')}, "
+                raise ValueError(f"apg.{name} must be a finite number >= 0{' and < 1' * (name == 'target_critic_alpha')}, "
                                  f"got {value!r}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"apg.lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")

@@ -68,8 +68,9 @@ def test_run_folder(trained):
     assert "ppo" not in on_disk and "mlp" not in on_disk
 
 
-def test_a_small_step_along_the_gradient_lowers_the_window_loss():
-    cfg = tiny("unused", distance_weight=1.0)
+@pytest.mark.parametrize("terms", [{"distance_weight": 1.0}, {"distance_weight": 1.0, "transport_weight": 1.0}])
+def test_a_small_step_along_the_gradient_lowers_the_window_loss(terms):
+    cfg = tiny("unused", **terms)
     learner = apg.Learner(cfg)
     env = diff.make(2, config=cfg.env_config)
 
@@ -222,6 +223,7 @@ def test_a_run_without_apg_has_no_apg_controller(tmp_path):
     ({"window": 6}, "multiple of apg.action_repeat"), ({"num_envs": 0}, "apg.num_envs"),
     ({"learning_rate": 0.0}, "apg.learning_rate"), ({"lr_schedule": "cosine"}, "apg.lr_schedule"),
     ({"distance_weight": -1.0}, "apg.distance_weight"), ({"target_critic_alpha": 1.0}, "apg.target_critic_alpha"),
+    ({"transport_weight": float("nan")}, "apg.transport_weight"),
     ({"critic": 1}, "apg.critic"), ({"net_arch": ()}, "apg.net_arch"), ({"activation": "gelu"}, "apg.activation"),
 ])
 def test_bad_apg_options_are_named(changes, match):
