@@ -51,6 +51,8 @@ APG_ARMS = {
     "apg_repeat1": {"action_repeat": 1},
     "apg_repeat2": {"action_repeat": 2},
     "apg_targetmap": {"env": {"target_in_obs": True}},
+    "apg_transport": {"transport_weight": 1.0},
+    "apg_transport_dist0": {"transport_weight": 1.0, "distance_weight": 0.0},
 }
 """APG arms: APGConfig fields changed from the defaults ("env": options added to the run's env)."""
 PPO_ARMS = {"ppo_default": {}}
