@@ -41,6 +41,7 @@ Actions are clipped to [-1, 1] as in the benchmark, so a saturated component get
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
@@ -297,9 +298,18 @@ class DiffSwarmEnv:
         the same sum, that gives the distance's own gradient wherever the matching is unique.
         Unlike target_distance, which pulls each particle to its nearest target cell (so a
         swarm may pile onto one arm), it spreads the swarm over the whole target."""
+        return goal_distance(self.pos, self.transport_goals(), self.config)
+
+    def transport_goals(self):
+        """The target cell each particle is matched to at the current positions, float64 (B, N, 2)
+        [m], constant (transport_distance's matching; hold it to measure a change under one
+        matching, as the gradient learner does over a window)."""
         pos = self.pos.detach().cpu().numpy()
-        goals = np.stack([task.assign_goals(pos[b], self._sites[b]) for b in range(self.num_envs)])
-        return goal_distance(self.pos, torch.as_tensor(goals, device=self.device), self.config)
+        # scipy's assignment releases the GIL: the swarms' matchings on two threads (each its own,
+        # so the result does not depend on the threads)
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            goals = list(pool.map(task.assign_goals, pos, self._sites))
+        return torch.as_tensor(np.stack(goals), device=self.device)
 
     def iou(self) -> np.ndarray:
         """The benchmark's IoU of the current positions (numba raster), float64 (B,)."""

@@ -140,8 +140,8 @@ class APGConfig:
     """Weight of the transport term added to the window's loss: transport_weight x the change of
     the swarm's optimal-transport distance to the target over the window (DiffSwarmEnv.
     transport_distance: the particles' root-mean-square distance in rest spacings to the target
-    cells a minimum-cost assignment matches them to, the oracle's matching, recomputed at the
-    window's start and end), which spreads the swarm over the whole target where the distance
+    cells a minimum-cost assignment matches them to, the oracle's matching, made at the window's
+    start and held over it), which spreads the swarm over the whole target where the distance
     term pulls each particle to its nearest cell; 0: off."""
     sharpness: float = 20.0
     """The soft IoU's threshold slope (swarm_env.diff.DEFAULT_SHARPNESS)."""
