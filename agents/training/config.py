@@ -95,7 +95,7 @@ class APGConfig:
     backpropagating the smooth reward of ``swarm_env.diff`` through the SPH engine's exact
     adjoint over short windows of env steps (short-horizon analytic policy gradient; with
     ``critic``, SHAC: a learned value closes each window). It learns from the env's reward
-    (the soft IoU in place of the IoU) plus the distance term below, through the simulator's
+    (the soft IoU in place of the IoU) plus the distance and transport terms below, through the simulator's
     gradients; it sees neither the oracle nor demonstrations.
 
     Step counts are env steps summed over the envs. Training episodes are whole: every batch of
@@ -136,13 +136,14 @@ class APGConfig:
     the particles' mean distance to the target over the window (DiffSwarmEnv.target_distance,
     in rest spacings, bilinear, so particles beyond the soft IoU's 4h reach get a gradient
     too); 0: the reward alone."""
-    transport_weight: float = 0.0
+    transport_weight: float = 1.0
     """Weight of the transport term added to the window's loss: transport_weight x the change of
     the swarm's optimal-transport distance to the target over the window (DiffSwarmEnv.
     transport_distance: the particles' root-mean-square distance in rest spacings to the target
     cells a minimum-cost assignment matches them to, the oracle's matching, made at the window's
     start and held over it), which spreads the swarm over the whole target where the distance
-    term pulls each particle to its nearest cell; 0: off."""
+    term pulls each particle to its nearest cell; 0: off. At 320k env steps, seeds 0-2, eval.py's
+    held-out set: 0.785 / 0.761 / 0.761 with it, 0.742 / 0.739 / 0.745 without (README)."""
     sharpness: float = 20.0
     """The soft IoU's threshold slope (swarm_env.diff.DEFAULT_SHARPNESS)."""
     critic: bool = False

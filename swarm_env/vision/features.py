@@ -34,7 +34,8 @@ Pipeline (every stage is in ``analyse``, which the debugging CLI draws):
    one curved (line + curve), or two curved branches whose total turning tells a U (tips
    parallel or flaring, 180 degrees or less) from two curves bending toward each other (more).
    Each test is a logistic of its margin, so entries are near 0 or 1 when the shape is clear.
-   The aperture is the tip gap over the stroke length.
+   The aperture is the tip gap over the stroke length, the stroke carried on along its end
+   tangents to the outline (the skeleton stops about a radius short of each fingertip).
 7. Confidence (``analyse(...)["confidence"]``, in [0, 1]): how sure the segmentation is
    (for a photo: the chosen region's margin over the runner-up times the share of its
    outline on image edges) times how decided the least decided indicator entry is
@@ -594,6 +595,25 @@ def _straight_reach(pts: np.ndarray, width: float):
     return k, float(arc[k]), math.acos(max(-1.0, min(1.0, cos)))
 
 
+def _outline_tip(crop: np.ndarray, end: np.ndarray, direction: np.ndarray):
+    """Where the stroke leaves the mask (crop, uint8 {0, 1}) going on from its end point (x, y)
+    along direction, in half-pixel steps; and how far that is [px]."""
+    norm = float(np.hypot(*direction))
+    point = end.astype(np.float64)
+    if norm < 1e-9:
+        return point, 0.0  # no direction: the end point is the tip
+    step = 0.5 * direction / norm
+    h, w = crop.shape
+    travelled = 0.0
+    for _ in range(2 * (h + w)):  # a straight walk leaves the crop within h + w pixels
+        ahead = point + step
+        c, r = int(round(ahead[0])), int(round(ahead[1]))
+        if not (0 <= r < h and 0 <= c < w) or not crop[r, c]:
+            break
+        point, travelled = ahead, travelled + 0.5
+    return point, travelled
+
+
 def analyse(image) -> dict:
     """Run the pipeline; returns the features and every intermediate (for debugging)."""
     img = _load(image)
@@ -651,7 +671,11 @@ def analyse(image) -> dict:
     heading = np.arctan2(np.diff(pts[:, 1]), np.diff(pts[:, 0]))
     turn = np.diff(heading)
     turning = abs(float(np.sum((turn + np.pi) % (2 * np.pi) - np.pi)))
-    gap = float(np.hypot(*(pts[-1] - pts[0]))) / max(length, 1e-9)
+    # The skeleton stops about a radius short of each fingertip, and the path was trimmed: the
+    # gap and the length are those of the stroke carried on to the outline along its end tangents.
+    tip_a, reach_a = _outline_tip(crop, pts[0], pts[0] - pts[PATH_POINTS // 10])
+    tip_b, reach_b = _outline_tip(crop, pts[-1], pts[-1] - pts[-1 - PATH_POINTS // 10])
+    gap = float(np.hypot(*(tip_b - tip_a))) / max(length + reach_a + reach_b, 1e-9)
 
     p_line = _logistic((LINE_SAG - sag_total) / LINE_SAG_WIDTH)
     straight_a = _logistic((BRANCH_SAG - sag_a) / BRANCH_SAG_WIDTH)

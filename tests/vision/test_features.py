@@ -302,3 +302,15 @@ def test_confidence():
                         for t in np.linspace(0, 1, 30)])
         cv2.polylines(img, [np.round(pts).astype(np.int32)], False, 255, 14)
     assert analyse(img)["confidence"] < clear
+
+
+def test_outline_tip_runs_to_the_mask_edge():
+    from swarm_env.vision.features import _outline_tip
+    bar = np.zeros((20, 60), np.uint8)
+    bar[8:13, 10:51] = 1  # a bar from x = 10 to x = 50
+    tip, travelled = _outline_tip(bar, np.array([40.0, 10.0]), np.array([3.0, 0.0]))
+    assert abs(tip[0] - 50.0) <= 0.5 and abs(tip[1] - 10.0) < 1e-9 and abs(travelled - 10.0) <= 0.5
+    tip, travelled = _outline_tip(bar, np.array([20.0, 10.0]), np.array([0.0, -1.0]))
+    assert abs(tip[1] - 8.0) <= 0.5 and travelled <= 2.5
+    tip, travelled = _outline_tip(bar, np.array([20.0, 10.0]), np.zeros(2))  # no direction
+    assert np.array_equal(tip, [20.0, 10.0]) and travelled == 0.0

@@ -68,7 +68,8 @@ def test_run_folder(trained):
     assert "ppo" not in on_disk and "mlp" not in on_disk
 
 
-@pytest.mark.parametrize("terms", [{"distance_weight": 1.0}, {"distance_weight": 1.0, "transport_weight": 1.0}])
+@pytest.mark.parametrize("terms", [{"distance_weight": 1.0, "transport_weight": 0.0},
+                                   {"distance_weight": 1.0, "transport_weight": 1.0}])
 def test_a_small_step_along_the_gradient_lowers_the_window_loss(terms):
     cfg = tiny("unused", **terms)
     learner = apg.Learner(cfg)
