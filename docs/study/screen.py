@@ -8,9 +8,9 @@ docs/study/<arm>_<minutes>min_seed<k>.json.
 Equal wall time on the idle machine, whatever the load when the study runs: each arm's budget is
 fixed in env steps (APG) or decisions (PPO) before its run, so the run itself is an ordinary seeded
 train.py run, the same bits on a busy machine as on an idle one. The budget is the arm's idle
-speed times --minutes: PPO's and apg_base's idle speeds were measured once on the idle machine
-(IDLE_PPO_DECISIONS_PER_S, IDLE_APG_BASE_EPISODE_S); another APG arm's is apg_base's scaled by
-the two configs' cost ratio, timed back to back just before the run (batch episodes of each,
+speed times --minutes: PPO's and REFERENCE_ARM's idle speeds were measured once on the idle
+machine (IDLE_PPO_DECISIONS_PER_S, IDLE_APG_REFERENCE_EPISODE_S); another APG arm's is the
+reference's scaled by the two configs' cost ratio, timed back to back just before the run (batch episodes of each,
 alternating, the medians), which the machine's load moves far less than either timing. So the
 study can run beside other work (at low priority: nice -n 19), and its records say what each run
 would have been on the idle machine. An arm whose record exists is skipped: a study spread over
@@ -51,15 +51,20 @@ APG_ARMS = {
     "apg_repeat1": {"action_repeat": 1},
     "apg_repeat2": {"action_repeat": 2},
     "apg_targetmap": {"env": {"target_in_obs": True}},
-    "apg_transport": {"transport_weight": 1.0},
-    "apg_transport_dist0": {"transport_weight": 1.0, "distance_weight": 0.0},
+    "apg_transport0": {"transport_weight": 0.0},
 }
-"""APG arms: APGConfig fields changed from the defaults ("env": options added to the run's env)."""
+"""APG arms: APGConfig fields changed from the defaults ("env": options added to the run's env).
+apg_transport0 is the default before the transport term (docs/study/before_transport/ holds the
+first 5-minute screen, all of whose arms were changes from it)."""
+REFERENCE_ARM = "apg_transport0"
+"""The arm whose idle speed was measured (IDLE_APG_REFERENCE_EPISODE_S); another APG arm's idle
+speed is its cost relative to this one times that."""
 PPO_ARMS = {"ppo_default": {}}
-IDLE_APG_BASE_EPISODE_S = (303.446 + 211.435) / 140
-"""Seconds of one apg_base batch episode (32 swarms x 200 env steps, forward and backward) on the
-idle machine: python train.py --name default3_seed0's APG stage, metrics.json "apg" sessions[0]
-seconds, forward 303.4 s + backward 211.4 s over its 140 batch episodes (3.68 s)."""
+IDLE_APG_REFERENCE_EPISODE_S = (303.446 + 211.435) / 140
+"""Seconds of one batch episode of REFERENCE_ARM (32 swarms x 200 env steps, forward and
+backward) on the idle machine: python train.py --name default3_seed0's APG stage (the default
+then), metrics.json "apg" sessions[0] seconds, forward 303.4 s + backward 211.4 s over its 140
+batch episodes (3.68 s)."""
 IDLE_PPO_DECISIONS_PER_S = 301_056 / (387.807 - 33.495)
 """PPO's decisions per second at the defaults on the idle machine, its evaluations left out (the
 study's runs evaluate 4 times, the default job 24): the same run's "ppo" session, 301,056
@@ -81,12 +86,12 @@ def apg_config(arm: str, name: str, seed: int, out: Path, env_steps: int) -> Tra
 
 def idle_apg_episode_seconds(arm: str, seed: int, episodes: int = 3) -> float:
     """Seconds one batch episode (forward, backward, critic) of the arm's config would take on the
-    idle machine: IDLE_APG_BASE_EPISODE_S times the arm's cost relative to apg_base, from
+    idle machine: IDLE_APG_REFERENCE_EPISODE_S times the arm's cost relative to REFERENCE_ARM, from
     ``episodes`` batch episodes of each timed alternately after a warm-up one of each (medians)."""
-    if arm == "apg_base":
-        return IDLE_APG_BASE_EPISODE_S
+    if arm == REFERENCE_ARM:
+        return IDLE_APG_REFERENCE_EPISODE_S
     runners = []
-    for name in ("apg_base", arm):
+    for name in (REFERENCE_ARM, arm):
         cfg = apg_config(name, "calibrate", seed, Path("unused"), 1)
         torch.set_num_threads(cfg.torch_threads)
         learner = apg.Learner(cfg)
@@ -101,8 +106,8 @@ def idle_apg_episode_seconds(arm: str, seed: int, episodes: int = 3) -> float:
             if k:  # the first of each is the warm-up (numba, allocator)
                 timed.append(time.perf_counter() - start)
     ratio = statistics.median(times[1]) / statistics.median(times[0])
-    print(f"{arm}: {ratio:.3f} x apg_base's batch episode", flush=True)
-    return IDLE_APG_BASE_EPISODE_S * ratio
+    print(f"{arm}: {ratio:.3f} x {REFERENCE_ARM}'s batch episode", flush=True)
+    return IDLE_APG_REFERENCE_EPISODE_S * ratio
 
 
 def run_arm(arm: str, seed: int, minutes: float, out: Path, record: Path) -> None:
