@@ -93,8 +93,9 @@ def density_kernel_w(r, h):
 GAUSSIAN_DEGREE = 10
 GAUSSIAN_SQUARINGS = 4
 # rows of the per-candidate scratch of density_pass and force_pass (pair_f): rx, ry,
-# exp(-R^2) and W_s = exp(-R^2) - e^-4 (each 0 beyond 2h)
-PAIR_ROWS = 4
+# exp(-R^2) (0 beyond 2h), kept from the density pass for the force pass; then scratch of
+# each pass (W_s = exp(-R^2) - e^-4; force_pass's gathered and per-pair terms)
+PAIR_ROWS = 6
 
 
 @njit(cache=True)
@@ -476,42 +477,62 @@ def force_pass(vxs, vys, rho, pterm, h, mass, alpha, beta, c0, nbr_start, nbr, p
     -sum_b m (...) grad_a W_ab). vxs, vys, rho (N,) velocities [m/s] and densities;
     pterm (N,) = p/rho^2 per particle (hoisted out of the pair loop). Writes axs, ays (N,)
     [m/s^2]; real pairs act antisymmetrically, image entries on their target only. A
-    candidate beyond 2h has W = 0 in pair_f and adds exactly 0. numpy's error model: the
-    divisors are r^2 + eps > 0 and rho > 0, so the ZeroDivisionError test Python semantics
-    put before every division is dropped (the results are the same).
+    candidate beyond 2h has W = 0 in pair_f and adds exactly 0. As in density_pass, three
+    loops so that the arithmetic (a division among it) vectorises: a gather of each
+    candidate's h min(v_ab.r_ab, 0), rho_a + rho_b and pterm_a + pterm_b into pair_f rows
+    3-5 (row 3, W_s, is spent by then), the pair terms s r_ab over the flat rows into rows
+    3-4, and their scatter in the order of the single loop this replaced (the same bits).
+    numpy's error model: the divisors are r^2 + eps > 0 and rho > 0, so the
+    ZeroDivisionError test Python semantics put before every division is dropped (the
+    results are the same).
     """
     n = vxs.shape[0]
+    count = nbr_start[n]
     eps = 0.01 * h * h
     f_scale = 2.0 / (h * h) * mass / (np.pi * h * h)
     visc = -alpha * c0
-    for k in range(n):
-        axs[k] = 0.0
-        ays[k] = 0.0
+    rxs = pair_f[0]
+    rys = pair_f[1]
+    ws = pair_f[2]
     for i in range(n):
         vxi = vxs[i]
         vyi = vys[i]
         pti = pterm[i]
         rhoi = rho[i]
+        for q in range(nbr_start[i], nbr_start[i + 1]):
+            j = np.uint64(nbr[q])  # unsigned: no wraparound test (density_pass)
+            # min() instead of a branch: Pi vanishes for receding pairs (mu = 0), and the
+            # sign of v.r is unpredictable, so a branch would mispredict half the time
+            pair_f[3, q] = rhoi + rho[j]
+            pair_f[4, q] = pti + pterm[j]
+            pair_f[5, q] = h * min((vxi - vxs[j]) * rxs[q] + (vyi - vys[j]) * rys[q], 0.0)
+    for q in range(count):
+        rx = rxs[q]
+        ry = rys[q]
+        sum_rho = pair_f[3, q]
+        hvr = pair_f[5, q]
+        # Pi_ab = mu (visc + beta mu) / rho_ab with mu = h vr / (r^2 + eps) and
+        # 1 / rho_ab = 2 / (rho_a + rho_b), through one division instead of two
+        inv = 1.0 / ((rx * rx + ry * ry + eps) * sum_rho)
+        mu = hvr * sum_rho * inv
+        s = pair_f[4, q] + 2.0 * hvr * (visc + beta * mu) * inv
+        s *= f_scale * ws[q]
+        pair_f[3, q] = s * rx
+        pair_f[4, q] = s * ry
+    for k in range(n):
+        axs[k] = 0.0
+        ays[k] = 0.0
+    for i in range(n):
         axi = 0.0
         ayi = 0.0
         for q in range(nbr_start[i], nbr_start[i + 1]):
-            j = np.uint64(nbr[q])  # unsigned: no wraparound test (density_pass)
-            rx = pair_f[0, q]
-            ry = pair_f[1, q]
-            # min() instead of a branch: Pi vanishes for receding pairs (mu = 0), and the
-            # sign of v.r is unpredictable, so a branch would mispredict half the time.
-            # Pi_ab = mu (visc + beta mu) / rho_ab with mu = h vr / (r^2 + eps) and
-            # 1 / rho_ab = 2 / (rho_a + rho_b), through one division instead of two
-            sum_rho = rhoi + rho[j]
-            hvr = h * min((vxi - vxs[j]) * rx + (vyi - vys[j]) * ry, 0.0)
-            inv = 1.0 / ((rx * rx + ry * ry + eps) * sum_rho)
-            mu = hvr * sum_rho * inv
-            s = pti + pterm[j] + 2.0 * hvr * (visc + beta * mu) * inv
-            s *= f_scale * pair_f[2, q]
-            axi += s * rx
-            ayi += s * ry
-            axs[j] -= s * rx
-            ays[j] -= s * ry
+            j = np.uint64(nbr[q])
+            sx = pair_f[3, q]
+            sy = pair_f[4, q]
+            axi += sx
+            ayi += sy
+            axs[j] -= sx
+            ays[j] -= sy
         axs[i] += axi
         ays[i] += ayi
     for q in range(nghost):
