@@ -1,8 +1,8 @@
 """Reverse-mode (adjoint) kernels of sph.step_swarm: exact gradients of the engine's own step.
 
-The forward is the engine's (step_swarms_recorded runs sph.step_swarm_in one substep at a
-time and keeps the state at the start of each and the final one: the same bits as the env,
-see step_swarm_in); step_adjoint_swarms walks the substeps backwards, recomputes each one's
+The forward is the engine's (step_swarms_recorded runs sph.step_swarm_recording, which keeps
+the state at the start of each substep and the final one: the same bits as the env, see
+sph.step_swarm_in); step_adjoint_swarms walks the substeps backwards, recomputes each one's
 intermediates from its recorded start (density, pressure, the pair and image entries,
 through the engine's own density_pass and image_pass; the final reflection's branch is read
 off the recorded end state; the Verlet list starts from the one the forward's workspace held
@@ -493,14 +493,9 @@ def step_swarms_recorded(pos, vel, field, width, height, h, mass, rho0, b_const,
     the env's do (the bits do not depend on them). Returns nothing.
     """
     for b in prange(pos.shape[0]):
-        workspace = sph.swarm_workspace(workspaces, b)
-        for s in range(n_substeps):
-            pos_hist[b, s] = pos[b]
-            vel_hist[b, s] = vel[b]
-            sph.step_swarm_in(pos[b], vel[b], field[b], width, height, h, mass, rho0, b_const, gamma, alpha,
-                              beta, c0, drag, dt, 1, clip_negative, no_slip, gap, workspace)
-        pos_hist[b, n_substeps] = pos[b]
-        vel_hist[b, n_substeps] = vel[b]
+        sph.step_swarm_recording(pos[b], vel[b], field[b], width, height, h, mass, rho0, b_const, gamma, alpha,
+                                 beta, c0, drag, dt, n_substeps, clip_negative, no_slip, gap,
+                                 sph.swarm_workspace(workspaces, b), pos_hist[b], vel_hist[b])
 
 
 @njit(cache=True)

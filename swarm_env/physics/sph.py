@@ -623,9 +623,32 @@ def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, al
 
 
 @njit(cache=True)
+def _record_state(xs, ys, vxs, vys, pos, vel):
+    # structure-of-arrays state (N,) into (N, 2) arrays
+    for i in range(xs.shape[0]):
+        pos[i, 0] = xs[i]
+        pos[i, 1] = ys[i]
+        vel[i, 0] = vxs[i]
+        vel[i, 1] = vys[i]
+
+
+@njit(cache=True)
 def step_swarm_in(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
                   c0, drag, dt, n_substeps, clip_negative, no_slip, gap, workspace):
-    """step_swarm with its scratch and Verlet list in workspace (new_workspace), kept across calls.
+    """step_swarm with its scratch and Verlet list in workspace (new_workspace), kept across calls:
+    step_swarm_recording without a record (see there)."""
+    empty = np.empty((0, pos.shape[0], 2))
+    return step_swarm_recording(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
+                                c0, drag, dt, n_substeps, clip_negative, no_slip, gap, workspace, empty, empty)
+
+
+@njit(cache=True)
+def step_swarm_recording(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
+                         c0, drag, dt, n_substeps, clip_negative, no_slip, gap, workspace, pos_hist, vel_hist):
+    """step_swarm with its scratch and Verlet list in workspace (new_workspace), kept across calls,
+    and the state at the start of every substep and the final one written into pos_hist,
+    vel_hist (n_substeps + 1, N, 2) [m], [m/s] (for the adjoint), or nothing where they have
+    no rows (step_swarm_in).
 
     The Verlet list (build_neighbour_list, reach 2h + SKIN h) is rebuilt whenever a
     particle is more than SKIN h / 2 from where it stood at the list's build, so it always
@@ -657,7 +680,10 @@ def step_swarm_in(pos, vel, field, width, height, h, mass, rho0, b_const, gamma,
     valid = meta[0] == 1
     nwall = meta[2]
     kept = True
-    for _ in range(n_substeps):
+    record = pos_hist.shape[0] > 0
+    for sub in range(n_substeps):
+        if record:
+            _record_state(xs, ys, vxs, vys, pos_hist[sub], vel_hist[sub])
         for i in range(n):
             xs[i], vxs[i] = reflect_into_box(xs[i] + half * vxs[i], vxs[i], width)
             ys[i], vys[i] = reflect_into_box(ys[i] + half * vys[i], vys[i], height)
@@ -707,11 +733,9 @@ def step_swarm_in(pos, vel, field, width, height, h, mass, rho0, b_const, gamma,
             vy = vys[k] + dt * (ays[k] + fy - drag * vys[k])
             xs[k], vxs[k] = reflect_into_box(xs[k] + half * vx, vx, width)
             ys[k], vys[k] = reflect_into_box(ys[k] + half * vy, vy, height)
-    for i in range(n):
-        pos[i, 0] = xs[i]
-        pos[i, 1] = ys[i]
-        vel[i, 0] = vxs[i]
-        vel[i, 1] = vys[i]
+    _record_state(xs, ys, vxs, vys, pos, vel)
+    if record:
+        _record_state(xs, ys, vxs, vys, pos_hist[n_substeps], vel_hist[n_substeps])
     meta[0] = 1 if (valid and kept) else 0
     meta[2] = nwall
     return total_pairs
