@@ -35,7 +35,9 @@ density pass records its separation and exp(-R^2) for the force pass, and per-pa
 terms (p/rho^2) are computed once per particle. Candidates beyond 2h are evaluated
 branch-free and add exactly 0. exp(-R^2) is a polynomial in plain arithmetic (gaussian,
 relative error < 3e-13), evaluated for all candidates of the density pass in one flat loop
-that LLVM vectorises, between a gather of the separations and a scatter of the sums.
+that LLVM vectorises, between a gather of the separations and a scatter of the sums; the
+force pass has the same three loops (its per-pair terms, a division among them, in the flat
+one).
 Nothing is reordered across particles or swarms, and there is no fastmath (a vector lane
 does the same IEEE operations as scalar code): a swarm gives the same bits alone or in any
 batch, and, because the list's order depends on particle indices only, whenever the list
