@@ -174,51 +174,47 @@ def pressure_terms(rho, w_scale, rho0, b_const, gamma, clip_negative, pterm, dpt
                          - 2.0 * p / (rho[k] * rho[k] * rho[k]))
 
 
+@njit(cache=True, error_model="numpy")
+def _entry_adjoint(rx, ry, w, dvx, dvy, pt_sum, rho_sum, gdx, gdy, h, eps, f_scale, visc, beta, inv_h2):
+    """Adjoint of one pair or image entry's acceleration s r (see the module doc) for the adjoint
+    (gdx, gdy) of s r; pt_sum = pterm_a + pterm_b, rho_sum = rho_a + rho_b. Returns (g_rx, g_ry,
+    c, g_pterm, g_rho): the adjoint of r, the factor c such that the adjoint of v_ab is c r, the
+    adjoint of each pterm and of each density of the entry. Branch-free (v_ab.r < 0 as
+    selects), so that a loop of these vectorises (_entries_adjoint). numpy's error model: the
+    divisors r^2 + eps and rho_a + rho_b are > 0 (no ZeroDivisionError test)."""
+    r2 = rx * rx + ry * ry
+    den = r2 + eps
+    vr = dvx * rx + dvy * ry
+    approaching = vr < 0.0
+    mu = h * vr / den if approaching else 0.0
+    dmu_dvr = h / den if approaching else 0.0
+    q = 2.0 / rho_sum
+    pi_ab = (visc * mu + beta * mu * mu) * q
+    fw = f_scale * w
+    s = (pt_sum + pi_ab) * fw
+    gs = gdx * rx + gdy * ry
+    g_mu = gs * fw * (visc + 2.0 * beta * mu) * q
+    c = g_mu * dmu_dvr
+    # r enters through w (dw/dr = -2 w r / h^2), through mu's denominator (dmu/dr = -2 mu r /
+    # den) and through v_ab.r (c v_ab), besides the direct factor s
+    coef = gs * (pt_sum + pi_ab) * fw * (-2.0 * inv_h2) - g_mu * 2.0 * mu / den
+    return (s * gdx + coef * rx + c * dvx, s * gdy + coef * ry + c * dvy, c, gs * fw,
+            gs * fw * (-0.5 * pi_ab * q))
+
+
 # rows of substep_adjoint's per-entry scratch: inputs rx, ry, w, dvx, dvy, pterm_a + pterm_b,
-# rho_a + rho_b, gdx, gdy; outputs (_entries_adjoint's) g_rx, g_ry, c, g_pterm, g_rho
+# rho_a + rho_b, gdx, gdy; outputs (_entry_adjoint's) g_rx, g_ry, c, g_pterm, g_rho
 ENTRY_ROWS = 14
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True)
 def _entries_adjoint(ent, count, h, eps, f_scale, visc, beta, inv_h2):
-    """Adjoint of each pair or image entry's acceleration s r (see the module doc), over the
-    first count columns of ent (ENTRY_ROWS, capacity), for the adjoint (gdx, gdy) of s r.
-
-    Inputs per column: r (rx, ry), w, v_ab (dvx, dvy), pterm_a + pterm_b, rho_a + rho_b and
-    (gdx, gdy); outputs: the adjoint of r (g_rx, g_ry), the factor c such that the adjoint
-    of v_ab is c r, and the adjoint of each pterm and of each density of the entry. The
-    branch on v_ab.r < 0 is a select, so that the loop vectorises. numpy's error model: the
-    divisors r^2 + eps and rho_a + rho_b are > 0 (no ZeroDivisionError test)."""
+    """_entry_adjoint over the first count columns of ent (ENTRY_ROWS, capacity), in one flat
+    loop that LLVM vectorises."""
     for k in range(count):
-        rx = ent[0, k]
-        ry = ent[1, k]
-        w = ent[2, k]
-        dvx = ent[3, k]
-        dvy = ent[4, k]
-        pt_sum = ent[5, k]
-        gdx = ent[7, k]
-        gdy = ent[8, k]
-        r2 = rx * rx + ry * ry
-        den = r2 + eps
-        vr = dvx * rx + dvy * ry
-        approaching = vr < 0.0
-        mu = h * vr / den if approaching else 0.0
-        dmu_dvr = h / den if approaching else 0.0
-        q = 2.0 / ent[6, k]
-        pi_ab = (visc * mu + beta * mu * mu) * q
-        fw = f_scale * w
-        s = (pt_sum + pi_ab) * fw
-        gs = gdx * rx + gdy * ry
-        g_mu = gs * fw * (visc + 2.0 * beta * mu) * q
-        c = g_mu * dmu_dvr
-        # r enters through w (dw/dr = -2 w r / h^2), through mu's denominator (dmu/dr = -2 mu r /
-        # den) and through v_ab.r (c v_ab), besides the direct factor s
-        coef = gs * (pt_sum + pi_ab) * fw * (-2.0 * inv_h2) - g_mu * 2.0 * mu / den
-        ent[9, k] = s * gdx + coef * rx + c * dvx
-        ent[10, k] = s * gdy + coef * ry + c * dvy
-        ent[11, k] = c
-        ent[12, k] = gs * fw
-        ent[13, k] = gs * fw * (-0.5 * pi_ab * q)
+        (ent[9, k], ent[10, k], ent[11, k], ent[12, k],
+         ent[13, k]) = _entry_adjoint(ent[0, k], ent[1, k], ent[2, k], ent[3, k], ent[4, k], ent[5, k], ent[6, k],
+                                      ent[7, k], ent[8, k], h, eps, f_scale, visc, beta, inv_h2)
 
 
 @njit(cache=True)
@@ -289,14 +285,13 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
     pair_f = np.empty((sph.PAIR_ROWS, cap))
     act_start = np.empty(n + 1, dtype=np.int64)
     act_j = np.empty(cap, dtype=np.int32)
-
+    ent = np.empty((ENTRY_ROWS, cap))
     rho = np.empty(n)
     sph.density_pass(x1, y1, h, nbr_start, nbr, rho, pair_f)
     flags = np.empty(n, dtype=np.int64)
     for i in range(n):
         flags[i] = sph.wall_flags(x1[i], y1[i], width, height, support)
     need = 3 * n + 6 * nwall
-    ent = np.empty((ENTRY_ROWS, cap + need))  # the pair entries, then the image entries
     ghost_ts = np.empty(2 * need, dtype=np.int32)
     ghost_f = np.empty((need, 5))
     nghost = sph.image_pass(x1, y1, flags, width, height, h, no_slip, wall_i, wall_j, nwall, rho,
@@ -332,10 +327,9 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
     # the pair forces: real pairs act on both particles, image entries on their target only.
     # The candidates within 2h (w != 0; beyond it, inside w >= e^-4) are listed with their
     # inputs, branch-free (every candidate written, the count advanced only for those within
-    # 2h), particle by particle in the list's order, then the image entries; their adjoints
-    # are computed in one flat loop that LLVM vectorises (_entries_adjoint) and scattered,
-    # the pairs particle by particle, i's own share summed in registers (a store-to-load
-    # chain on x_i's adjoint otherwise)
+    # 2h), particle by particle in the list's order; their adjoints are computed in one flat
+    # loop that LLVM vectorises (_entries_adjoint) and scattered particle by particle, i's
+    # own share summed in registers (a store-to-load chain on x_i's adjoint otherwise)
     active = 0
     for i in range(n):
         act_start[i] = active
@@ -360,20 +354,7 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
             ent[8, active] = gayi - gay[j]
             active += w != 0.0
     act_start[n] = active
-    for e in range(nghost):
-        a = ghost_ts[2 * e]
-        b = ghost_ts[2 * e + 1]
-        k = active + e
-        ent[0, k] = ghost_f[e, 0]
-        ent[1, k] = ghost_f[e, 1]
-        ent[2, k] = ghost_f[e, 2]
-        ent[3, k] = vx1[a] - ghost_f[e, 3] * vx1[b]
-        ent[4, k] = vy1[a] - ghost_f[e, 4] * vy1[b]
-        ent[5, k] = pterm[a] + pterm[b]
-        ent[6, k] = rho[a] + rho[b]
-        ent[7, k] = gax[a]
-        ent[8, k] = gay[a]
-    _entries_adjoint(ent, active + nghost, h, eps, f_scale, visc, beta, inv_h2)
+    _entries_adjoint(ent, active, h, eps, f_scale, visc, beta, inv_h2)
     for i in range(n):
         sx = 0.0
         sy = 0.0
@@ -413,18 +394,17 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
         b = ghost_ts[2 * e + 1]
         rx = ghost_f[e, 0]
         ry = ghost_f[e, 1]
+        w = ghost_f[e, 2]
         sx = ghost_f[e, 3]
         sy = ghost_f[e, 4]
         # image_pass stores x_a - x_b where the x coordinate is not mirrored (bit for bit: the
         # reversed entry's -(x_b - x_a) is the same float), x_a + x_b (- 2W) where it is
         ssx = -1.0 if rx == x1[a] - x1[b] else 1.0
         ssy = -1.0 if ry == y1[a] - y1[b] else 1.0
-        k = active + e
-        grx = ent[9, k]
-        gry = ent[10, k]
-        c = ent[11, k]
-        gpt = ent[12, k]
-        grho = ent[13, k]
+        dvx = vx1[a] - sx * vx1[b]
+        dvy = vy1[a] - sy * vy1[b]
+        grx, gry, c, gpt, grho = _entry_adjoint(rx, ry, w, dvx, dvy, pterm[a] + pterm[b], rho[a] + rho[b],
+                                                gax[a], gay[a], h, eps, f_scale, visc, beta, inv_h2)
         gx1[a] += grx
         gx1[b] += ssx * grx
         gy1[a] += gry
