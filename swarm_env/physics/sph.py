@@ -683,6 +683,8 @@ def step_swarm_recording(pos, vel, field, width, height, h, mass, rho0, b_const,
     nwall = meta[2]
     kept = True
     record = pos_hist.shape[0] > 0
+    if record and (pos_hist.shape != (n_substeps + 1, pos.shape[0], 2) or vel_hist.shape != pos_hist.shape):
+        raise ValueError("pos_hist and vel_hist must have shape (n_substeps + 1, N, 2)")
     for sub in range(n_substeps):
         if record:
             _record_state(xs, ys, vxs, vys, pos_hist[sub], vel_hist[sub])
