@@ -1,8 +1,8 @@
 """Reverse-mode (adjoint) kernels of sph.step_swarm: exact gradients of the engine's own step.
 
-The forward is the engine's (step_swarms_recorded runs sph.step_swarm_in one substep at a
-time and keeps the state at the start of each and the final one: the same bits as the env,
-see step_swarm_in); step_adjoint_swarms walks the substeps backwards, recomputes each one's
+The forward is the engine's (step_swarms_recorded runs sph.step_swarm_recording, which keeps
+the state at the start of each substep and the final one: the same bits as the env, see
+sph.step_swarm_in); step_adjoint_swarms walks the substeps backwards, recomputes each one's
 intermediates from its recorded start (density, pressure, the pair and image entries,
 through the engine's own density_pass and image_pass; the final reflection's branch is read
 off the recorded end state; the Verlet list starts from the one the forward's workspace held
@@ -174,21 +174,21 @@ def pressure_terms(rho, w_scale, rho0, b_const, gamma, clip_negative, pterm, dpt
                          - 2.0 * p / (rho[k] * rho[k] * rho[k]))
 
 
-@njit(cache=True)
-def _entry_adjoint(rx, ry, w, dvx, dvy, pt_sum, rho_a, rho_b, gdx, gdy, h, eps, f_scale, visc, beta, inv_h2):
-    """Adjoint of one pair entry's acceleration s r (see the module doc) for the adjoint
-    (gdx, gdy) of s r. Returns (g_rx, g_ry, g_vr_scale, g_pterm, g_rho): the adjoint of r,
-    the factor c such that the adjoint of v_ab is c r, the adjoint of each pterm and of each
-    density of the pair."""
+@njit(cache=True, error_model="numpy")
+def _entry_adjoint(rx, ry, w, dvx, dvy, pt_sum, rho_sum, gdx, gdy, h, eps, f_scale, visc, beta, inv_h2):
+    """Adjoint of one pair or image entry's acceleration s r (see the module doc) for the adjoint
+    (gdx, gdy) of s r; pt_sum = pterm_a + pterm_b, rho_sum = rho_a + rho_b. Returns (g_rx, g_ry,
+    c, g_pterm, g_rho): the adjoint of r, the factor c such that the adjoint of v_ab is c r, the
+    adjoint of each pterm and of each density of the entry. Branch-free (v_ab.r < 0 as
+    selects), so that a loop of these vectorises (_entries_adjoint). numpy's error model: the
+    divisors r^2 + eps and rho_a + rho_b are > 0 (no ZeroDivisionError test)."""
     r2 = rx * rx + ry * ry
     den = r2 + eps
     vr = dvx * rx + dvy * ry
-    mu = 0.0
-    dmu_dvr = 0.0
-    if vr < 0.0:
-        mu = h * vr / den
-        dmu_dvr = h / den
-    q = 2.0 / (rho_a + rho_b)
+    approaching = vr < 0.0
+    mu = h * vr / den if approaching else 0.0
+    dmu_dvr = h / den if approaching else 0.0
+    q = 2.0 / rho_sum
     pi_ab = (visc * mu + beta * mu * mu) * q
     fw = f_scale * w
     s = (pt_sum + pi_ab) * fw
@@ -207,40 +207,14 @@ def _entry_adjoint(rx, ry, w, dvx, dvy, pt_sum, rho_a, rho_b, gdx, gdy, h, eps, 
 ENTRY_ROWS = 14
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True)
 def _entries_adjoint(ent, count, h, eps, f_scale, visc, beta, inv_h2):
-    """_entry_adjoint over the first count columns of ent (ENTRY_ROWS, capacity): the same
-    operations, its branch on v_ab.r < 0 as selects, so that the loop vectorises and every
-    entry has _entry_adjoint's bits. numpy's error model: the divisors r^2 + eps and
-    rho_a + rho_b are > 0 (no ZeroDivisionError test)."""
+    """_entry_adjoint over the first count columns of ent (ENTRY_ROWS, capacity), in one flat
+    loop that LLVM vectorises."""
     for k in range(count):
-        rx = ent[0, k]
-        ry = ent[1, k]
-        w = ent[2, k]
-        dvx = ent[3, k]
-        dvy = ent[4, k]
-        pt_sum = ent[5, k]
-        gdx = ent[7, k]
-        gdy = ent[8, k]
-        r2 = rx * rx + ry * ry
-        den = r2 + eps
-        vr = dvx * rx + dvy * ry
-        approaching = vr < 0.0
-        mu = h * vr / den if approaching else 0.0
-        dmu_dvr = h / den if approaching else 0.0
-        q = 2.0 / ent[6, k]
-        pi_ab = (visc * mu + beta * mu * mu) * q
-        fw = f_scale * w
-        s = (pt_sum + pi_ab) * fw
-        gs = gdx * rx + gdy * ry
-        g_mu = gs * fw * (visc + 2.0 * beta * mu) * q
-        c = g_mu * dmu_dvr
-        coef = gs * (pt_sum + pi_ab) * fw * (-2.0 * inv_h2) - g_mu * 2.0 * mu / den
-        ent[9, k] = s * gdx + coef * rx + c * dvx
-        ent[10, k] = s * gdy + coef * ry + c * dvy
-        ent[11, k] = c
-        ent[12, k] = gs * fw
-        ent[13, k] = gs * fw * (-0.5 * pi_ab * q)
+        (ent[9, k], ent[10, k], ent[11, k], ent[12, k],
+         ent[13, k]) = _entry_adjoint(ent[0, k], ent[1, k], ent[2, k], ent[3, k], ent[4, k], ent[5, k], ent[6, k],
+                                      ent[7, k], ent[8, k], h, eps, f_scale, visc, beta, inv_h2)
 
 
 @njit(cache=True)
@@ -429,7 +403,7 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
         ssy = -1.0 if ry == y1[a] - y1[b] else 1.0
         dvx = vx1[a] - sx * vx1[b]
         dvy = vy1[a] - sy * vy1[b]
-        grx, gry, c, gpt, grho = _entry_adjoint(rx, ry, w, dvx, dvy, pterm[a] + pterm[b], rho[a], rho[b],
+        grx, gry, c, gpt, grho = _entry_adjoint(rx, ry, w, dvx, dvy, pterm[a] + pterm[b], rho[a] + rho[b],
                                                 gax[a], gay[a], h, eps, f_scale, visc, beta, inv_h2)
         gx1[a] += grx
         gx1[b] += ssx * grx
@@ -493,14 +467,9 @@ def step_swarms_recorded(pos, vel, field, width, height, h, mass, rho0, b_const,
     the env's do (the bits do not depend on them). Returns nothing.
     """
     for b in prange(pos.shape[0]):
-        workspace = sph.swarm_workspace(workspaces, b)
-        for s in range(n_substeps):
-            pos_hist[b, s] = pos[b]
-            vel_hist[b, s] = vel[b]
-            sph.step_swarm_in(pos[b], vel[b], field[b], width, height, h, mass, rho0, b_const, gamma, alpha,
-                              beta, c0, drag, dt, 1, clip_negative, no_slip, gap, workspace)
-        pos_hist[b, n_substeps] = pos[b]
-        vel_hist[b, n_substeps] = vel[b]
+        sph.step_swarm_recording(pos[b], vel[b], field[b], width, height, h, mass, rho0, b_const, gamma, alpha,
+                                 beta, c0, drag, dt, n_substeps, clip_negative, no_slip, gap,
+                                 sph.swarm_workspace(workspaces, b), pos_hist[b], vel_hist[b])
 
 
 @njit(cache=True)

@@ -35,7 +35,9 @@ density pass records its separation and exp(-R^2) for the force pass, and per-pa
 terms (p/rho^2) are computed once per particle. Candidates beyond 2h are evaluated
 branch-free and add exactly 0. exp(-R^2) is a polynomial in plain arithmetic (gaussian,
 relative error < 3e-13), evaluated for all candidates of the density pass in one flat loop
-that LLVM vectorises, between a gather of the separations and a scatter of the sums.
+that LLVM vectorises, between a gather of the separations and a scatter of the sums; the
+force pass has the same three loops (its per-pair terms, a division among them, in the flat
+one).
 Nothing is reordered across particles or swarms, and there is no fastmath (a vector lane
 does the same IEEE operations as scalar code): a swarm gives the same bits alone or in any
 batch, and, because the list's order depends on particle indices only, whenever the list
@@ -93,8 +95,9 @@ def density_kernel_w(r, h):
 GAUSSIAN_DEGREE = 10
 GAUSSIAN_SQUARINGS = 4
 # rows of the per-candidate scratch of density_pass and force_pass (pair_f): rx, ry,
-# exp(-R^2) and W_s = exp(-R^2) - e^-4 (each 0 beyond 2h)
-PAIR_ROWS = 4
+# exp(-R^2) (0 beyond 2h), kept from the density pass for the force pass; then scratch of
+# each pass (W_s = exp(-R^2) - e^-4; force_pass's gathered and per-pair terms)
+PAIR_ROWS = 6
 
 
 @njit(cache=True)
@@ -476,42 +479,62 @@ def force_pass(vxs, vys, rho, pterm, h, mass, alpha, beta, c0, nbr_start, nbr, p
     -sum_b m (...) grad_a W_ab). vxs, vys, rho (N,) velocities [m/s] and densities;
     pterm (N,) = p/rho^2 per particle (hoisted out of the pair loop). Writes axs, ays (N,)
     [m/s^2]; real pairs act antisymmetrically, image entries on their target only. A
-    candidate beyond 2h has W = 0 in pair_f and adds exactly 0. numpy's error model: the
-    divisors are r^2 + eps > 0 and rho > 0, so the ZeroDivisionError test Python semantics
-    put before every division is dropped (the results are the same).
+    candidate beyond 2h has W = 0 in pair_f and adds exactly 0. As in density_pass, three
+    loops so that the arithmetic (a division among it) vectorises: a gather of each
+    candidate's h min(v_ab.r_ab, 0), rho_a + rho_b and pterm_a + pterm_b into pair_f rows
+    3-5 (row 3, W_s, is spent by then), the pair terms s r_ab over the flat rows into rows
+    3-4, and their scatter in the order of the single loop this replaced (the same bits).
+    numpy's error model: the divisors are r^2 + eps > 0 and rho > 0, so the
+    ZeroDivisionError test Python semantics put before every division is dropped (the
+    results are the same).
     """
     n = vxs.shape[0]
+    count = nbr_start[n]
     eps = 0.01 * h * h
     f_scale = 2.0 / (h * h) * mass / (np.pi * h * h)
     visc = -alpha * c0
-    for k in range(n):
-        axs[k] = 0.0
-        ays[k] = 0.0
+    rxs = pair_f[0]
+    rys = pair_f[1]
+    ws = pair_f[2]
     for i in range(n):
         vxi = vxs[i]
         vyi = vys[i]
         pti = pterm[i]
         rhoi = rho[i]
+        for q in range(nbr_start[i], nbr_start[i + 1]):
+            j = np.uint64(nbr[q])  # unsigned: no wraparound test (density_pass)
+            # min() instead of a branch: Pi vanishes for receding pairs (mu = 0), and the
+            # sign of v.r is unpredictable, so a branch would mispredict half the time
+            pair_f[3, q] = rhoi + rho[j]
+            pair_f[4, q] = pti + pterm[j]
+            pair_f[5, q] = h * min((vxi - vxs[j]) * rxs[q] + (vyi - vys[j]) * rys[q], 0.0)
+    for q in range(count):
+        rx = rxs[q]
+        ry = rys[q]
+        sum_rho = pair_f[3, q]
+        hvr = pair_f[5, q]
+        # Pi_ab = mu (visc + beta mu) / rho_ab with mu = h vr / (r^2 + eps) and
+        # 1 / rho_ab = 2 / (rho_a + rho_b), through one division instead of two
+        inv = 1.0 / ((rx * rx + ry * ry + eps) * sum_rho)
+        mu = hvr * sum_rho * inv
+        s = pair_f[4, q] + 2.0 * hvr * (visc + beta * mu) * inv
+        s *= f_scale * ws[q]
+        pair_f[3, q] = s * rx
+        pair_f[4, q] = s * ry
+    for k in range(n):
+        axs[k] = 0.0
+        ays[k] = 0.0
+    for i in range(n):
         axi = 0.0
         ayi = 0.0
         for q in range(nbr_start[i], nbr_start[i + 1]):
-            j = np.uint64(nbr[q])  # unsigned: no wraparound test (density_pass)
-            rx = pair_f[0, q]
-            ry = pair_f[1, q]
-            # min() instead of a branch: Pi vanishes for receding pairs (mu = 0), and the
-            # sign of v.r is unpredictable, so a branch would mispredict half the time.
-            # Pi_ab = mu (visc + beta mu) / rho_ab with mu = h vr / (r^2 + eps) and
-            # 1 / rho_ab = 2 / (rho_a + rho_b), through one division instead of two
-            sum_rho = rhoi + rho[j]
-            hvr = h * min((vxi - vxs[j]) * rx + (vyi - vys[j]) * ry, 0.0)
-            inv = 1.0 / ((rx * rx + ry * ry + eps) * sum_rho)
-            mu = hvr * sum_rho * inv
-            s = pti + pterm[j] + 2.0 * hvr * (visc + beta * mu) * inv
-            s *= f_scale * pair_f[2, q]
-            axi += s * rx
-            ayi += s * ry
-            axs[j] -= s * rx
-            ays[j] -= s * ry
+            j = np.uint64(nbr[q])
+            sx = pair_f[3, q]
+            sy = pair_f[4, q]
+            axi += sx
+            ayi += sy
+            axs[j] -= sx
+            ays[j] -= sy
         axs[i] += axi
         ays[i] += ayi
     for q in range(nghost):
@@ -602,9 +625,32 @@ def step_swarm(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, al
 
 
 @njit(cache=True)
+def _record_state(xs, ys, vxs, vys, pos, vel):
+    # structure-of-arrays state (N,) into (N, 2) arrays
+    for i in range(xs.shape[0]):
+        pos[i, 0] = xs[i]
+        pos[i, 1] = ys[i]
+        vel[i, 0] = vxs[i]
+        vel[i, 1] = vys[i]
+
+
+@njit(cache=True)
 def step_swarm_in(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
                   c0, drag, dt, n_substeps, clip_negative, no_slip, gap, workspace):
-    """step_swarm with its scratch and Verlet list in workspace (new_workspace), kept across calls.
+    """step_swarm with its scratch and Verlet list in workspace (new_workspace), kept across calls:
+    step_swarm_recording without a record (see there)."""
+    empty = np.empty((0, pos.shape[0], 2))
+    return step_swarm_recording(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
+                                c0, drag, dt, n_substeps, clip_negative, no_slip, gap, workspace, empty, empty)
+
+
+@njit(cache=True)
+def step_swarm_recording(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
+                         c0, drag, dt, n_substeps, clip_negative, no_slip, gap, workspace, pos_hist, vel_hist):
+    """step_swarm with its scratch and Verlet list in workspace (new_workspace), kept across calls,
+    and the state at the start of every substep and the final one written into pos_hist,
+    vel_hist (n_substeps + 1, N, 2) [m], [m/s] (for the adjoint), or nothing where they have
+    no rows (step_swarm_in).
 
     The Verlet list (build_neighbour_list, reach 2h + SKIN h) is rebuilt whenever a
     particle is more than SKIN h / 2 from where it stood at the list's build, so it always
@@ -636,7 +682,12 @@ def step_swarm_in(pos, vel, field, width, height, h, mass, rho0, b_const, gamma,
     valid = meta[0] == 1
     nwall = meta[2]
     kept = True
-    for _ in range(n_substeps):
+    record = pos_hist.shape[0] > 0
+    if record and (pos_hist.shape != (n_substeps + 1, pos.shape[0], 2) or vel_hist.shape != pos_hist.shape):
+        raise ValueError("pos_hist and vel_hist must have shape (n_substeps + 1, N, 2)")
+    for sub in range(n_substeps):
+        if record:
+            _record_state(xs, ys, vxs, vys, pos_hist[sub], vel_hist[sub])
         for i in range(n):
             xs[i], vxs[i] = reflect_into_box(xs[i] + half * vxs[i], vxs[i], width)
             ys[i], vys[i] = reflect_into_box(ys[i] + half * vys[i], vys[i], height)
@@ -686,11 +737,9 @@ def step_swarm_in(pos, vel, field, width, height, h, mass, rho0, b_const, gamma,
             vy = vys[k] + dt * (ays[k] + fy - drag * vys[k])
             xs[k], vxs[k] = reflect_into_box(xs[k] + half * vx, vx, width)
             ys[k], vys[k] = reflect_into_box(ys[k] + half * vy, vy, height)
-    for i in range(n):
-        pos[i, 0] = xs[i]
-        pos[i, 1] = ys[i]
-        vel[i, 0] = vxs[i]
-        vel[i, 1] = vys[i]
+    _record_state(xs, ys, vxs, vys, pos, vel)
+    if record:
+        _record_state(xs, ys, vxs, vys, pos_hist[n_substeps], vel_hist[n_substeps])
     meta[0] = 1 if (valid and kept) else 0
     meta[2] = nwall
     return total_pairs
