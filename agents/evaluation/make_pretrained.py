@@ -60,6 +60,7 @@ def make_pretrained(run, out, trained_by: str, replace: bool = False, episodes: 
         raise ValueError(f"{source.path} lacks {missing}: not a finished --algo all run")
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    staging.chmod(0o755)  # mkdtemp's 0700 would stay on the package's folder
     try:
         for name in SHIPPED_FILES:
             (staging / name).parent.mkdir(parents=True, exist_ok=True)
