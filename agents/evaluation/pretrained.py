@@ -52,9 +52,13 @@ def read_manifest(folder=None) -> dict:
                          "from another release of swarm_env; install the release they came with, or remake "
                          "them with python -m swarm_env.agents.evaluation.make_pretrained")
     missing = [k for k in MANIFEST_KEYS if k not in manifest]
-    if missing or sorted(manifest["files"]) != sorted(SHIPPED_FILES):
-        raise ValueError(f"{path} is corrupt: keys {missing} missing or files {sorted(manifest['files'])} "
-                         f"are not {sorted(SHIPPED_FILES)}")
+    if missing:
+        raise ValueError(f"{path} is corrupt: it lacks {missing}")
+    files = manifest["files"]
+    if not isinstance(files, dict) or sorted(files) != sorted(SHIPPED_FILES) or not all(
+            isinstance(r, dict) and isinstance(r.get("bytes"), int) and isinstance(r.get("sha256"), str)
+            for r in files.values()):
+        raise ValueError(f"{path} is corrupt: \"files\" must give bytes and sha256 of each of {list(SHIPPED_FILES)}")
     return manifest
 
 

@@ -82,6 +82,11 @@ def test_files_from_another_release_are_refused(shipped_copy):
     with pytest.raises(ValueError, match=r"pretrained\.json has format 'swarm_env\.pretrained/0', not "
                                          rf"'{FORMAT}': pretrained policies from another release"):
         verify_pretrained(shipped_copy)
+    del manifest["files"]["mlp.pt"]
+    manifest["format"] = FORMAT
+    (shipped_copy / MANIFEST).write_text(json.dumps(manifest))
+    with pytest.raises(ValueError, match=r"pretrained\.json is corrupt: \"files\" must give bytes and sha256"):
+        verify_pretrained(shipped_copy)
     (shipped_copy / MANIFEST).unlink()
     with pytest.raises(ValueError, match="pretrained.json is missing"):
         read_manifest(shipped_copy)
