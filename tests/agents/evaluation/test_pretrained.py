@@ -6,6 +6,8 @@ import json
 import shutil
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 import torch
 
@@ -19,6 +21,7 @@ from swarm_env.agents.evaluation.pretrained import (FORMAT, MANIFEST, SHIPPED_FI
 from swarm_env.agents.evaluation.runs import build_controller, load_run
 from swarm_env.agents.training.paper_mlp import train_paper_mlp
 from swarm_env.env import SwarmHandEnv
+from swarm_env.vision.preshapes import render_preshape
 from test_eval import LEARNED_VIA, TRAINED_FROM, add_policy, make_run
 
 SHIPPED_CONTROLLERS = ("zero", "random", "mlp", "ppo", "apg", "oracle")
@@ -105,6 +108,17 @@ def test_eval_pretrained_reports_the_shipped_policies(tmp_path, monkeypatch):
         EvalConfig(pretrained=True, run=str(tmp_path))
     with pytest.raises(SystemExit):
         eval_script.parse_args(["--pretrained", "--run", str(tmp_path)])
+
+
+def test_eval_pretrained_on_a_photo(tmp_path, monkeypatch):
+    photo = tmp_path / "hand.png"
+    assert cv2.imwrite(str(photo), render_preshape("u", 0.5, size=320, style="photo", rng=np.random.default_rng(2)))
+    monkeypatch.chdir(tmp_path)
+    result = eval_script.main(EvalConfig(pretrained=True, image=str(photo), controller="apg", video=False))
+    assert Path(result["out"]) == Path("report-pretrained-image")
+    report = json.loads((tmp_path / "report-pretrained-image" / "image_report.json").read_text())
+    assert report["controller"] == "apg" and report["controller_source"] == f"apg policy of {pretrained_dir()}"
+    assert 0.0 <= report["final_iou"] <= 1.0
 
 
 def test_make_pretrained_from_a_run(tmp_path):
