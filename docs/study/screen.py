@@ -52,6 +52,7 @@ APG_ARMS = {
     "apg_repeat2": {"action_repeat": 2},
     "apg_targetmap": {"env": {"target_in_obs": True}},
     "apg_transport0": {"transport_weight": 0.0},
+    "apg_transport3": {"transport_weight": 3.0},
 }
 """APG arms: APGConfig fields changed from the defaults ("env": options added to the run's env).
 apg_transport0 is the default before the transport term (docs/study/before_transport/ holds the
