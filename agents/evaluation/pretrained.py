@@ -76,8 +76,9 @@ def verify_pretrained(folder=None) -> dict:
             raise ValueError(f"pretrained file {path} is truncated: {size} of its {record['bytes']} bytes")
         if size > record["bytes"]:
             raise ValueError(f"pretrained file {path} has {size} bytes, not the {record['bytes']} shipped")
-        if sha256(path) != record["sha256"]:
+        digest = sha256(path)
+        if digest != record["sha256"]:
             raise ValueError(f"pretrained file {path} is not the file shipped with {folder / MANIFEST} "
-                             f"(sha256 {sha256(path)[:12]}..., shipped {record['sha256'][:12]}...): "
+                             f"(sha256 {digest[:12]}..., shipped {record['sha256'][:12]}...): "
                              "replaced by one from another release, or damaged")
     return manifest
