@@ -53,10 +53,14 @@ APG_ARMS = {
     "apg_targetmap": {"env": {"target_in_obs": True}},
     "apg_transport0": {"transport_weight": 0.0},
     "apg_transport3": {"transport_weight": 3.0},
+    "apg_modes8": {"action_modes": 8},
+    "apg_obs32": {"env": {"obs_grid": 32}},
+    "apg_repeat2_envs16_map": {"action_repeat": 2, "num_envs": 16, "env": {"target_in_obs": True}},
 }
 """APG arms: APGConfig fields changed from the defaults ("env": options added to the run's env).
 apg_transport0 is the default before the transport term (docs/study/before_transport/ holds the
-first 5-minute screen, all of whose arms were changes from it)."""
+first 5-minute screen, all of whose arms were changes from it). apg_repeat2_envs16_map joins the
+three changes that each gained most there."""
 REFERENCE_ARM = "apg_transport0"
 """The arm whose idle speed was measured (IDLE_APG_REFERENCE_EPISODE_S); another APG arm's idle
 speed is its cost relative to this one times that."""
