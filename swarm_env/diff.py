@@ -171,11 +171,35 @@ def goal_distance(pos, goals, cfg: task.EnvConfig):
     return ((pos - goals).pow(2).sum(dim=2).mean(dim=1) + delta2).sqrt() / cfg.dx
 
 
-def observation(pos, vel, features, target_maps, cfg: task.EnvConfig):
+def bilinear_counts(pos, side: int, box: float):
+    """Each particle's unit count shared among the 4 observation cells whose centres surround it,
+    by bilinear (tent) weights: float64 (B, side^2), row-major from the bottom-left cell, summing
+    to N per swarm, continuous and piecewise linear in the positions (the histogram's smooth
+    counterpart; a particle within half a cell of the box's edge gives the edge cells its share
+    of the cells beyond). pos (B, N, 2) [m]."""
+    batch = pos.shape[0]
+    u = pos / (box / side) - 0.5  # in cell-centre units
+    low = torch.floor(u.detach())
+    frac = u - low
+    low = low.to(torch.int64)
+    counts = torch.zeros(batch, side * side, dtype=pos.dtype, device=pos.device)
+    for dx_, dy_ in ((0, 0), (1, 0), (0, 1), (1, 1)):
+        wx = frac[..., 0] if dx_ else 1.0 - frac[..., 0]
+        wy = frac[..., 1] if dy_ else 1.0 - frac[..., 1]
+        i = (low[..., 0] + dx_).clamp(0, side - 1)
+        j = (low[..., 1] + dy_).clamp(0, side - 1)
+        counts.scatter_add_(1, j * side + i, wx * wy)
+    return counts
+
+
+def observation(pos, vel, features, target_maps, cfg: task.EnvConfig, occupancy_gradient: bool = False):
     """The benchmark's observation (swarm_env.raster.summarise_swarm's layout) as float64 (B, dim).
 
-    The occupancy grid is a histogram (no gradient); centroid, spread and mean velocity carry
-    gradients (but where clipped); features and target maps are constants of the episode.
+    The occupancy grid is a histogram: without occupancy_gradient it carries no gradient; with
+    it, its values stay the histogram's and its gradient is that of the bilinear counts
+    (bilinear_counts, a straight-through estimator), zero where the histogram is clipped.
+    Centroid, spread and mean velocity carry gradients (but where clipped); features and target
+    maps are constants of the episode.
     """
     batch, n, _ = pos.shape
     side = cfg.obs_grid
@@ -187,6 +211,9 @@ def observation(pos, vel, features, target_maps, cfg: task.EnvConfig):
     counts = torch.zeros(batch, side * side, dtype=pos.dtype, device=pos.device)
     counts.scatter_add_(1, flat, torch.full_like(flat, 1, dtype=pos.dtype))
     grid = 0.5 * (counts * fill).clamp(max=2.0)
+    if occupancy_gradient and pos.requires_grad:
+        smooth = 0.5 * fill * bilinear_counts(pos, side, box)
+        grid = grid + (smooth - smooth.detach()) * (counts * fill < 2.0)
     centre = pos.mean(dim=1)
     spread = ((pos - centre[:, None, :]) ** 2).mean(dim=1).sqrt() / (0.5 * box)
     mean_v = vel.mean(dim=1) / cfg.max_speed
@@ -200,7 +227,8 @@ class DiffSwarmEnv:
     """num_envs SwarmHand swarms on the twin (see the module docstring); no autoreset."""
 
     def __init__(self, num_envs: int, device="cpu", sharpness: float = DEFAULT_SHARPNESS,
-                 backend: str = "auto", config: task.EnvConfig | None = None, **options):
+                 backend: str = "auto", config: task.EnvConfig | None = None, occupancy_gradient: bool = False,
+                 **options):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         if config is not None and options:
@@ -211,6 +239,9 @@ class DiffSwarmEnv:
         self.num_envs = int(num_envs)
         self.device = torch.device(device)
         self.sharpness = float(sharpness)
+        if not isinstance(occupancy_gradient, bool):
+            raise ValueError(f"occupancy_gradient must be True or False, got {occupancy_gradient!r}")
+        self.occupancy_gradient = occupancy_gradient
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         if backend == "auto":
@@ -281,7 +312,8 @@ class DiffSwarmEnv:
 
     def observation(self):
         """The current observation, float64 (B, observation_dim), differentiable (see observation)."""
-        return observation(self.pos, self.vel, self.features, self.target_maps, self.config)
+        return observation(self.pos, self.vel, self.features, self.target_maps, self.config,
+                           self.occupancy_gradient)
 
     def target_distance(self):
         """The particles' mean distance to the target in rest spacings, (B,), differentiable
@@ -328,8 +360,10 @@ class DiffSwarmEnv:
 
 
 def make(num_envs: int = 1, device="cpu", sharpness: float = DEFAULT_SHARPNESS, backend: str = "auto",
-         **env_config) -> DiffSwarmEnv:
+         occupancy_gradient: bool = False, **env_config) -> DiffSwarmEnv:
     """A DiffSwarmEnv of num_envs swarms on device ("cpu", "cuda", a torch.device) with the
     dynamics of backend (BACKENDS), with any EnvConfig field as a keyword (or
-    config=EnvConfig(...))."""
-    return DiffSwarmEnv(num_envs, device=device, sharpness=sharpness, backend=backend, **env_config)
+    config=EnvConfig(...)); occupancy_gradient: the observation's occupancy grid passes the
+    bilinear counts' gradient (observation)."""
+    return DiffSwarmEnv(num_envs, device=device, sharpness=sharpness, backend=backend,
+                        occupancy_gradient=occupancy_gradient, **env_config)

@@ -192,3 +192,39 @@ def test_transport_distance_is_the_oracles_matching_and_its_gradient_points_to_t
     at = g.clone().requires_grad_()
     (at_goal,) = torch.autograd.grad(diff.goal_distance(at, g, cfg).sum(), at)
     assert torch.isfinite(at_goal).all() and at_goal.abs().max() == 0
+
+
+def test_bilinear_counts_share_each_particle_and_match_central_differences():
+    rng = np.random.default_rng(3)
+    pos = torch.tensor(rng.uniform(0.0, 1.0, (2, 36, 2)), requires_grad=True)
+    counts = diff.bilinear_counts(pos, 16, 1.0)
+    np.testing.assert_allclose(counts.sum(dim=1).detach().numpy(), [36.0, 36.0], rtol=1e-12)
+    # a particle at a cell centre counts wholly there (row-major from the bottom-left, as the histogram)
+    centre = torch.tensor([[[(3 + 0.5) / 16, (5 + 0.5) / 16]]], dtype=torch.float64)
+    assert diff.bilinear_counts(centre, 16, 1.0)[0, 5 * 16 + 3].item() == pytest.approx(1.0)
+    weights = torch.tensor(rng.normal(size=(2, 256)))
+    (grad,) = torch.autograd.grad((diff.bilinear_counts(pos, 16, 1.0) * weights).sum(), pos)
+    eps = 1e-7
+    for b, j, k in ((0, 3, 0), (1, 17, 1), (0, 30, 1)):
+        shifted = [pos.detach().clone() for _ in range(2)]
+        shifted[0][b, j, k] += eps
+        shifted[1][b, j, k] -= eps
+        plus, minus = ((diff.bilinear_counts(p, 16, 1.0) * weights)[b].sum().item() for p in shifted)
+        assert grad[b, j, k].item() == pytest.approx((plus - minus) / (2 * eps), rel=1e-5, abs=1e-9)
+
+
+def test_occupancy_gradient_keeps_the_histogram_and_passes_the_bilinear_counts_gradient():
+    plain = diff.make(2, n_particles=36)
+    passing = diff.make(2, n_particles=36, occupancy_gradient=True)
+    actions = torch.full((2, plain.config.action_dim), 0.3, dtype=torch.float64, requires_grad=True)
+    grads = []
+    for env in (plain, passing):
+        env.reset(seed=2)
+        obs = env.step(actions)[0]
+        grid = obs[:, 6:6 + 256]
+        grads.append(torch.autograd.grad(grid.sum() + (grid ** 2).sum(), actions, allow_unused=True)[0])
+        assert torch.equal(obs.detach(), plain.observation().detach())  # the same values, bit for bit
+    assert grads[0] is None or grads[0].abs().sum() == 0  # a histogram: no gradient
+    assert grads[1].abs().sum() > 0
+    with pytest.raises(ValueError, match="occupancy_gradient"):
+        diff.make(1, occupancy_gradient=1)

@@ -74,7 +74,7 @@ class Learner:
         env_cfg = cfg.env_config
         torch.manual_seed(cfg.seed)
         self.policy = APGPolicy(env_cfg.observation_dim, env_cfg.region_grid, a.net_arch, a.activation,
-                                a.action_modes)
+                                a.action_modes, a.policy, env_cfg.obs_grid, a.conv_channels)
         self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=a.learning_rate)
         self.critic = self.target_critic = self.critic_optimizer = None
         if a.critic:
@@ -128,6 +128,12 @@ def load_checkpoint(path: Path) -> dict:
     if not isinstance(saved, dict) or saved.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path} is not an APG checkpoint of this version (expected format {CHECKPOINT_FORMAT!r})")
     return saved
+
+
+def make_env(cfg: TrainConfig) -> diff.DiffSwarmEnv:
+    """The differentiable env the learner trains on: cfg.apg.num_envs swarms of the run's env."""
+    a = cfg.apg
+    return diff.make(a.num_envs, config=cfg.env_config, sharpness=a.sharpness, occupancy_gradient=a.occupancy_gradient)
 
 
 def evaluate_apg(policy: APGPolicy, cfg: TrainConfig) -> dict:
@@ -289,7 +295,7 @@ def train_apg(cfg: TrainConfig, run_dir: Path, previous: dict | None) -> dict:
         writer.add_scalar("eval/mean_final_iou", summary["mean_final_iou"], env_steps)
 
     writer = SummaryWriter(str(run_dir / "tb" / "apg_1"))
-    env = diff.make(a.num_envs, config=cfg.env_config, sharpness=a.sharpness)
+    env = make_env(cfg)
     generator = torch.Generator()
     if not history:
         evaluate()

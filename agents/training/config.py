@@ -82,6 +82,9 @@ DEFAULT_ACTION_REPEAT = 4
 """Where PPO runs: stable-baselines3 in this process, or Ray RLlib (swarm_env.agents.training.rllib) on a Ray cluster."""
 ACTIVATIONS = ("tanh", "relu")
 """Hidden activations of the PPO networks (swarm_env.agents.training.ppo maps them to torch modules)."""
+POLICY_KINDS = ("mlp", "conv")
+"""APGConfig.policy's networks (swarm_env.agents.controllers.apg.POLICY_KINDS, named here without
+importing torch)."""
 # The eval env's seeds are offset from the training seed so its targets are held out
 # from the training episodes' first draws.
 EVAL_SEED_OFFSET = 10_000
@@ -119,8 +122,20 @@ class APGConfig:
     action_modes: int = 6
     """The policy acts with the coefficients of action_modes x action_modes force modes per
     component (swarm_env.agents.controllers.actions.force_modes); 0: on the raw region entries."""
+    policy: str = "mlp"
+    """The policy's network (swarm_env.agents.controllers.apg.APGPolicy): "mlp" on the flat
+    observation; "conv", fully convolutional on the occupancy and target maps (the env must
+    observe the target: target_in_obs or randomize_pose), a force per region, which follows a
+    target wherever it lies."""
+    conv_channels: int = 32
+    """Channels of the conv policy's layers (policy "conv")."""
+    occupancy_gradient: bool = False
+    """Pass a gradient through the observation's occupancy grid (swarm_env.diff.observation:
+    its values stay the benchmark's histogram, its gradient is the bilinear counts'); False: the
+    grid is a constant of each step, as a histogram is, and only the swarm summary carries the
+    policy's feedback through its observations."""
     net_arch: tuple[int, ...] = (256, 256)
-    """Hidden layers of the policy (and of the critic)."""
+    """Hidden layers of the MLP policy (and of the critic)."""
     activation: str = "tanh"
     """Hidden activation of the policy (and of the critic): "tanh" or "relu"."""
     learning_rate: float = 1e-3
@@ -172,7 +187,7 @@ class APGConfig:
 
     def __post_init__(self):
         for name, low in (("env_steps", 1), ("num_envs", 1), ("window", 1), ("action_repeat", 1),
-                          ("action_modes", 0), ("critic_iterations", 1), ("critic_minibatches", 1),
+                          ("action_modes", 0), ("conv_channels", 1), ("critic_iterations", 1), ("critic_minibatches", 1),
                           ("eval_every", 0), ("checkpoint_every", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
@@ -196,8 +211,11 @@ class APGConfig:
             raise ValueError(f"apg.lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
         if self.activation not in ACTIVATIONS:
             raise ValueError(f"apg.activation must be one of {ACTIVATIONS}, got {self.activation!r}")
-        if not isinstance(self.critic, bool):
-            raise ValueError(f"apg.critic must be True or False, got {self.critic!r}")
+        if self.policy not in POLICY_KINDS:
+            raise ValueError(f"apg.policy must be one of {POLICY_KINDS}, got {self.policy!r}")
+        for name in ("critic", "occupancy_gradient"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"apg.{name} must be True or False, got {getattr(self, name)!r}")
         arch = tuple(self.net_arch)
         if not arch or any(isinstance(w, bool) or not isinstance(w, (int, np.integer)) or w < 1 for w in arch):
             raise ValueError(f"apg.net_arch must be a non-empty sequence of integers >= 1, got {self.net_arch!r}")
@@ -431,6 +449,17 @@ class TrainConfig:
         if self.action_modes > min(env.region_grid):
             raise ValueError(f"action_modes must be <= the env's smaller region grid side "
                              f"{min(env.region_grid)}, got {self.action_modes}")
+        if self.apg.action_modes > min(env.region_grid):
+            raise ValueError(f"apg.action_modes must be <= the env's smaller region grid side "
+                             f"{min(env.region_grid)}, got {self.apg.action_modes}")
+        if self.apg.policy == "conv":
+            rows, cols = env.region_grid
+            if not env.observes_target:
+                raise ValueError("apg.policy 'conv' reads the target map: set the env's target_in_obs "
+                                 "(or randomize_pose) to true")
+            if rows != cols or env.obs_grid % rows:
+                raise ValueError(f"apg.policy 'conv' needs a square region grid whose side divides obs_grid "
+                                 f"(got region_grid {tuple(env.region_grid)}, obs_grid {env.obs_grid})")
 
     def _check_rllib_options(self) -> None:
         if self.ray_address is not None and (not isinstance(self.ray_address, str) or not self.ray_address.strip()):

@@ -28,7 +28,6 @@ from pathlib import Path
 
 import torch
 
-from swarm_env import diff
 from swarm_env.agents.evaluation.evaluate import EvalConfig, evaluate
 from swarm_env.agents.evaluation.study import study
 from swarm_env.agents.training import apg
@@ -56,6 +55,10 @@ APG_ARMS = {
     "apg_modes8": {"action_modes": 8},
     "apg_obs32": {"env": {"obs_grid": 32}},
     "apg_repeat2_envs16_map": {"action_repeat": 2, "num_envs": 16, "env": {"target_in_obs": True}},
+    "apg_occgrad": {"occupancy_gradient": True},
+    "apg_conv": {"policy": "conv", "action_modes": 0, "env": {"target_in_obs": True}},
+    "apg_conv_occgrad": {"policy": "conv", "action_modes": 0, "occupancy_gradient": True,
+                         "env": {"target_in_obs": True}},
 }
 """APG arms: APGConfig fields changed from the defaults ("env": options added to the run's env).
 apg_transport0 is the default before the transport term (docs/study/before_transport/ holds the
@@ -100,7 +103,7 @@ def idle_apg_episode_seconds(arm: str, seed: int, episodes: int = 3) -> float:
         cfg = apg_config(name, "calibrate", seed, Path("unused"), 1)
         torch.set_num_threads(cfg.torch_threads)
         learner = apg.Learner(cfg)
-        env = diff.make(cfg.apg.num_envs, config=cfg.env_config, sharpness=cfg.apg.sharpness)
+        env = apg.make_env(cfg)
         runners.append((learner, env, cfg))
     seconds = {"forward": 0.0, "backward": 0.0, "critic": 0.0}
     times = ([], [])

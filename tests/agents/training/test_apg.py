@@ -23,11 +23,11 @@ TINY_ENV = {"n_particles": 36, "max_episode_steps": 16}
 EPISODE = 2 * 16  # env steps of one batch episode of the tiny config
 
 
-def tiny(tmp_path, name="tiny", **apg_overrides) -> TrainConfig:
+def tiny(tmp_path, name="tiny", env=TINY_ENV, **apg_overrides) -> TrainConfig:
     options = dict(env_steps=3 * EPISODE, num_envs=2, window=8, action_repeat=4, net_arch=(32, 32),
                    eval_every=2 * EPISODE, checkpoint_every=EPISODE)
     return TrainConfig(out=str(tmp_path), name=name, algo="apg", eval_episodes=2, progress_bar=False,
-                       env=TINY_ENV, apg=APGConfig(**{**options, **apg_overrides}))
+                       env=env, apg=APGConfig(**{**options, **apg_overrides}))
 
 
 def policy_bits(run_dir) -> list[bytes]:
@@ -268,3 +268,75 @@ def test_learning_curves_and_study_read_apg_runs(trained, tmp_path):
     assert arm["env_steps"] == [3 * EPISODE] and arm["decisions"] == [3 * EPISODE // 4]
     kept = study.study([tmp_path / "records" / "tiny_seed0.json"])  # the record alone gives the same
     assert kept["arms"]["tiny"]["iqm"] == arm["iqm"] and kept["arms"]["tiny"]["per_class"] == arm["per_class"]
+
+
+CONV_ENV = {**TINY_ENV, "target_in_obs": True}
+
+
+def test_conv_policy_reads_its_maps_where_they_lie_and_acts_in_the_envs_layout():
+    from swarm_env.agents.controllers.apg import APGPolicy
+
+    env_cfg = TrainConfig(env=CONV_ENV).env_config
+    policy = APGPolicy(env_cfg.observation_dim, env_cfg.region_grid, action_modes=0, kind="conv",
+                       obs_grid=env_cfg.obs_grid, channels=4)
+    trunk = policy.net[0]
+    obs = torch.zeros(1, env_cfg.observation_dim)
+    g = env_cfg.obs_grid
+    obs[0, 6 + 2 * g + 13] = 1.0                    # occupancy at row 2, column 13
+    obs[0, 6 + g * g + 6 + 9 * g + 4] = 0.5          # target map at row 9, column 4
+    obs[0, 0] = 0.25                                  # the first feature
+    image = trunk.image(obs)
+    assert image.shape == (1, 16, g, g)
+    assert image[0, 0].nonzero().tolist() == [[2, 13]] and image[0, 1].nonzero().tolist() == [[9, 4]]
+    assert image[0, 2, 2, 13].item() == pytest.approx((13.5 / g) * 2 - 1)   # x of the cell's centre
+    assert image[0, 3, 2, 13].item() == pytest.approx((2.5 / g) * 2 - 1)    # y
+    assert torch.all(image[0, 4] == 0.25)
+
+    class Fixed(torch.nn.Module):  # channel c at region (r, q): 100 c + 10 r + q
+        def forward(self, image):
+            c, r, q = torch.meshgrid(torch.arange(4.0), torch.arange(8.0), torch.arange(8.0), indexing="ij")
+            return (100 * c + 10 * r + q).expand(image.shape[0], -1, -1, -1)
+
+    trunk.body = Fixed()
+    with torch.no_grad():
+        trunk.out.weight.zero_()
+        trunk.out.weight[0, 0] = trunk.out.weight[1, 1] = 1.0
+        trunk.out.bias.zero_()
+    field = trunk(obs)[0].reshape(8, 8, 2)  # the env's action: row-major from the bottom-left, x then y
+    assert field[3, 5].tolist() == [35.0, 135.0]
+    with pytest.raises(ValueError, match="occupancy and the target map"):
+        APGPolicy(TrainConfig(env=TINY_ENV).env_config.observation_dim, (8, 8), kind="conv")
+
+
+def test_conv_policy_with_occupancy_gradient_trains_saves_and_acts(tmp_path):
+    cfg = tiny(tmp_path, name="conv", env=CONV_ENV, policy="conv", conv_channels=4, action_modes=4,
+               occupancy_gradient=True)
+    metrics = train.main(cfg)
+    assert metrics["apg"]["env_steps"] == 3 * EPISODE
+    policy, _ = load_apg_policy(cfg.run_dir / apg.POLICY_PATH)
+    assert policy.arch["kind"] == "conv" and policy.arch["channels"] == 4
+    trained = apg.Learner(cfg)
+    trained.load_state_dict(apg.load_checkpoint(apg.latest_checkpoint(cfg.run_dir / "checkpoints")[1])["learner"])
+    obs = torch.rand(3, cfg.env_config.observation_dim)
+    with torch.no_grad():
+        assert torch.equal(policy(obs), trained.policy(obs))
+        actions = policy(obs)
+    # with 4 x 4 modes its forces lie in their span: the projection leaves them as they are
+    np.testing.assert_allclose((actions @ policy.basis.T).numpy(), actions.numpy(), atol=1e-5)
+    controller = apg.load_apg_controller(cfg.run_dir)
+    env = SwarmHandEnv(config=cfg.env_config)
+    env.reset(seed=3)
+    assert controller.act(env).shape == (cfg.env_config.action_dim,)
+
+
+@pytest.mark.parametrize("changes, env, match", [
+    ({"policy": "cnn"}, TINY_ENV, "apg.policy must be one of"),
+    ({"policy": "conv"}, TINY_ENV, "reads the target map"),
+    ({"policy": "conv"}, {**CONV_ENV, "obs_grid": 12}, "divides obs_grid"),
+    ({"occupancy_gradient": 1}, TINY_ENV, "apg.occupancy_gradient"),
+    ({"conv_channels": 0}, TINY_ENV, "apg.conv_channels"),
+    ({"action_modes": 9}, TINY_ENV, "apg.action_modes must be <="),
+])
+def test_bad_policy_options_are_named(changes, env, match):
+    with pytest.raises(ValueError, match=match):
+        TrainConfig(algo="apg", env=env, apg=APGConfig(**changes))
