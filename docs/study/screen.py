@@ -56,6 +56,7 @@ APG_ARMS = {
     "apg_obs32": {"env": {"obs_grid": 32}},
     "apg_repeat2_envs16_map": {"action_repeat": 2, "num_envs": 16, "env": {"target_in_obs": True}},
     "apg_repeat2_modes8": {"action_repeat": 2, "action_modes": 8},
+    "apg_window64_repeat2": {"window": 64, "action_repeat": 2},
     "apg_occgrad": {"occupancy_gradient": True},
     "apg_conv": {"policy": "conv", "action_modes": 0, "env": {"target_in_obs": True}},
     "apg_conv_occgrad": {"policy": "conv", "action_modes": 0, "occupancy_gradient": True,
