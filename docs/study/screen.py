@@ -15,11 +15,14 @@ alternating, the medians), which the machine's load moves far less than either t
 study can run beside other work (at low priority: nice -n 19), and its records say what each run
 would have been on the idle machine. An arm whose record exists is skipped: a study spread over
 several sessions keeps what it measured, and what did not work stays in the table with its figure.
+Each run's controller is also scored on the five independent hand silhouettes (hands.py): how far
+it generalises beyond the canonical preshapes, kept as docs/study/hands/<run>.json.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import statistics
 import time
@@ -33,6 +36,8 @@ from swarm_env.agents.evaluation.study import study
 from swarm_env.agents.training import apg
 from swarm_env.agents.training.config import APGConfig, TrainConfig
 from swarm_env.agents.training.pipeline import main as train
+
+from hands import hand_scores  # docs/study/hands.py, beside this script
 
 HERE = Path(__file__).resolve().parent
 APG_ARMS = {
@@ -139,6 +144,10 @@ def run_arm(arm: str, seed: int, minutes: float, out: Path, record: Path) -> Non
     evaluate(EvalConfig(run=str(cfg.run_dir), controllers=(controller,), video=False))
     result = study([cfg.run_dir], record=str(record))
     print(f"{name}: {result['arms'][name.rsplit('_seed', 1)[0]]['mean']:.3f} held-out mean final IoU", flush=True)
+    hands = hand_scores(str(cfg.run_dir), [controller])[controller]
+    (record / "hands").mkdir(parents=True, exist_ok=True)
+    (record / "hands" / f"{name}.json").write_text(json.dumps({"run": name, controller: hands}, indent=1) + "\n")
+    print(f"{name}: {hands['mean']:.3f} mean final IoU on the five hand silhouettes (hands.py)", flush=True)
 
 
 def main(argv=None) -> None:
