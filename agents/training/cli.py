@@ -13,6 +13,7 @@ and calls it. It is the ``swarm-train`` command of an install (``run``) and, in 
     python train.py                      # the default job: MLP, APG, then PPO with the default budgets
     python train.py --preset long        # the same at the long budgets into runs/all_long_seed0
     python train.py --algo apg --apg-env-steps 400000 --name grad1   # the gradient learner alone
+    python train.py --algo apg --apg-policy conv --env target_in_obs=true   # its conv policy
     python train.py --algo dagger        # the DAgger baseline into runs/dagger_seed0
     python train.py --algo ppo --timesteps 200000 --num-envs 16 --seed 1 --name try1
     python train.py --name try1 --resume --timesteps 400000   # continue try1 up to 400k steps
@@ -54,11 +55,12 @@ too; resumed from a Ctrl-C checkpoint, not (it drops the unfinished rollout, fre
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from dataclasses import replace
 from pathlib import Path
 
-from swarm_env.agents.training.config import ALGOS, BACKENDS, PRESETS, TrainConfig
+from swarm_env.agents.training.config import ALGOS, BACKENDS, POLICY_KINDS, PRESETS, TrainConfig
 from swarm_env.agents.training.pipeline import main
 
 __all__ = ["main", "parse_args", "run"]
@@ -87,6 +89,13 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
                         help=f"PPO's parallel training envs, all runners together (default {defaults.num_envs}, "
                              f"or runners x --envs-per-runner); with --algo apg, APG's swarms per batch "
                              f"(default {defaults.apg.num_envs})")
+    parser.add_argument("--apg-policy", choices=POLICY_KINDS, default=defaults.apg.policy,
+                        help="APG's network: mlp on the flat observation, or conv on the occupancy and "
+                             "target maps (it needs --env target_in_obs=true or randomize_pose=true)")
+    parser.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
+                        help="a SwarmHand-v0 option (an EnvConfig field) for every learner of the run, its "
+                             "value as JSON (true, 0.5, [8, 8], \"photo\"; a bare word is a string); repeat "
+                             "for several")
     parser.add_argument("--seed", type=int, default=defaults.seed)
     parser.add_argument("--out", default=defaults.out, help="folder of the run folders")
     parser.add_argument("--name", default=None, help="run folder name (default <algo>_seed<seed>)")
@@ -115,17 +124,27 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
     if args.algo in ("ppo", "dagger", "mlp") and args.apg_env_steps is not None:
         parser.error(f"--apg-env-steps is the APG budget; --algo {args.algo} trains no APG")
     preset = PRESETS[args.preset]
+    env = dict(defaults.env)
+    for item in args.env:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            parser.error(f"--env takes KEY=VALUE (an EnvConfig field and its value), got {item!r}")
+        try:
+            env[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            env[key.strip()] = value
     name = args.name
     if name is None and args.preset != "default":
         name = f"{args.algo}_{args.preset}_seed{args.seed}"
     try:
-        apg = replace(defaults.apg, env_steps=preset.apg_env_steps if args.apg_env_steps is None else args.apg_env_steps)
+        apg = replace(defaults.apg, env_steps=preset.apg_env_steps if args.apg_env_steps is None else args.apg_env_steps,
+                      policy=args.apg_policy)
         if args.algo == "apg":  # --num-envs and --action-repeat are the learner's being trained
             apg = replace(apg, num_envs=defaults.apg.num_envs if args.num_envs is None else num_envs,
                           action_repeat=args.action_repeat or apg.action_repeat)
             num_envs, args.action_repeat = defaults.num_envs, None
         timesteps = preset.total_timesteps if args.timesteps is None else args.timesteps
-        return TrainConfig(algo=args.algo, total_timesteps=timesteps, num_envs=num_envs, apg=apg,
+        return TrainConfig(algo=args.algo, total_timesteps=timesteps, num_envs=num_envs, apg=apg, env=env,
                            action_repeat=args.action_repeat,
                            seed=args.seed, out=args.out, name=name, resume=args.resume,
                            progress_bar=not args.no_progress, backend=args.backend,

@@ -456,7 +456,7 @@ class TrainConfig:
             rows, cols = env.region_grid
             if not env.observes_target:
                 raise ValueError("apg.policy 'conv' reads the target map: set the env's target_in_obs "
-                                 "(or randomize_pose) to true")
+                                 "(or randomize_pose) to true (train.py: --env target_in_obs=true)")
             if rows != cols or env.obs_grid % rows:
                 raise ValueError(f"apg.policy 'conv' needs a square region grid whose side divides obs_grid "
                                  f"(got region_grid {tuple(env.region_grid)}, obs_grid {env.obs_grid})")

@@ -244,7 +244,19 @@ def test_train_cli_apg_flags(capsys):
     assert (cfg.apg.env_steps, cfg.apg.num_envs, cfg.apg.action_repeat) == (6400, 8, 2)
     assert cfg.num_envs == TrainConfig().num_envs and cfg.action_repeat == TrainConfig().action_repeat
     default = train.parse_args([])
-    assert default.algo == "all" and default.apg == APGConfig()
+    assert default.algo == "all" and default.apg == APGConfig() and default.env == TrainConfig().env
+    conv = train.parse_args(["--algo", "apg", "--apg-policy", "conv", "--env", "target_in_obs=true",
+                             "--env", "region_grid=[8, 8]", "--env", "target_style=photo"])
+    assert conv.apg.policy == "conv"
+    assert conv.env == {**TrainConfig().env, "target_in_obs": True, "region_grid": [8, 8], "target_style": "photo"}
+    assert conv.env_config.observes_target and conv.env_config.target_style == "photo"
+    for argv, match in ((["--algo", "apg", "--apg-policy", "conv"], "--env target_in_obs=true"),
+                        (["--env", "target_in_obs"], "KEY=VALUE"),
+                        (["--env", "no_such_option=1"], "unknown SwarmHand option"),
+                        (["--apg-policy", "cnn"], "invalid choice")):
+        with pytest.raises(SystemExit):
+            train.parse_args(argv)
+        assert match in capsys.readouterr().err
     for argv, match in ((["--algo", "apg", "--timesteps", "10"], "--apg-env-steps"),
                         (["--algo", "ppo", "--apg-env-steps", "10"], "trains no APG")):
         with pytest.raises(SystemExit):
