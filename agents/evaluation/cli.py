@@ -4,6 +4,7 @@
                    [--episodes N] [--seed S] [--out DIR] [--no-video]
     python eval.py --image hand.jpg [--controller mlp|oracle|ppo|apg|dagger] [--run runs/<name>] [--out DIR]
     python eval.py --pretrained [--episodes N] [--image hand.jpg --controller apg]
+    python eval.py --run runs/<name> --targets hands      # on hands no learner trained on
 
 ``--pretrained`` takes the policies shipped inside the package (swarm_env/pretrained: the paper MLP,
 APG and PPO of one train.py run, verified against their manifest) in place of a run folder, and
@@ -13,7 +14,10 @@ The first writes report.json, report.md, formations.png, iou_curves.png and a vi
 for the best controller into DIR (default <first run>/report; an existing folder gets a "-2",
 "-3", ... sibling instead). With several run folders (same env options), each learned controller
 (mlp, ppo, apg, dagger) comes from the first run that has it: ``--run runs/all_seed0 runs/dagger_seed0``
-reports the paper MLP, the reward-trained APG and PPO and the DAgger imitation side by side. Every
+reports the paper MLP, the reward-trained APG and PPO and the DAgger imitation side by side. With
+``--targets hands`` the held-out targets are silhouettes of the independent hand renderer
+(rotated, proportioned and placed at random) instead of the canonical preshapes, into
+<run>/report-hands: how far each controller generalises beyond what it trained on. Every
 controller's entry says what it learned from (``trained_from``: reward, oracle, paper or none)
 and how (``learned_via``: simulator gradients, model-free RL, supervised imitation, supervised
 fit or nothing). The second
@@ -33,7 +37,7 @@ import argparse
 import dataclasses
 import sys
 
-from swarm_env.agents.evaluation.evaluate import CONTROLLERS, IMAGE_CONTROLLERS, EvalConfig, evaluate
+from swarm_env.agents.evaluation.evaluate import CONTROLLERS, IMAGE_CONTROLLERS, TARGETS, EvalConfig, evaluate
 
 __all__ = ["main", "parse_args", "run"]
 
@@ -51,6 +55,9 @@ def parse_args(argv: list[str] | None = None) -> EvalConfig:
     parser.add_argument("--seed", type=int, default=defaults["seed"], help="reset seed of held-out episode 0")
     parser.add_argument("--out", help="output folder (default <run>/report)")
     parser.add_argument("--no-video", dest="video", action="store_false", help="skip the videos")
+    parser.add_argument("--targets", choices=TARGETS, default=defaults["targets"],
+                        help="held-out targets: the canonical preshapes (default), or hands of the independent "
+                             "renderer, which no learner trains on (reports into <run>/report-hands)")
     parser.add_argument("--pretrained", action="store_true",
                         help="the policies shipped in the package (paper MLP, APG, PPO) in place of --run; "
                              "reports into ./report-pretrained unless --out")
@@ -62,7 +69,8 @@ def parse_args(argv: list[str] | None = None) -> EvalConfig:
     try:
         return EvalConfig(run=tuple(args.run) if args.run else None, controllers=args.controllers,
                           episodes=args.episodes, apertures=args.apertures, seed=args.seed, out=args.out, video=args.video,
-                          image=args.image, controller=args.controller, pretrained=args.pretrained)
+                          image=args.image, controller=args.controller, pretrained=args.pretrained,
+                          targets=args.targets)
     except ValueError as err:
         parser.error(str(err))
 

@@ -1,10 +1,12 @@
-"""Episodes of the held-out set: which targets and seeds (``held_out_set``), one controller's
-run through one episode (``run_episode``, optionally recorded for rendering), all of a
-controller's episodes (``evaluate_controller``) and their final-IoU statistics (``summarise``).
+"""Episodes of the held-out set: which targets and seeds (``held_out_set``; ``held_out_hands``
+for hands of the independent renderer), one controller's run through one episode
+(``run_episode``, optionally recorded for rendering), all of a controller's episodes
+(``evaluate_controller``) and their final-IoU statistics (``summarise``).
 
 Every controller meets the same targets: the j-th spec resets a single ``SwarmHandEnv`` with
-``seed + j`` and ``options={"preshape": kind, "aperture": a}``. The score of an episode is its
-final IoU (``info["iou"]`` after the last step).
+``seed + j`` and ``options={"preshape": kind, "aperture": a}``, or for a hand
+``options={"target_image": hand_image(spec)}``. The score of an episode is its final IoU
+(``info["iou"]`` after the last step).
 """
 
 from __future__ import annotations
@@ -18,13 +20,34 @@ from swarm_env import task
 from swarm_env.env import SwarmHandEnv
 
 
+HAND_SEED = 100
+"""Seed of the first held-out hand (hand j of class k, in handgen.KINDS order, draws from
+default_rng(HAND_SEED + k + len(KINDS) j)); the renderer's dev and test splits of the vision
+sweeps draw from other seeds."""
+HAND_SIZE = 320
+"""Side of a held-out hand's image [px]."""
+
+
 @dataclass(frozen=True)
 class EpisodeSpec:
-    """One held-out episode: the reset options and seed."""
+    """One held-out episode: the reset options and seed. hand_seed: None for the canonical
+    preshape (kind, aperture); else the target is the silhouette of the independent renderer's
+    hand of that kind and aperture drawn from default_rng(hand_seed) (hand_image)."""
 
     kind: str
     aperture: float
     seed: int
+    hand_seed: int | None = None
+
+
+def hand_image(spec: EpisodeSpec) -> np.ndarray:
+    """The mask image of spec's hand: swarm_env.vision.handgen.render_hand(kind, aperture,
+    default_rng(hand_seed), size=HAND_SIZE, style="mask") (rotated, proportioned and placed at
+    random, with or without forearm), uint8 (HAND_SIZE, HAND_SIZE)."""
+    from swarm_env.vision import handgen
+
+    rng = np.random.default_rng(spec.hand_seed)
+    return handgen.render_hand(spec.kind, spec.aperture, rng, size=HAND_SIZE, style="mask").image
 
 
 @dataclass
@@ -59,12 +82,26 @@ def held_out_set(kinds: tuple[str, ...], episodes: int, apertures: tuple[float, 
     return specs
 
 
+def held_out_hands(kinds: tuple[str, ...], episodes: int, apertures: tuple[float, ...],
+                   seed: int) -> list[EpisodeSpec]:
+    """held_out_set's episodes with hands of the independent renderer as targets: hand i of a
+    kind has apertures[i % len(apertures)] and hand_seed HAND_SEED + k + len(KINDS) i (k the
+    kind's index in handgen.KINDS); the j-th spec overall resets with seed + j."""
+    from swarm_env.vision import handgen
+
+    return [EpisodeSpec(s.kind, s.aperture, s.seed,
+                        HAND_SEED + handgen.KINDS.index(s.kind) + len(handgen.KINDS) * (i % episodes))
+            for i, s in enumerate(held_out_set(kinds, episodes, apertures, seed))]
+
+
 def run_episode(env: SwarmHandEnv, controller, spec: EpisodeSpec, record: bool = False,
                 options: dict | None = None) -> Episode:
     """Reset env to spec (or to the given reset options, with spec's seed), let the controller
     act for config.max_episode_steps steps."""
     cfg = env.config
-    if options is None:
+    if options is None and spec.hand_seed is not None:
+        options = {"target_image": hand_image(spec)}
+    elif options is None:
         options = {"preshape": spec.kind, "aperture": spec.aperture}
     _, info = env.reset(seed=spec.seed, options=options)
     steps = cfg.max_episode_steps

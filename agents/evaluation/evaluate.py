@@ -24,7 +24,8 @@ import numpy as np
 
 from swarm_env.agents.evaluation import reporting
 from swarm_env.agents.evaluation.pretrained import pretrained_dir, verify_pretrained
-from swarm_env.agents.evaluation.episodes import EpisodeSpec, evaluate_controller, held_out_set, run_episode, summarise
+from swarm_env.agents.evaluation.episodes import (EpisodeSpec, evaluate_controller, held_out_hands, held_out_set,
+                                                  run_episode, summarise)
 from swarm_env.agents.evaluation.runs import (CONTROLLERS, LEARNED, LEARNED_VIA, MLP_FILE, RUN_CONFIG, TRAINED_FROM,
                                     RunFolder, build_controller, load_paper_mlp, load_run, load_runs)
 from swarm_env import task
@@ -35,6 +36,8 @@ IMAGE_CONTROLLERS = ("mlp", "oracle", "ppo", "apg", "dagger")
 """Controllers of the --image episode: mlp (the paper's path, the default), oracle, and the
 run's learned policies ppo (from reward alone, model-free), apg (from reward, through the
 simulator's gradients) and dagger (imitation of the oracle)."""
+TARGETS = ("preshapes", "hands")
+"""EvalConfig.targets: the held-out set's targets."""
 REPORT_DIR = "report"
 """Default output folder inside the run (train.py's EvalCallback already writes <run>/eval)."""
 
@@ -79,6 +82,12 @@ class EvalConfig:
     or "dagger" (these three need run)."""
     success_iou: float = 0.8
     """An episode succeeds when its final IoU is at least this."""
+    targets: str = "preshapes"
+    """Targets of the held-out set (TARGETS): "preshapes", the canonical preshapes the learners
+    train on (held_out_set); "hands", silhouettes of the independent hand renderer
+    (swarm_env.vision.handgen, held_out_hands: rotated, proportioned and placed at random, with
+    or without forearm), which no learner trains on: how far a controller generalises. Reports
+    go to <run>/report-hands unless out is given."""
     pretrained: bool = False
     """Evaluate the policies shipped in the package (swarm_env/pretrained: the paper MLP, APG and
     PPO of one run, checked against its manifest pretrained.json first) as the run; exclusive
@@ -143,6 +152,10 @@ class EvalConfig:
             raise ValueError(f"success_iou must be a number in (0, 1], got {self.success_iou!r}")
         if self.controller not in IMAGE_CONTROLLERS:
             raise ValueError(f"unknown image controller {self.controller!r}; choose from {list(IMAGE_CONTROLLERS)}")
+        if self.targets not in TARGETS:
+            raise ValueError(f"targets must be one of {TARGETS}, got {self.targets!r}")
+        if self.image is not None and self.targets != "preshapes":
+            raise ValueError("targets applies to the held-out mode; image gives its own target")
         if self.image is None:
             if self.run is None:
                 raise ValueError("run is required to evaluate controllers (or give image for the photo pipeline)")
@@ -238,11 +251,13 @@ def evaluate_run(cfg: EvalConfig) -> dict:
         from swarm_env.agents.training.paper_mlp import paper_table
 
         table = paper_table(load_paper_mlp(with_mlp[0]))
-    default_out = Path(f"{REPORT_DIR}-pretrained") if cfg.pretrained else run.path / REPORT_DIR
+    suffix = "-hands" if cfg.targets == "hands" else ""
+    default_out = Path(f"{REPORT_DIR}-pretrained{suffix}") if cfg.pretrained else run.path / f"{REPORT_DIR}{suffix}"
     out = reporting.fresh_dir(cfg.out if cfg.out is not None else default_out)
     print(f"evaluating {[c.name for c in controllers]} on {cfg.episodes} episodes x "
-          f"{len(env_cfg.preshapes)} classes -> {out}", flush=True)
-    specs = held_out_set(env_cfg.preshapes, cfg.episodes, cfg.apertures, cfg.seed)
+          f"{len(env_cfg.preshapes)} classes ({cfg.targets}) -> {out}", flush=True)
+    held_out = held_out_hands if cfg.targets == "hands" else held_out_set
+    specs = held_out(env_cfg.preshapes, cfg.episodes, cfg.apertures, cfg.seed)
     env = SwarmHandEnv(render_mode="rgb_array", config=env_cfg)
     results, seconds = {}, {}
     for controller in controllers:
@@ -261,7 +276,7 @@ def evaluate_run(cfg: EvalConfig) -> dict:
         "env_config": env_cfg.to_dict(),
         "train_config": run.config.get("train"),
         "step_seconds": env_cfg.step_seconds,
-        "held_out": {"kinds": list(env_cfg.preshapes), "n_episodes": len(specs),
+        "held_out": {"kinds": list(env_cfg.preshapes), "targets": cfg.targets, "n_episodes": len(specs),
                      "episodes": [dataclasses.asdict(s) for s in specs]},
         "controllers": summaries,
         "skipped": skipped,

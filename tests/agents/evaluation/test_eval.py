@@ -384,9 +384,39 @@ def test_bad_input_is_a_clear_error_and_leaves_the_run_untouched(case, tmp_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
 
 
+def test_hands_as_targets(tmp_path):
+    from swarm_env.agents.evaluation.episodes import HAND_SEED, hand_image, held_out_hands
+    from swarm_env.vision import handgen
+
+    specs = held_out_hands(PRESHAPES, 2, (0.2, 0.7), 10_000)
+    assert [(s.kind, s.aperture, s.seed) for s in specs] == \
+        [(s.kind, s.aperture, s.seed) for s in held_out_set(PRESHAPES, 2, (0.2, 0.7), 10_000)]
+    # hand i of class k: the renderer's hand from default_rng(HAND_SEED + k + 5 i), all distinct
+    assert [s.hand_seed for s in specs] == [HAND_SEED + k + 5 * i for k in range(5) for i in range(2)]
+    hand = handgen.render_hand("u", 0.2, np.random.default_rng(HAND_SEED + 1), size=320, style="mask")
+    assert np.array_equal(hand_image(specs[2]), hand.image)
+    run = make_run(tmp_path / "run", env={**TINY, "max_episode_steps": 80})
+    report = eval_script.main(EvalConfig(run=str(run), controllers=("zero", "oracle"), targets="hands",
+                                         episodes=1, apertures=(0.5,), video=False))
+    assert Path(report["out"]) == run / "report-hands"
+    assert report["held_out"]["targets"] == "hands"
+    assert [e["hand_seed"] for e in report["held_out"]["episodes"]] == [HAND_SEED + k for k in range(5)]
+    rows = report["controllers"]
+    assert rows["oracle"]["mean_iou"] > rows["zero"]["mean_iou"] + 0.2
+    # the target is the hand's own silhouette, not the class's canonical preshape
+    env = SwarmHandEnv(config=EnvConfig(**TINY))
+    spec = report["held_out"]["episodes"][1]
+    env.reset(seed=spec["seed"], options={"target_image": hand_image(specs[2].__class__(**spec))})
+    on_hand = env.target.mask
+    env.reset(seed=spec["seed"], options={"preshape": "u", "aperture": 0.5})
+    assert not np.array_equal(on_hand, env.target.mask)
+    cli = eval_script.parse_args(["--run", "runs/x", "--targets", "hands"])
+    assert cli.targets == "hands"
+
+
 @pytest.mark.parametrize("field, value", [("episodes", 0), ("seed", -1), ("apertures", (1.5,)),
                                           ("apertures", ()), ("controllers", "zero,zero"),
-                                          ("success_iou", 0.0), ("video", "yes")])
+                                          ("success_iou", 0.0), ("video", "yes"), ("targets", "photos")])
 def test_config_validation_names_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         EvalConfig(run="runs/x", **{field: value})
