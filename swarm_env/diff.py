@@ -41,8 +41,7 @@ Actions are clipped to [-1, 1] as in the benchmark, so a saturated component get
 from __future__ import annotations
 
 import math
-from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
@@ -224,18 +223,6 @@ def observation(pos, vel, features, target_maps, cfg: task.EnvConfig, occupancy_
     return torch.cat(parts, dim=1)
 
 
-@dataclass(frozen=True)
-class PendingGoals:
-    """The matchings of a batch's swarms under way (DiffSwarmEnv.transport_goals_later)."""
-
-    parts: list[Future]
-    device: torch.device
-
-    def result(self) -> torch.Tensor:
-        """The goals, float64 (B, N, 2) [m], once every swarm's matching is done."""
-        return torch.as_tensor(np.stack([part.result() for part in self.parts]), device=self.device)
-
-
 class DiffSwarmEnv:
     """num_envs SwarmHand swarms on the twin (see the module docstring); no autoreset."""
 
@@ -263,7 +250,6 @@ class DiffSwarmEnv:
         self.twin = Twin(self.config.physics)
         self._workspaces = sph.new_batch_workspace(self.num_envs, self.config.n_particles)
         self.targets: list[task.Target] = []
-        self._pool: ThreadPoolExecutor | None = None  # transport_goals_later's threads, made on first use
         self.pos = self.vel = None
         self._steps = 0
 
@@ -350,21 +336,12 @@ class DiffSwarmEnv:
         """The target cell each particle is matched to at the current positions, float64 (B, N, 2)
         [m], constant (transport_distance's matching; hold it to measure a change under one
         matching, as the gradient learner does over a window)."""
-        return self.transport_goals_later().result()
-
-    def transport_goals_later(self) -> "PendingGoals":
-        """transport_goals of the current positions, computed on two background threads while the
-        caller goes on (stepping the swarms, say); its result() waits for them and returns that
-        tensor. scipy's assignment releases the GIL, and so do the engine's kernels, so the
-        matching fills the time a core would otherwise idle; each swarm's matching is its own,
-        so the result does not depend on the threads."""
-        if self.pos is None:
-            raise RuntimeError("call reset() before transport_goals_later()")
-        pos = self.pos.detach().cpu().numpy().copy()
-        if self._pool is None:
-            self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="transport")
-        return PendingGoals([self._pool.submit(task.assign_goals, p, s) for p, s in zip(pos, self._sites)],
-                            self.device)
+        pos = self.pos.detach().cpu().numpy()
+        # scipy's assignment releases the GIL: the swarms' matchings on two threads (each its own,
+        # so the result does not depend on the threads)
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            goals = list(pool.map(task.assign_goals, pos, self._sites))
+        return torch.as_tensor(np.stack(goals), device=self.device)
 
     def iou(self) -> np.ndarray:
         """The benchmark's IoU of the current positions (numba raster), float64 (B,)."""

@@ -150,7 +150,7 @@ def summarise_batch(pos, vel, dx, h, width, height, max_speed, target_masks, den
                                  target_masks[b], density[b], out[b])
 
 
-@njit(cache=True, parallel=True, nogil=True)
+@njit(cache=True, parallel=True)
 def summarise_batch_parallel(pos, vel, dx, h, width, height, max_speed, target_masks, density,
                              out, iou):
     """summarise_batch with one thread per swarm; each swarm's arithmetic is unchanged, so
@@ -196,7 +196,7 @@ def step_and_summarise_batch(pos, vel, fields, physics, workspaces, dx, h, width
                                  target_masks, density, out, iou, finite)
 
 
-@njit(cache=True, parallel=True, nogil=True)
+@njit(cache=True, parallel=True)
 def step_and_summarise_parallel(pos, vel, fields, physics, workspaces, dx, h, width, height, max_speed,
                                 target_masks, density, out, iou, finite):
     """step_and_summarise_batch with one thread per swarm, physics and summary in one parallel
@@ -306,7 +306,7 @@ def soft_iou_swarm(pos, h, width, height, n_rest, target, sharpness, density, gr
     return iou
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def iou_batch(pos, dx, h, width, height, target_masks, density, iou):
     """The benchmark's IoU of each of B swarms, serially: number_density_raster and mask_iou of
     swarm b (summarise_swarm's IoU, its bits). pos float64 (B, N, 2); target_masks bool
@@ -316,7 +316,7 @@ def iou_batch(pos, dx, h, width, height, target_masks, density, iou):
         iou[b] = mask_iou(density >= 0.5, target_masks[b])
 
 
-@njit(cache=True, parallel=True, nogil=True)
+@njit(cache=True, parallel=True)
 def soft_iou_batch(pos, h, width, height, n_rest, targets, sharpness, iou, grad):
     """soft_iou_swarm for each of B swarms, one thread per swarm: pos (B, N, 2), targets bool
     (B, rows, cols); iou (B,) and grad (B, N, 2), written."""

@@ -228,17 +228,3 @@ def test_occupancy_gradient_keeps_the_histogram_and_passes_the_bilinear_counts_g
     assert grads[1].abs().sum() > 0
     with pytest.raises(ValueError, match="occupancy_gradient"):
         diff.make(1, occupancy_gradient=1)
-
-
-def test_transport_goals_later_is_the_matching_of_the_positions_when_asked():
-    env = diff.make(3, n_particles=36)
-    with pytest.raises(RuntimeError, match="reset"):
-        env.transport_goals_later()
-    env.reset(seed=6)
-    pending = env.transport_goals_later()
-    asked_at = env.pos.numpy().copy()
-    env.step(torch.full((3, env.config.action_dim), 0.5, dtype=torch.float64))  # the swarms move on meanwhile
-    goals = pending.result().numpy()
-    expected = np.stack([task.assign_goals(asked_at[b], task.goal_sites(env.targets[b], env.config)) for b in range(3)])
-    assert np.array_equal(goals, expected)
-    assert not np.array_equal(env.transport_goals().numpy(), expected)  # now: the moved swarms' matching

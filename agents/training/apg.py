@@ -11,8 +11,7 @@ D the particles' mean distance to the target (DiffSwarmEnv.target_distance, bili
 swarm beyond the soft IoU's reach gets a gradient too); T (with transport_weight) the swarm's
 optimal-transport distance to the target, the particles' root-mean-square distance to the target
 cells a minimum-cost assignment matches them to at the window's start (DiffSwarmEnv.transport_goals,
-that matching held over the window; it is computed on background threads while the window runs,
-DiffSwarmEnv.transport_goals_later); V the target critic (SHAC only, and not
+that matching held over the window); V the target critic (SHAC only, and not
 at an episode's end; without a critic gamma is 1 in the sum). The gradient flows from the loss
 through the observations, the held actions and the engine's states (engine_step's adjoint)
 back to the policy's weights; the graph is cut between windows (DiffSwarmEnv.detach). The
@@ -184,8 +183,9 @@ def window_loss(learner: Learner, env, obs, horizon: int, a, episode_ends: bool)
     the last obs, the discounted reward sum and distance change per env, the states before each
     step and the rewards (detached, for the critic) and the last step's info."""
     start_distance = env.target_distance()
-    if a.transport_weight:  # one matching per window, of its start, computed while the window runs
-        pending, start_pos = env.transport_goals_later(), env.pos
+    if a.transport_weight:  # one matching per window, at its start (the assignment is the costly part)
+        goals = env.transport_goals()
+        start_transport = diff.goal_distance(env.pos, goals, env.config)
     total = torch.zeros(env.num_envs, dtype=torch.float64)
     discount = 1.0
     states, rewards = [], []
@@ -201,9 +201,7 @@ def window_loss(learner: Learner, env, obs, horizon: int, a, episode_ends: bool)
     distance_change = env.target_distance() - start_distance
     per_env = -total + a.distance_weight * distance_change
     if a.transport_weight:
-        goals = pending.result()
-        per_env = per_env + a.transport_weight * (diff.goal_distance(env.pos, goals, env.config)
-                                                  - diff.goal_distance(start_pos, goals, env.config))
+        per_env = per_env + a.transport_weight * (diff.goal_distance(env.pos, goals, env.config) - start_transport)
     if a.critic and not episode_ends:
         per_env = per_env - discount * learner.target_critic(obs.float())[:, 0].double()
     return {"loss": per_env.mean(), "obs": obs, "total": total, "distance_change": distance_change,

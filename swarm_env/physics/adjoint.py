@@ -456,7 +456,7 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
         gvy[i] = half * gyd + jac[3, i] * gvy1[i]
 
 
-@njit(cache=True, parallel=True, nogil=True)
+@njit(cache=True, parallel=True)
 def step_swarms_recorded(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
                          c0, drag, dt, n_substeps, clip_negative, no_slip, gap, pos_hist, vel_hist, workspaces):
     """sph.step_swarms_parallel, keeping the state at the start of every substep.
@@ -505,7 +505,7 @@ def saved_lists(workspaces):
             wall_j[:, :nwall].copy())
 
 
-@njit(cache=True, parallel=True, nogil=True)
+@njit(cache=True, parallel=True)
 def step_adjoint_swarms(pos_hist, vel_hist, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
                         c0, drag, dt, n_substeps, clip_negative, no_slip, gap, gpos, gvel, gfield, lists):
     """Adjoint of step_swarms_recorded: pos_hist, vel_hist (B, S + 1, N, 2) as it recorded them;

@@ -762,7 +762,7 @@ def swarm_workspace(workspaces, b):
     return (meta[b], built[b], nbr_start[b], nbr[b], wall_i[b], wall_j[b], pair_f[b], ghost_ts[b], ghost_f[b])
 
 
-@njit(cache=True, parallel=True, nogil=True)
+@njit(cache=True, parallel=True)
 def step_swarms_parallel(pos, vel, field, width, height, h, mass, rho0, b_const, gamma, alpha,
                          beta, c0, drag, dt, n_substeps, clip_negative, no_slip, gap):
     """Advance B independent swarms, one thread per swarm (prange), each as step_swarm.
