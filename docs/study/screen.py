@@ -66,11 +66,14 @@ APG_ARMS = {
     "apg_conv": {"policy": "conv", "action_modes": 0, "env": {"target_in_obs": True}},
     "apg_conv_occgrad": {"policy": "conv", "action_modes": 0, "occupancy_gradient": True,
                          "env": {"target_in_obs": True}},
+    "apg_conv_repeat2": {"policy": "conv", "action_modes": 0, "action_repeat": 2, "env": {"target_in_obs": True}},
+    "apg_conv_pose": {"policy": "conv", "action_modes": 0, "env": {"randomize_pose": True}},
 }
 """APG arms: APGConfig fields changed from the defaults ("env": options added to the run's env).
 apg_transport0 is the default before the transport term (docs/study/before_transport/ holds the
 first 5-minute screen, all of whose arms were changes from it). apg_repeat2_envs16_map joins the
-three changes that each gained most there."""
+three changes that each gained most there. apg_conv_pose trains on random poses, and its held-out
+set is its env's, random poses too: compare it on the hands (docs/study/hands/), not the table."""
 REFERENCE_ARM = "apg_transport0"
 """The arm whose idle speed was measured (IDLE_APG_REFERENCE_EPISODE_S); another APG arm's idle
 speed is its cost relative to this one times that."""
