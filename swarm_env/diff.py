@@ -210,10 +210,11 @@ def observation(pos, vel, features, target_maps, cfg: task.EnvConfig, occupancy_
     fill = cfg.dx * cfg.dx / (cell * cell)
     counts = torch.zeros(batch, side * side, dtype=pos.dtype, device=pos.device)
     counts.scatter_add_(1, flat, torch.full_like(flat, 1, dtype=pos.dtype))
-    grid = 0.5 * (counts * fill).clamp(max=2.0)
+    filled = counts * fill
+    grid = 0.5 * filled.clamp(max=2.0)
     if occupancy_gradient and pos.requires_grad:
         smooth = 0.5 * fill * bilinear_counts(pos, side, box)
-        grid = grid + (smooth - smooth.detach()) * (counts * fill < 2.0)
+        grid = grid + (smooth - smooth.detach()) * (filled < 2.0)
     centre = pos.mean(dim=1)
     spread = ((pos - centre[:, None, :]) ** 2).mean(dim=1).sqrt() / (0.5 * box)
     mean_v = vel.mean(dim=1) / cfg.max_speed
