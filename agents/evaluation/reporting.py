@@ -152,6 +152,10 @@ def _apg_description(train: dict) -> str:
             f"(swarm_env.diff): {a.get('env_steps')} env steps, {a.get('num_envs')} envs, windows of "
             f"{a.get('window')} env steps, decisions every {a.get('action_repeat')}, "
             + (f"actions: {modes} x {modes} force modes per component" if modes else "actions: the raw region forces"))
+    if a.get("policy", "mlp") == "conv":  # runs from before the conv policy have no "policy": their MLP
+        text += f"; a convolutional policy ({a.get('conv_channels')} channels) on the occupancy and target maps"
+    else:
+        text += f"; an MLP policy ({'-'.join(map(str, a.get('net_arch', ())))} {a.get('activation')}) on the flat observation"
     if a.get("distance_weight"):
         text += f"; loss plus {a['distance_weight']} x the change of the particles' mean distance to the target"
     if a.get("transport_weight"):

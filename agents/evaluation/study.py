@@ -138,6 +138,14 @@ def read_record(path: Path, report: str) -> dict:
     return {**record, "source": str(path), "curve": str(path)}
 
 
+def comparable_held_out(held_out: dict) -> dict:
+    """report.json's held_out with the fields reports written before ``eval.py --targets`` lack
+    filled in as they were then (the canonical preshapes, no hand seeds), so that a record kept
+    from an earlier release compares equal to a new one on the same set."""
+    episodes = [{"hand_seed": None, **e} if isinstance(e, dict) else e for e in held_out.get("episodes", [])]
+    return {"targets": "preshapes", **held_out, "episodes": episodes}
+
+
 def read_runs(record: dict) -> list[tuple[str, dict]]:
     """(learner, scores and budget) of each learner of a record, as summarise_arm reads them."""
     return [(name, {"run": record["source"], "held_out": record["held_out"],
@@ -185,7 +193,7 @@ def study(runs, report: str = "report", reps: int = 2000, seed: int = 0, curves:
             scored = read_runs(records[str(path)])
             for learner, entry in scored:
                 read.setdefault(arm if len(scored) == 1 else f"{arm}:{learner}", []).append(entry)
-    held_out = [r["held_out"] for arm_runs in read.values() for r in arm_runs]
+    held_out = [comparable_held_out(r["held_out"]) for arm_runs in read.values() for r in arm_runs]
     if any(h != held_out[0] for h in held_out):
         raise ValueError("the runs were evaluated on different held-out sets (report.json's held_out); "
                          "evaluate them all with the same eval.py --episodes/--apertures/--seed")

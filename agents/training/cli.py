@@ -13,7 +13,7 @@ and calls it. It is the ``swarm-train`` command of an install (``run``) and, in 
     python train.py                      # the default job: MLP, APG, then PPO with the default budgets
     python train.py --preset long        # the same at the long budgets into runs/all_long_seed0
     python train.py --algo apg --apg-env-steps 400000 --name grad1   # the gradient learner alone
-    python train.py --algo apg --apg-policy conv --env target_in_obs=true   # its conv policy
+    python train.py --algo apg --apg-policy mlp --env target_in_obs=false   # APG's MLP on the features
     python train.py --algo dagger        # the DAgger baseline into runs/dagger_seed0
     python train.py --algo ppo --timesteps 200000 --num-envs 16 --seed 1 --name try1
     python train.py --name try1 --resume --timesteps 400000   # continue try1 up to 400k steps
@@ -90,8 +90,9 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
                              f"or runners x --envs-per-runner); with --algo apg, APG's swarms per batch "
                              f"(default {defaults.apg.num_envs})")
     parser.add_argument("--apg-policy", choices=POLICY_KINDS, default=defaults.apg.policy,
-                        help="APG's network: mlp on the flat observation, or conv on the occupancy and "
-                             "target maps (it needs --env target_in_obs=true or randomize_pose=true)")
+                        help="APG's network: conv (the default) on the occupancy and target maps (the "
+                             "env must observe the target: target_in_obs, on by default, or randomize_pose), "
+                             "or mlp on the flat observation")
     parser.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                         help="a SwarmHand-v0 option (an EnvConfig field) for every learner of the run, its "
                              "value as JSON (true, 0.5, [8, 8], \"photo\"; a bare word is a string); repeat "

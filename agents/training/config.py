@@ -119,14 +119,17 @@ class APGConfig:
     steps (README, docs/gradient_horizon.py). A multiple of action_repeat."""
     action_repeat: int = 4
     """Env steps each decision is held for (the controller holds it the same in eval.py)."""
-    action_modes: int = 6
-    """The policy acts with the coefficients of action_modes x action_modes force modes per
-    component (swarm_env.agents.controllers.actions.force_modes); 0: on the raw region entries."""
-    policy: str = "mlp"
-    """The policy's network (swarm_env.agents.controllers.apg.APGPolicy): "mlp" on the flat
-    observation; "conv", fully convolutional on the occupancy and target maps (the env must
-    observe the target: target_in_obs or randomize_pose), a force per region, which follows a
-    target wherever it lies."""
+    action_modes: int = 0
+    """0: the policy acts on the raw region entries (the conv policy's force per region); m: with
+    the coefficients of m x m force modes per component (swarm_env.agents.controllers.actions.
+    force_modes; the conv policy's forces projected onto their span). The MLP default before the
+    conv policy was 6."""
+    policy: str = "conv"
+    """The policy's network (swarm_env.agents.controllers.apg.APGPolicy): "conv", fully
+    convolutional on the occupancy and target maps (the env must observe the target:
+    target_in_obs or randomize_pose), a force per region, which follows a target wherever it lies;
+    "mlp" on the flat observation (the default before: level on the canonical preshapes, but it
+    forms the features' class, not the shape shown, so it fails on hands; README)."""
     conv_channels: int = 32
     """Channels of the conv policy's layers (policy "conv")."""
     occupancy_gradient: bool = False
@@ -230,8 +233,10 @@ class APGConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "APGConfig":
-        """Inverse of asdict (lists back to tuples, as JSON stores them); unknown keys raise."""
-        return cls(**_known_fields(cls, data))
+        """Inverse of asdict (lists back to tuples, as JSON stores them); unknown keys raise. A
+        config saved before the conv policy has no "policy": its policy was the MLP (today's
+        default is the conv one, so the missing field must not take it)."""
+        return cls(**_known_fields(cls, {"policy": "mlp", **data}))
 
 
 @dataclass(frozen=True)
@@ -367,11 +372,12 @@ class TrainConfig:
     apg: APGConfig = field(default_factory=APGConfig)
     """The gradient learner's settings (algo "apg" and "all"); seed, eval_episodes,
     torch_threads, progress_bar and env are this config's."""
-    env: dict = field(default_factory=lambda: {"reward_shaping": 2.0})
-    """SwarmHand-v0 options (EnvConfig fields); {} is the benchmark's default env. The default
-    adds the distance shaping term to the reward (EnvConfig.reward_shaping): PPO still learns
-    from the reward alone, a denser one (see the table above); the IoU the reports score is
-    the same."""
+    env: dict = field(default_factory=lambda: {"reward_shaping": 2.0, "target_in_obs": True})
+    """SwarmHand-v0 options (EnvConfig fields) of every learner of the run; {} is the benchmark's
+    default env. The default adds the distance shaping term to the reward (EnvConfig.
+    reward_shaping): PPO still learns from the reward alone, a denser one (see the table above);
+    the IoU the reports score is the same. It also observes the target map (target_in_obs), which
+    APG's conv policy reads; PPO's MLP gets the same observation, so both learners see the same."""
 
     def __post_init__(self):
         if self.name is not None and (not isinstance(self.name, str) or not self.name
@@ -452,11 +458,13 @@ class TrainConfig:
         if self.apg.action_modes > min(env.region_grid):
             raise ValueError(f"apg.action_modes must be <= the env's smaller region grid side "
                              f"{min(env.region_grid)}, got {self.apg.action_modes}")
-        if self.apg.policy == "conv":
+        if self.apg.policy == "conv" and self.algo in ("apg", "all"):
             rows, cols = env.region_grid
             if not env.observes_target:
-                raise ValueError("apg.policy 'conv' reads the target map: set the env's target_in_obs "
-                                 "(or randomize_pose) to true (train.py: --env target_in_obs=true)")
+                raise ValueError("apg.policy 'conv' (the default) reads the target map: set the env's "
+                                 "target_in_obs (or randomize_pose) to true (train.py: --env "
+                                 "target_in_obs=true), or train APG's MLP (apg.policy 'mlp', "
+                                 "train.py: --apg-policy mlp)")
             if rows != cols or env.obs_grid % rows:
                 raise ValueError(f"apg.policy 'conv' needs a square region grid whose side divides obs_grid "
                                  f"(got region_grid {tuple(env.region_grid)}, obs_grid {env.obs_grid})")
@@ -524,8 +532,7 @@ class TrainConfig:
         """Inverse of to_dict (lists back to tuples, as JSON stores them); unknown keys raise."""
         data = _known_fields(cls, data)
         data.setdefault("action_repeat", 1)
-        if "apg" in data:
-            data["apg"] = APGConfig.from_dict(data["apg"])
+        data["apg"] = APGConfig.from_dict(data.get("apg", {}))  # none before APG: it trained none (the MLP loads)
         if "env" in data:
             data["env"] = {k: tuple(v) if isinstance(v, list) else v for k, v in data["env"].items()}
         return cls(**data)

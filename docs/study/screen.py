@@ -40,6 +40,12 @@ from swarm_env.agents.training.pipeline import main as train
 from hands import hand_scores  # docs/study/hands.py, beside this script
 
 HERE = Path(__file__).resolve().parent
+STUDY_BASE = {"policy": "mlp", "action_modes": 6}
+"""The APGConfig fields the screens started from where today's defaults differ: the transport
+default, an MLP on 6 x 6 force modes (the conv policy, apg_conv, is the default since the
+20-minute confirmation). Every arm is a change from it, so a record keeps its meaning."""
+STUDY_ENV = {"reward_shaping": 2.0}
+"""The run's env the screens started from (today's default also observes the target map)."""
 APG_ARMS = {
     "apg_base": {},
     "apg_shac": {"critic": True},
@@ -69,7 +75,7 @@ APG_ARMS = {
     "apg_conv_repeat2": {"policy": "conv", "action_modes": 0, "action_repeat": 2, "env": {"target_in_obs": True}},
     "apg_conv_pose": {"policy": "conv", "action_modes": 0, "env": {"randomize_pose": True}},
 }
-"""APG arms: APGConfig fields changed from the defaults ("env": options added to the run's env).
+"""APG arms: APGConfig fields changed from STUDY_BASE ("env": options added to STUDY_ENV).
 apg_transport0 is the default before the transport term (docs/study/before_transport/ holds the
 first 5-minute screen, all of whose arms were changes from it). apg_repeat2_envs16_map joins the
 three changes that each gained most there. apg_conv_pose trains on random poses, and its held-out
@@ -94,8 +100,8 @@ def run_name(arm: str, minutes: float, seed: int) -> str:
 
 
 def apg_config(arm: str, name: str, seed: int, out: Path, env_steps: int) -> TrainConfig:
-    changes = dict(APG_ARMS[arm])
-    env = {**TrainConfig().env, **changes.pop("env", {})}
+    changes = {**STUDY_BASE, **APG_ARMS[arm]}
+    env = {**STUDY_ENV, **changes.pop("env", {})}
     options = replace(APGConfig(), env_steps=env_steps, checkpoint_every=0, **changes)
     options = replace(options, eval_every=max(env_steps // 4, 1))
     return TrainConfig(algo="apg", name=name, out=str(out), seed=seed, env=env, apg=options,
@@ -140,7 +146,7 @@ def run_arm(arm: str, seed: int, minutes: float, out: Path, record: Path) -> Non
         cfg = apg_config(arm, name, seed, out, episodes * per_episode)
     else:
         decisions = int(budget * IDLE_PPO_DECISIONS_PER_S)
-        cfg = TrainConfig(algo="ppo", name=name, out=str(out), seed=seed, total_timesteps=decisions,
+        cfg = TrainConfig(algo="ppo", name=name, out=str(out), seed=seed, total_timesteps=decisions, env=STUDY_ENV,
                           checkpoint_every=0, eval_every=max(decisions // 4, 1), progress_bar=False)
     train(cfg)
     controller = "apg" if arm in APG_ARMS else "ppo"

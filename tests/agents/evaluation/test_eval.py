@@ -14,8 +14,9 @@ import eval as eval_script
 from swarm_env.agents.controllers.baselines import ZeroController
 from swarm_env.agents.controllers.oracle import OracleController
 from swarm_env.agents.evaluation.episodes import evaluate_controller, held_out_set
-from swarm_env.agents.controllers.apg import APGPolicy, save_apg_policy
+from swarm_env.agents.controllers.apg import save_apg_policy
 from swarm_env.agents.evaluation.evaluate import CONTROLLERS, EvalConfig
+from swarm_env.agents.training.apg import Learner
 from swarm_env.agents.training.config import TrainConfig
 from swarm_env.agents.training.paper_mlp import train_paper_mlp
 from swarm_env.agents.training.ppo import make_ppo, make_vec_env
@@ -23,7 +24,7 @@ from swarm_env.env import SwarmHandEnv
 from swarm_env.task import EnvConfig
 from swarm_env.vision.preshapes import PRESHAPES, render_preshape
 
-TINY = {"n_particles": 36, "max_episode_steps": 16}
+TINY = {"n_particles": 36, "max_episode_steps": 16, "target_in_obs": True}  # observed as by the default job
 BASIC = ("zero", "random", "oracle")
 SUMMARY_KEYS = {"mean_iou", "std_iou", "success_rate", "n_episodes", "per_class", "per_class_std",
                 "per_class_success_rate", "per_class_episodes", "final_iou", "backend", "trained_from",
@@ -69,11 +70,7 @@ def add_policy(run: Path, algo: str) -> Path:
     """An untrained policy of algo ("ppo": force-mode actions, "dagger": raw, "apg": the gradient
     learner's) saved as train.py does."""
     if algo == "apg":
-        cfg = TrainConfig(env=dict(TINY))
-        env = cfg.env_config
-        policy = APGPolicy(env.observation_dim, env.region_grid, cfg.apg.net_arch, cfg.apg.activation,
-                           cfg.apg.action_modes)
-        save_apg_policy(run / "apg" / "policy.pt", policy)
+        save_apg_policy(run / "apg" / "policy.pt", Learner(TrainConfig(env=dict(TINY))).policy)
         return run
     cfg = TrainConfig(env=dict(TINY), num_envs=2, n_steps=16, batch_size=32).policy_config(algo)
     venv = make_vec_env(cfg)

@@ -100,6 +100,18 @@ def test_study_refuses_mixed_held_out_sets_and_missing_reports(tmp_path, capsys)
         study.main([str(one)])
 
 
+def test_a_record_from_before_the_targets_field_compares_equal_to_a_new_one(tmp_path):
+    episodes = [{"kind": "line", "aperture": 0.5, "seed": 10000}]
+    old = fake_run(tmp_path, "a_seed0", {"line": 0.8, "u": 0.4}, held_out={**HELD_OUT, "episodes": episodes})
+    new = fake_run(tmp_path, "b_seed0", {"line": 0.6, "u": 0.4},
+                   held_out={**HELD_OUT, "targets": "preshapes", "episodes": [{**episodes[0], "hand_seed": None}]})
+    assert set(study.study([old, new])["arms"]) == {"a", "b"}
+    hands = fake_run(tmp_path, "c_seed0", {"line": 0.6, "u": 0.4},
+                     held_out={**HELD_OUT, "targets": "hands", "episodes": [{**episodes[0], "hand_seed": 100}]})
+    with pytest.raises(ValueError, match="different held-out sets"):
+        study.study([old, hands])
+
+
 def test_a_file_that_is_not_a_record_is_named(tmp_path):
     bad = tmp_path / "x_seed0.json"
     bad.write_text(json.dumps({"run": "x_seed0", "held_out": HELD_OUT}))

@@ -5,7 +5,7 @@ eval.py, and bad input."""
 
 import json
 import shutil
-from dataclasses import replace
+from dataclasses import asdict, replace
 
 import numpy as np
 import pytest
@@ -18,14 +18,16 @@ from swarm_env.agents.training import apg
 from swarm_env.agents.training.config import APGConfig, TrainConfig, read_run_config
 from swarm_env import diff
 from swarm_env.env import SwarmHandEnv
+from swarm_env.task import EnvConfig
 
-TINY_ENV = {"n_particles": 36, "max_episode_steps": 16}
+NO_TARGET_ENV = {"n_particles": 36, "max_episode_steps": 16}
+TINY_ENV = {**NO_TARGET_ENV, "target_in_obs": True}  # the default job's observation, which the conv policy reads
 EPISODE = 2 * 16  # env steps of one batch episode of the tiny config
 
 
 def tiny(tmp_path, name="tiny", env=TINY_ENV, **apg_overrides) -> TrainConfig:
     options = dict(env_steps=3 * EPISODE, num_envs=2, window=8, action_repeat=4, net_arch=(32, 32),
-                   eval_every=2 * EPISODE, checkpoint_every=EPISODE)
+                   conv_channels=8, eval_every=2 * EPISODE, checkpoint_every=EPISODE)
     return TrainConfig(out=str(tmp_path), name=name, algo="apg", eval_episodes=2, progress_bar=False,
                        env=env, apg=APGConfig(**{**options, **apg_overrides}))
 
@@ -191,7 +193,7 @@ def test_eval_reports_how_it_learned(trained, tmp_path):
     assert report["controllers"]["zero"]["learned_via"] == "nothing"
     markdown = (tmp_path / "report" / "report.md").read_text()
     assert "| learned via |" in markdown and "simulator gradients" in markdown
-    assert "exact adjoint" in markdown
+    assert "exact adjoint" in markdown and "convolutional policy (8 channels) on the occupancy and target maps" in markdown
 
 
 def test_a_damaged_or_foreign_policy_file_is_refused(trained, tmp_path):
@@ -232,6 +234,13 @@ def test_bad_apg_options_are_named(changes, match):
         APGConfig(**changes)
 
 
+def test_a_config_saved_before_the_conv_policy_loads_as_its_mlp():
+    saved = asdict(TrainConfig(env=NO_TARGET_ENV, apg=APGConfig(policy="mlp", action_modes=6)))
+    del saved["apg"]["policy"], saved["apg"]["conv_channels"]  # the fields that release did not have
+    loaded = TrainConfig.from_dict(json.loads(json.dumps(saved)))
+    assert loaded.apg.policy == "mlp" and loaded.apg.action_modes == 6 and not loaded.env_config.observes_target
+
+
 def test_learning_rate_schedule():
     options = APGConfig(env_steps=1000, learning_rate=1e-3, final_learning_rate=1e-4)
     assert options.learning_rate_at(0) == 1e-3 and options.learning_rate_at(1000) == pytest.approx(1e-4)
@@ -245,12 +254,15 @@ def test_train_cli_apg_flags(capsys):
     assert cfg.num_envs == TrainConfig().num_envs and cfg.action_repeat == TrainConfig().action_repeat
     default = train.parse_args([])
     assert default.algo == "all" and default.apg == APGConfig() and default.env == TrainConfig().env
-    conv = train.parse_args(["--algo", "apg", "--apg-policy", "conv", "--env", "target_in_obs=true",
-                             "--env", "region_grid=[8, 8]", "--env", "target_style=photo"])
-    assert conv.apg.policy == "conv"
-    assert conv.env == {**TrainConfig().env, "target_in_obs": True, "region_grid": [8, 8], "target_style": "photo"}
-    assert conv.env_config.observes_target and conv.env_config.target_style == "photo"
-    for argv, match in ((["--algo", "apg", "--apg-policy", "conv"], "--env target_in_obs=true"),
+    assert default.apg.policy == "conv" and default.env_config.observes_target
+    mlp = train.parse_args(["--algo", "apg", "--apg-policy", "mlp", "--env", "target_in_obs=false",
+                            "--env", "region_grid=[8, 8]", "--env", "target_style=photo"])
+    assert mlp.apg.policy == "mlp"
+    assert mlp.env == {**TrainConfig().env, "target_in_obs": False, "region_grid": [8, 8], "target_style": "photo"}
+    assert not mlp.env_config.observes_target and mlp.env_config.target_style == "photo"
+    assert train.parse_args(["--algo", "ppo", "--env", "target_in_obs=false"]).apg.policy == "conv"  # no APG: no check
+    for argv, match in ((["--algo", "apg", "--env", "target_in_obs=false"], "--apg-policy mlp"),
+                        (["--env", "target_in_obs=false"], "--env target_in_obs=true"),
                         (["--env", "target_in_obs"], "KEY=VALUE"),
                         (["--env", "no_such_option=1"], "unknown SwarmHand option"),
                         (["--apg-policy", "cnn"], "invalid choice")):
@@ -282,13 +294,10 @@ def test_learning_curves_and_study_read_apg_runs(trained, tmp_path):
     assert kept["arms"]["tiny"]["iqm"] == arm["iqm"] and kept["arms"]["tiny"]["per_class"] == arm["per_class"]
 
 
-CONV_ENV = {**TINY_ENV, "target_in_obs": True}
-
-
 def test_conv_policy_reads_its_maps_where_they_lie_and_acts_in_the_envs_layout():
     from swarm_env.agents.controllers.apg import APGPolicy
 
-    env_cfg = TrainConfig(env=CONV_ENV).env_config
+    env_cfg = TrainConfig(env=TINY_ENV).env_config
     policy = APGPolicy(env_cfg.observation_dim, env_cfg.region_grid, action_modes=0, kind="conv",
                        obs_grid=env_cfg.obs_grid, channels=4)
     trunk = policy.net[0]
@@ -317,11 +326,11 @@ def test_conv_policy_reads_its_maps_where_they_lie_and_acts_in_the_envs_layout()
     field = trunk(obs)[0].reshape(8, 8, 2)  # the env's action: row-major from the bottom-left, x then y
     assert field[3, 5].tolist() == [35.0, 135.0]
     with pytest.raises(ValueError, match="occupancy and the target map"):
-        APGPolicy(TrainConfig(env=TINY_ENV).env_config.observation_dim, (8, 8), kind="conv")
+        APGPolicy(EnvConfig(**NO_TARGET_ENV).observation_dim, (8, 8), kind="conv")
 
 
 def test_conv_policy_with_occupancy_gradient_trains_saves_and_acts(tmp_path):
-    cfg = tiny(tmp_path, name="conv", env=CONV_ENV, policy="conv", conv_channels=4, action_modes=4,
+    cfg = tiny(tmp_path, name="conv", env=TINY_ENV, policy="conv", conv_channels=4, action_modes=4,
                occupancy_gradient=True)
     metrics = train.main(cfg)
     assert metrics["apg"]["env_steps"] == 3 * EPISODE
@@ -341,10 +350,22 @@ def test_conv_policy_with_occupancy_gradient_trains_saves_and_acts(tmp_path):
     assert controller.act(env).shape == (cfg.env_config.action_dim,)
 
 
+def test_the_mlp_policy_on_the_flat_observation_trains_saves_and_acts(tmp_path):
+    cfg = tiny(tmp_path, name="mlp", env=NO_TARGET_ENV, policy="mlp", action_modes=6)
+    train.main(cfg)
+    policy, _ = load_apg_policy(cfg.run_dir / apg.POLICY_PATH)
+    assert policy.arch["kind"] == "mlp" and policy.arch["action_modes"] == 6 and policy.arch["hidden"] == [32, 32]
+    assert policy.basis.shape == (cfg.env_config.action_dim, 2 * 6 * 6)  # 6 x 6 modes per component
+    controller = apg.load_apg_controller(cfg.run_dir)
+    env = SwarmHandEnv(config=cfg.env_config)
+    env.reset(seed=3)
+    assert controller.act(env).shape == (cfg.env_config.action_dim,)
+
+
 @pytest.mark.parametrize("changes, env, match", [
     ({"policy": "cnn"}, TINY_ENV, "apg.policy must be one of"),
-    ({"policy": "conv"}, TINY_ENV, "reads the target map"),
-    ({"policy": "conv"}, {**CONV_ENV, "obs_grid": 12}, "divides obs_grid"),
+    ({"policy": "conv"}, NO_TARGET_ENV, "reads the target map"),
+    ({"policy": "conv"}, {**TINY_ENV, "obs_grid": 12}, "divides obs_grid"),
     ({"occupancy_gradient": 1}, TINY_ENV, "apg.occupancy_gradient"),
     ({"conv_channels": 0}, TINY_ENV, "apg.conv_channels"),
     ({"action_modes": 9}, TINY_ENV, "apg.action_modes must be <="),

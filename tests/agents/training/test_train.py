@@ -16,10 +16,11 @@ from swarm_env.agents.training.config import PRESETS, APGConfig, TrainConfig, re
 from swarm_env.agents.training.ppo import latest_checkpoint, load_policy_controller, make_vec_env, resume_state_path
 from swarm_env.env import SwarmHandEnv
 
-TINY_ENV = {"n_particles": 36, "max_episode_steps": 16}
+TINY_ENV = {"n_particles": 36, "max_episode_steps": 16, "target_in_obs": True}  # observed as by the default job
 
 
-TINY_APG = APGConfig(env_steps=64, num_envs=2, window=8, net_arch=(32, 32), eval_every=64, checkpoint_every=32)
+TINY_APG = APGConfig(env_steps=64, num_envs=2, window=8, net_arch=(32, 32), conv_channels=8, eval_every=64,
+                     checkpoint_every=32)
 """Two batch episodes of two 16-step swarms (algo "all" trains APG before PPO)."""
 
 
