@@ -74,8 +74,8 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
                         help="mlp, apg (from reward, through the simulator's gradients), ppo (from reward "
                              "alone, model-free), dagger (imitation of the oracle), all (mlp, apg, then ppo)")
     parser.add_argument("--preset", choices=tuple(PRESETS), default="default",
-                        help="the budgets of APG and PPO (default: the 12-15-minute job; long: the 64-minute "
-                             "one that made the shipped policies); --apg-env-steps and --timesteps override")
+                        help="the budgets of APG and PPO (default: the 18-minute job; long: about 76 minutes, "
+                             "the budgets that made the shipped policies); --apg-env-steps and --timesteps override")
     parser.add_argument("--timesteps", type=int, default=None,
                         help=f"PPO budget in policy decisions, each held for --action-repeat env steps "
                              f"(default: the preset's, {defaults.total_timesteps} in the default one; with --resume: the new total)")

@@ -555,12 +555,13 @@ PRESETS = {
     "default": Preset(APGConfig.env_steps, TrainConfig.total_timesteps),
     "long": Preset(apg_env_steps=3_600_000, total_timesteps=1_500_000),
 }
-"""The presets. "default" is ``python train.py``'s job (12-15 minutes here: APG 896k env steps,
-PPO 300k decisions = 1.2M env steps). "long" is 4x APG's and 5x PPO's budget (3.6M env steps,
-1.5M decisions = 6M env steps), sized from the default job's measured rates (evaluations
-included: APG 1,940 env-steps/s and PPO 1,074 decisions/s in default4_seed0, 1,702 and 776 in
-the slower default3_seed0) to 31 + 23 minutes, 35 + 32 at the slower rates: within 90 minutes on
-this 2-core machine. It is to make the policies shipped in the package (README)."""
+"""The presets. "default" is ``python train.py``'s job (about 18 minutes here: APG 896k env
+steps, PPO 300k decisions = 1.2M env steps). "long" is 4x APG's and 5x PPO's budget (3.6M env
+steps, 1.5M decisions = 6M env steps), sized from the default job's measured rates (evaluations
+included): with the conv APG policy and the target map observed (default5_seed0: APG 1,277
+env-steps/s, PPO 853 decisions/s) 47 + 29 minutes, within 90 minutes on this 2-core machine
+(with the MLP before, default4_seed0's 1,940 and 1,074: 31 + 23). It is to make the policies
+shipped in the package (README)."""
 
 
 def _known_fields(cls, data: dict) -> dict:
