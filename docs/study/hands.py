@@ -3,8 +3,8 @@ held-out set with hands as targets (--targets hands), one hand per class (the re
 seeds 100-104, aperture 0.5: swarm_env.agents.evaluation.episodes.held_out_hands; never used for
 tuning), mean final IoU and per class, as one line of JSON, the last printed.
 
-    python docs/study/hands.py --run runs/default4_seed0 --controllers apg,ppo,oracle
-    python eval.py --run runs/default4_seed0 --targets hands --episodes 1 --apertures 0.5   # the same, as a report
+    python docs/study/hands.py --run runs/default5_seed0 --controllers apg,ppo,oracle
+    python eval.py --run runs/default5_seed0 --targets hands --episodes 1 --apertures 0.5   # the same, as a report
 """
 
 from __future__ import annotations
