@@ -16,6 +16,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from swarm_env import task
+from swarm_env.agents.training.config import POLICY_BEFORE_CONV
 from swarm_env.render import render_frame
 from swarm_env.vision.features import debug_picture
 
@@ -152,7 +153,7 @@ def _apg_description(train: dict) -> str:
             f"(swarm_env.diff): {a.get('env_steps')} env steps, {a.get('num_envs')} envs, windows of "
             f"{a.get('window')} env steps, decisions every {a.get('action_repeat')}, "
             + (f"actions: {modes} x {modes} force modes per component" if modes else "actions: the raw region forces"))
-    if a.get("policy", "mlp") == "conv":  # runs from before the conv policy have no "policy": their MLP
+    if a.get("policy", POLICY_BEFORE_CONV) == "conv":
         text += f"; a convolutional policy ({a.get('conv_channels')} channels) on the occupancy and target maps"
     else:
         text += f"; an MLP policy ({'-'.join(map(str, a.get('net_arch', ())))} {a.get('activation')}) on the flat observation"

@@ -142,7 +142,7 @@ def comparable_held_out(held_out: dict) -> dict:
     """report.json's held_out with the fields reports written before ``eval.py --targets`` lack
     filled in as they were then (the canonical preshapes, no hand seeds), so that a record kept
     from an earlier release compares equal to a new one on the same set."""
-    episodes = [{"hand_seed": None, **e} if isinstance(e, dict) else e for e in held_out.get("episodes", [])]
+    episodes = [{"hand_seed": None, **e} for e in held_out.get("episodes", [])]
     return {"targets": "preshapes", **held_out, "episodes": episodes}
 
 

@@ -85,6 +85,9 @@ ACTIVATIONS = ("tanh", "relu")
 POLICY_KINDS = ("mlp", "conv")
 """APGConfig.policy's networks (swarm_env.agents.controllers.apg.POLICY_KINDS, named here without
 importing torch)."""
+POLICY_BEFORE_CONV = "mlp"
+"""APGConfig.policy of a config saved before the field existed (the conv policy's release): the
+MLP, whatever today's default is."""
 # The eval env's seeds are offset from the training seed so its targets are held out
 # from the training episodes' first draws.
 EVAL_SEED_OFFSET = 10_000
@@ -236,7 +239,7 @@ class APGConfig:
         """Inverse of asdict (lists back to tuples, as JSON stores them); unknown keys raise. A
         config saved before the conv policy has no "policy": its policy was the MLP (today's
         default is the conv one, so the missing field must not take it)."""
-        return cls(**_known_fields(cls, {"policy": "mlp", **data}))
+        return cls(**_known_fields(cls, {"policy": POLICY_BEFORE_CONV, **data}))
 
 
 @dataclass(frozen=True)

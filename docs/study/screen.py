@@ -141,7 +141,8 @@ def run_arm(arm: str, seed: int, minutes: float, out: Path, record: Path) -> Non
         return
     budget = 60.0 * minutes
     if arm in APG_ARMS:
-        per_episode = apg_config(arm, name, seed, out, 1).apg.num_envs * TrainConfig().env_config.max_episode_steps
+        probe = apg_config(arm, name, seed, out, 1)
+        per_episode = probe.apg.num_envs * probe.env_config.max_episode_steps
         episodes = max(1, math.floor(budget / idle_apg_episode_seconds(arm, seed)))
         cfg = apg_config(arm, name, seed, out, episodes * per_episode)
     else:
