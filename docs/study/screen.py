@@ -74,6 +74,12 @@ APG_ARMS = {
                          "env": {"target_in_obs": True}},
     "apg_conv_repeat2": {"policy": "conv", "action_modes": 0, "action_repeat": 2, "env": {"target_in_obs": True}},
     "apg_conv_pose": {"policy": "conv", "action_modes": 0, "env": {"randomize_pose": True}},
+    # from the conv default (the long preset levels off at 0.85): more capacity, a stronger
+    # transport term (fewer stray particles?), a sharper soft IoU (nearer the benchmark's IoU)
+    "apg_conv_ch64": {"policy": "conv", "action_modes": 0, "conv_channels": 64, "env": {"target_in_obs": True}},
+    "apg_conv_transport2": {"policy": "conv", "action_modes": 0, "transport_weight": 2.0,
+                            "env": {"target_in_obs": True}},
+    "apg_conv_sharp40": {"policy": "conv", "action_modes": 0, "sharpness": 40.0, "env": {"target_in_obs": True}},
 }
 """APG arms: APGConfig fields changed from STUDY_BASE ("env": options added to STUDY_ENV).
 apg_transport0 is the default before the transport term (docs/study/before_transport/ holds the
