@@ -74,7 +74,7 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
                         help="mlp, apg (from reward, through the simulator's gradients), ppo (from reward "
                              "alone, model-free), dagger (imitation of the oracle), all (mlp, apg, then ppo)")
     parser.add_argument("--preset", choices=tuple(PRESETS), default="default",
-                        help="the budgets of APG and PPO (default: the 18-minute job; long: about 74 minutes here, "
+                        help="the budgets of APG and PPO (default: the 18-minute job; long: 60-76 minutes here, "
                              "the budgets that made the shipped policies); --apg-env-steps and --timesteps override")
     parser.add_argument("--timesteps", type=int, default=None,
                         help=f"PPO budget in policy decisions, each held for --action-repeat env steps "

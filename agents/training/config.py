@@ -556,15 +556,17 @@ class Preset:
 
 PRESETS = {
     "default": Preset(APGConfig.env_steps, TrainConfig.total_timesteps),
-    "long": Preset(apg_env_steps=3_600_000, total_timesteps=2_500_000),
+    "long": Preset(apg_env_steps=3_600_000, total_timesteps=1_500_000),
 }
 """The presets. "default" is ``python train.py``'s job (about 18 minutes here: APG 896k env
-steps, PPO 300k decisions = 1.2M env steps). "long" is about 4x APG's and 8x PPO's budget (3.6M
-env steps, 2.5M decisions = 10M env steps); it made the policies shipped in the package
-(README). Measured here (seed 0, with the conv APG policy and the target map observed): 74
-minutes, APG 37.9 min (1,584 env-steps/s), PPO 36.1 min (1,151-1,156 decisions/s), evaluations
-included, within 90 minutes on this 2-core machine. APG's training evaluation levels off from
-about 2.4M env steps (0.85), PPO's from about 2M decisions (0.69-0.71)."""
+steps, PPO 300k decisions = 1.2M env steps). "long" is 4x APG's and 5x PPO's budget (3.6M env
+steps, 1.5M decisions = 6M env steps); it made the policies shipped in the package (README).
+Measured here (seed 0, the conv APG policy, the target map observed): 60 minutes, APG 37.9 min
+(1,584 env-steps/s), PPO 21.6 min (1,156 decisions/s), evaluations included; at
+default5_seed0's slower rates (1,277 and 853) 47 + 29 = 76 minutes, within 90 on this 2-core
+machine. Both learners level off within it: APG's training evaluation at about 0.85 from 2.4M
+env steps; PPO went on to 2M and 2.5M decisions (held-out 0.670 and 0.688 against 0.682 at
+1.5M), not worth their 7 and 14 minutes."""
 
 
 def _known_fields(cls, data: dict) -> dict:
