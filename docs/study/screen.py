@@ -46,6 +46,9 @@ default, an MLP on 6 x 6 force modes (the conv policy, apg_conv, is the default 
 20-minute confirmation). Every arm is a change from it, so a record keeps its meaning."""
 STUDY_ENV = {"reward_shaping": 2.0}
 """The run's env the screens started from (today's default also observes the target map)."""
+CONV = {"policy": "conv", "action_modes": 0, "env": {"target_in_obs": True}}
+"""The conv policy's change from STUDY_BASE (today's default policy and its target map): every
+conv arm is it plus its own change."""
 APG_ARMS = {
     "apg_base": {},
     "apg_shac": {"critic": True},
@@ -69,17 +72,15 @@ APG_ARMS = {
     "apg_repeat2_modes8": {"action_repeat": 2, "action_modes": 8},
     "apg_window64_repeat2": {"window": 64, "action_repeat": 2},
     "apg_occgrad": {"occupancy_gradient": True},
-    "apg_conv": {"policy": "conv", "action_modes": 0, "env": {"target_in_obs": True}},
-    "apg_conv_occgrad": {"policy": "conv", "action_modes": 0, "occupancy_gradient": True,
-                         "env": {"target_in_obs": True}},
-    "apg_conv_repeat2": {"policy": "conv", "action_modes": 0, "action_repeat": 2, "env": {"target_in_obs": True}},
-    "apg_conv_pose": {"policy": "conv", "action_modes": 0, "env": {"randomize_pose": True}},
+    "apg_conv": CONV,
+    "apg_conv_occgrad": {**CONV, "occupancy_gradient": True},
+    "apg_conv_repeat2": {**CONV, "action_repeat": 2},
+    "apg_conv_pose": {**CONV, "env": {"randomize_pose": True}},
     # from the conv default (the long preset levels off at 0.85): more capacity, a stronger
     # transport term (fewer stray particles?), a sharper soft IoU (nearer the benchmark's IoU)
-    "apg_conv_ch64": {"policy": "conv", "action_modes": 0, "conv_channels": 64, "env": {"target_in_obs": True}},
-    "apg_conv_transport2": {"policy": "conv", "action_modes": 0, "transport_weight": 2.0,
-                            "env": {"target_in_obs": True}},
-    "apg_conv_sharp40": {"policy": "conv", "action_modes": 0, "sharpness": 40.0, "env": {"target_in_obs": True}},
+    "apg_conv_ch64": {**CONV, "conv_channels": 64},
+    "apg_conv_transport2": {**CONV, "transport_weight": 2.0},
+    "apg_conv_sharp40": {**CONV, "sharpness": 40.0},
 }
 """APG arms: APGConfig fields changed from STUDY_BASE ("env": options added to STUDY_ENV).
 apg_transport0 is the default before the transport term (docs/study/before_transport/ holds the
