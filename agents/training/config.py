@@ -134,7 +134,9 @@ class APGConfig:
     "mlp" on the flat observation (the default before: level on the canonical preshapes, but it
     forms the features' class, not the shape shown, so it fails on hands; README)."""
     conv_channels: int = 32
-    """Channels of the conv policy's layers (policy "conv")."""
+    """Channels of the conv policy's layers (policy "conv"). 64 at equal wall time (20 minutes,
+    seeds 0-2, eval.py's held-out set): IQM 0.817 [0.812, 0.822] against 32's 0.809 [0.802, 0.818],
+    overlapping; each step costs about 1.3x (README's 20-minute table)."""
     occupancy_gradient: bool = False
     """Pass a gradient through the observation's occupancy grid (swarm_env.diff.observation:
     its values stay the benchmark's histogram, its gradient is the bilinear counts'); False: the
@@ -294,7 +296,16 @@ class TrainConfig:
     n_epochs: int = 5
     """Passes over each rollout."""
     learning_rate: float = 3e-4
-    """Adam step size (constant)."""
+    """Adam step size at the start."""
+    lr_schedule: str = "constant"
+    """"constant" (learning_rate throughout) or "linear" (learning_rate -> final_learning_rate
+    over total_timesteps: SB3's LinearSchedule of the progress remaining; a run resumed with a
+    larger budget goes on with the schedule stretched). At the long preset's 1.5M decisions (seed
+    0), "linear" to 0 ended where "constant" did: 0.685 against 0.689 on train.py's eval env,
+    0.678 against 0.682 held-out (README). A saved config without the field, written before it
+    existed, reads back as "constant"."""
+    final_learning_rate: float = 0.0
+    """The step size at the end of the budget with lr_schedule "linear"."""
     gamma: float = 0.98
     """Discount: an effective horizon of about 50 of the 200 steps of an episode."""
     gae_lambda: float = 0.95
@@ -417,6 +428,10 @@ class TrainConfig:
             value = getattr(self, name)
             if not _is_real(value) or not low < value <= high:
                 raise ValueError(f"{name} must be a number in ({low}, {high}], got {value!r}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        if not _is_real(self.final_learning_rate) or self.final_learning_rate < 0:
+            raise ValueError(f"final_learning_rate must be a finite number >= 0, got {self.final_learning_rate!r}")
         if self.target_kl is not None and (not _is_real(self.target_kl) or self.target_kl <= 0):
             raise ValueError(f"target_kl must be None or a number > 0, got {self.target_kl!r}")
         for name in ("ent_coef", "vf_coef"):
@@ -497,6 +512,9 @@ class TrainConfig:
                              f"action_modes must be 0 and use_sde False, got {self.action_modes}, {self.use_sde}")
         if self.norm_obs:
             raise ValueError("backend 'rllib' does not normalise observations: norm_obs must be False")
+        if self.lr_schedule != "constant":
+            raise ValueError(f"backend 'rllib' trains at a constant step size: lr_schedule must be 'constant', "
+                             f"got {self.lr_schedule!r}")
         if self.action_repeat != 1:
             raise ValueError("backend 'rllib' decides every env step (its env runners step the env "
                              f"directly): action_repeat must be 1, got {self.action_repeat}")
@@ -535,6 +553,7 @@ class TrainConfig:
         """Inverse of to_dict (lists back to tuples, as JSON stores them); unknown keys raise."""
         data = _known_fields(cls, data)
         data.setdefault("action_repeat", 1)
+        data.setdefault("lr_schedule", "constant")
         data["apg"] = APGConfig.from_dict(data.get("apg", {}))  # none before APG: it trained none (the MLP loads)
         if "env" in data:
             data["env"] = {k: tuple(v) if isinstance(v, list) else v for k, v in data["env"].items()}
