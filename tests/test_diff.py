@@ -101,6 +101,30 @@ def test_soft_iou_of_a_swarm_on_its_own_raster_is_high_and_falls_away_from_it():
     assert diff.benchmark_iou(pos, mask, cfg)[0] > 0.9
 
 
+def test_benchmark_iou_of_a_batch_is_each_swarms_summary_iou_bit_for_bit():
+    # raster.iou_batch runs a thread per swarm: each swarm's IoU must be the env's own
+    # (summarise_swarm, serial), whatever else the batch holds
+    from swarm_env import raster
+
+    cfg, phys = CFG, CFG.physics
+    rng = np.random.default_rng(3)
+    base = lattice_block(12, 12, cfg.dx, origin=(0.3, 0.3))
+    pos = np.stack([base + rng.normal(0.0, s, base.shape) for s in (0.0, 0.005, 0.02, 0.05, 0.1, 0.2)])
+    pos = np.clip(pos, 0.0, cfg.box_size)
+    own = diff.density_raster(torch.tensor(pos[:1]), cfg)[0].numpy() >= 0.5
+    masks = np.stack([own, np.roll(own, 3, axis=0), own, ~own, own, np.roll(own, -5, axis=1)])
+    grid = cfg.obs_grid
+    single = []
+    for b in range(len(pos)):
+        density = np.empty((cfg.iou_cells, cfg.iou_cells))
+        out = np.empty(grid * grid + raster.SUMMARY_SIZE, dtype=np.float32)
+        single.append(raster.summarise_swarm(pos[b], np.zeros_like(pos[b]), phys.dx, phys.h, phys.box_width,
+                                             phys.box_height, 1.0, masks[b], density, out))
+    batch = diff.benchmark_iou(pos, masks, cfg)
+    assert batch.tolist() == single
+    assert len(set(single)) > 3  # the swarms score apart: a mix-up between them would show
+
+
 def test_soft_iou_kernel_equals_its_torch_form_in_value_and_gradient():
     env = diff.make(3)
     env.reset(seed=2)

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor, VecNormalize
 
 from swarm_env.agents.controllers.actions import ActionRepeatVecEnv, ModeActionVecEnv, force_modes
@@ -61,11 +62,19 @@ def make_vec_env(cfg: TrainConfig, *, num_envs: int | None = None, seed: int | N
     return stats
 
 
+def ppo_learning_rate(cfg: TrainConfig):
+    """SB3's learning_rate for cfg.lr_schedule: the constant, or a LinearSchedule of the progress
+    remaining (1 at the start of total_timesteps, 0 at its end)."""
+    if cfg.lr_schedule == "constant":
+        return cfg.learning_rate
+    return LinearSchedule(cfg.learning_rate, cfg.final_learning_rate, 1.0)
+
+
 def make_ppo(cfg: TrainConfig, venv: VecNormalize, tensorboard_log: str | None = None) -> PPO:
     """A fresh SB3 PPO (MlpPolicy, CPU) with cfg's hyperparameters, seeded with cfg.seed."""
     arch = list(cfg.net_arch)
     return PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
-               n_epochs=cfg.n_epochs, learning_rate=cfg.learning_rate, gamma=cfg.gamma,
+               n_epochs=cfg.n_epochs, learning_rate=ppo_learning_rate(cfg), gamma=cfg.gamma,
                gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, target_kl=cfg.target_kl,
                ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm,
                use_sde=cfg.use_sde, sde_sample_freq=cfg.sde_sample_freq,

@@ -54,25 +54,33 @@ def test_two_runs_give_the_same_bits(tmp_path):
     assert_same_bits(first[2], second[2])
 
 
-@pytest.mark.parametrize("use_sde, action_repeat", [(False, 1), (True, 1), (False, 4)])
-def test_resumed_runs_go_on_bit_identically(tmp_path, monkeypatch, use_sde, action_repeat):
+SCHEDULES = {"lr_schedule": "linear", "final_learning_rate": 1e-5}
+"""The step size annealed over the budget (TrainConfig.lr_schedule)."""
+
+
+@pytest.mark.parametrize("use_sde, action_repeat, schedules", [(False, 1, {}), (True, 1, {}), (False, 4, {}),
+                                                               (False, 1, SCHEDULES)])
+def test_resumed_runs_go_on_bit_identically(tmp_path, monkeypatch, use_sde, action_repeat, schedules):
     """Resumed from a checkpoint at a rollout boundary (the end of a budget, a periodic one), a
-    run ends with the bits of the uninterrupted run, with or without a decision interval."""
+    run ends with the bits of the uninterrupted run, with or without a decision interval, and with
+    the step size's schedule where it holds: it follows the budget's total, not the session's."""
     small = dict(num_envs=4, total_timesteps=256, eval_every=128, use_sde=use_sde, sde_sample_freq=8,
-                 action_repeat=action_repeat)
+                 action_repeat=action_repeat, **schedules)
     whole_cfg = shaped(tmp_path, "whole", checkpoint_every=128, **small)
     whole = outcome(train.main(whole_cfg), whole_cfg)
     assert [h.get("timesteps") for h in whole[0]] == [0, 128, 256, None]  # the final eval last
 
-    # A budget of 128 steps, then --resume to 256.
+    # A budget of 128 steps, then --resume to 256. A schedule spans the budget given, so such a run
+    # is not the 256-step one (its first half had the whole schedule): the crash below is its case.
     part_cfg = shaped(tmp_path, "part", **{**small, "total_timesteps": 128})
     train.main(part_cfg)
     assert resume_state_path(part_cfg.run_dir / "checkpoints", 128).is_file()
     resumed = train.main(replace(part_cfg, resume=True, total_timesteps=256))
     resumed = outcome(resumed, part_cfg)
-    assert resumed[0] == whole[0]
-    assert_same_bits(resumed[1], whole[1])
-    assert_same_bits(resumed[2], whole[2])
+    assert (resumed[0] == whole[0]) == (not schedules)
+    if not schedules:
+        assert_same_bits(resumed[1], whole[1])
+        assert_same_bits(resumed[2], whole[2])
 
     # A crash after the periodic checkpoint at 128 steps (no metrics.json yet), then --resume.
     crash_cfg = shaped(tmp_path, "crash", checkpoint_every=128, **small)

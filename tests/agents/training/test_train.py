@@ -198,6 +198,26 @@ def test_gsde_and_raw_actions_are_honoured(tmp_path):
     assert controller.model.action_space.shape == (cfg.env_config.action_dim,)
 
 
+def test_learning_rate_schedule_is_honoured(tmp_path):
+    """lr_schedule "linear" takes the step size from learning_rate to final_learning_rate over the
+    budget (the last update's at progress 0); left at "constant", it stays."""
+    cfg = tiny(tmp_path, lr_schedule="linear", final_learning_rate=1e-5, eval_every=0, checkpoint_every=0)
+    train.main(cfg)
+    model = load_policy_controller(cfg.run_dir).model
+    assert model.lr_schedule(1.0) == cfg.learning_rate and model.lr_schedule(0.0) == pytest.approx(1e-5)
+    assert model.policy.optimizer.param_groups[0]["lr"] == pytest.approx(1e-5)  # applied in training
+    plain = tiny(tmp_path, name="plain", eval_every=0, checkpoint_every=0)
+    train.main(plain)
+    model = load_policy_controller(plain.run_dir).model
+    assert model.lr_schedule(0.0) == plain.learning_rate
+    assert model.policy.optimizer.param_groups[0]["lr"] == plain.learning_rate
+    with pytest.raises(ValueError, match="rllib.*lr_schedule"):
+        tiny(tmp_path, backend="rllib", action_modes=0, lr_schedule="linear")
+    # a config saved before lr_schedule existed trained at a constant step size
+    saved = {k: v for k, v in cfg.to_dict().items() if k != "lr_schedule"}
+    assert TrainConfig.from_dict(saved).lr_schedule == "constant"
+
+
 def test_action_repeat_is_trained_saved_and_held_at_evaluation(tmp_path):
     """A policy trained with action_repeat 2 decides at env steps 0, 2, 4, ... of every episode,
     in training (the wrapper), in train.py's eval env and through load_policy_controller."""
@@ -344,6 +364,7 @@ def test_existing_run_folder_is_not_clobbered(trained, tmp_path):
     ("clip_range", float("nan")), ("net_arch", ()), ("batch_size", 4096), ("ent_coef", -0.1),
     ("name", "a/b"), ("activation", "gelu"), ("norm_obs", 1), ("seed", -1), ("dagger_rounds", -1),
     ("dagger_lr", 0.0), ("action_modes", 9), ("action_modes", -1), ("sde_sample_freq", 0), ("use_sde", 1),
+    ("lr_schedule", "cosine"), ("final_learning_rate", -1e-4), ("final_learning_rate", float("inf")),
 ])
 def test_bad_config_names_the_field(tmp_path, field, value):
     with pytest.raises(ValueError, match=field):
