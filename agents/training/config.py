@@ -325,7 +325,10 @@ class TrainConfig:
     activation: str = "tanh"
     """Hidden activation: "tanh" or "relu"."""
     log_std_init: float = -1.0
-    """Initial log std of the Gaussian policy (std 0.37 of the [-1, 1] action range per entry)."""
+    """Initial log std of the Gaussian policy (std 0.37 of the [-1, 1] action range per entry; it
+    stays near it, 0.36 after the long preset's 1.5M decisions). At that budget (seed 0) -0.5 gave
+    0.630 held-out against -1's 0.682, and a log std set from -1 down to -2 over the budget 0.607
+    (README)."""
     action_modes: int | None = None
     """None: 6 on backend "sb3", 0 on "rllib" (resolved at construction). PPO acts with the
     coefficients of the action_modes x action_modes smoothest force fields
