@@ -102,8 +102,9 @@ def test_soft_iou_of_a_swarm_on_its_own_raster_is_high_and_falls_away_from_it():
 
 
 def test_benchmark_iou_of_a_batch_is_each_swarms_summary_iou_bit_for_bit():
-    # raster.iou_batch runs a thread per swarm: each swarm's IoU must be the env's own
-    # (summarise_swarm, serial), whatever else the batch holds
+    # raster.iou_batch reuses one density scratch across the batch (serially; a thread per swarm
+    # measured slower): each swarm's IoU must still be the env's own (summarise_swarm), whatever
+    # else the batch holds
     from swarm_env import raster
 
     cfg, phys = CFG, CFG.physics
