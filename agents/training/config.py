@@ -10,7 +10,7 @@ reward alone; the DAgger baseline ("dagger") imitates the privileged oracle and 
 and reported separately.
 
 What the PPO defaults rest on (seed 0, 16 envs, n_steps 128, batch 512, 5 epochs, lr 3e-4,
-gamma 0.98, target_kl 0.02, reward VecNormalize; mean final IoU of the deterministic policy
+gamma 0.98, target_kl 0.02 (0.05 since issue 23: the last paragraph), reward VecNormalize; mean final IoU of the deterministic policy
 on train.py's held-out eval env, 25 episodes, at 300k env steps; env-steps/s of the whole
 training loop, evaluations included, on the shared 2-core machine, +-30 %):
 
@@ -53,6 +53,15 @@ over seeds 0, 1, 2 gave 0.436 +- 0.019 (seed 0: 0.463): run-to-run variance is l
 The speeds differ mostly with the machine's load (the mode map adds one 32 x 128 matrix
 product per step). Each row is ``swarm_env.agents.training.pipeline.main(TrainConfig(algo="ppo",
 total_timesteps=300_000, eval_every=50_000, checkpoint_every=0, <the row's fields>))``.
+
+The KL stop (issue 23): at the long preset's 1.5M decisions with target_kl 0.02, PPO levelled off
+at about 0.69 (held-out 0.682, seed 0; 0.670 and 0.688 resumed to 2M and 2.5M decisions) with the
+approximate KL's median at 0.031 and 56 % of the updates stopped early at 1.5 x 0.02. With 0.05,
+everything else the same (``pipeline.main(TrainConfig(algo="ppo", total_timesteps=1_500_000,
+target_kl=0.05, seed=k))``, then ``python eval.py --run RUN --controllers ppo``): 0.725 on train.py's
+eval env and 0.715 held-out for seed 0, 0.686 and 0.698 for seed 1; the KL's median 0.074, 44 % of
+the updates still stopped early. At the default job's 300k decisions (seed 0) 0.608 held-out
+against 0.605: level.
 """
 
 from __future__ import annotations
@@ -312,8 +321,11 @@ class TrainConfig:
     """GAE's bias/variance trade-off."""
     clip_range: float = 0.2
     """PPO's ratio clip."""
-    target_kl: float | None = 0.02
-    """Stop an update's epochs early once the approximate KL exceeds 1.5 x this (None: never)."""
+    target_kl: float | None = 0.05
+    """Stop an update's epochs early once the approximate KL exceeds 1.5 x this (None: never).
+    At 0.02 (the default before) the stop ended 56 % of the long preset's updates early and PPO
+    levelled off at about 0.69; 0.05 (seed 0, 1.5M decisions) scored 0.715 held-out against
+    0.682 (seed 1: 0.698), and at the default job's 300k decisions 0.608 against 0.605 (README)."""
     ent_coef: float = 0.0
     """Entropy bonus (the state-independent log std already keeps exploring)."""
     vf_coef: float = 0.5
@@ -583,12 +595,14 @@ PRESETS = {
 """The presets. "default" is ``python train.py``'s job (about 18 minutes here: APG 896k env
 steps, PPO 300k decisions = 1.2M env steps). "long" is 4x APG's and 5x PPO's budget (3.6M env
 steps, 1.5M decisions = 6M env steps); it made the policies shipped in the package (README).
-Measured here (seed 0, the conv APG policy, the target map observed): 60 minutes, APG 37.9 min
-(1,584 env-steps/s), PPO 21.6 min (1,156 decisions/s), evaluations included; at
-default5_seed0's slower rates (1,277 and 853) 47 + 29 = 76 minutes, within 90 on this 2-core
-machine. Both learners level off within it: APG's training evaluation at about 0.85 from 2.4M
-env steps; PPO went on to 2M and 2.5M decisions (held-out 0.670 and 0.688 against 0.682 at
-1.5M), not worth their 7 and 14 minutes."""
+Measured here (seed 0, the conv APG policy, the target map observed): APG 37.9 min (1,584
+env-steps/s), and PPO with target_kl 0.05 23.8-27.9 min (1,052 and 899 decisions/s, seeds 1 and
+0, light jobs beside them; 21.6 min at 1,156 decisions/s with the KL stop at 0.02, whose earlier
+stops save update time), evaluations included: 62-66 minutes. At default5_seed0's slower rates
+(1,277 env-steps/s for APG, 853 decisions/s for PPO at 0.02, so about 780 at 0.05) 47 + 32 = 79
+minutes, within 90 on this 2-core machine. APG levels off within it (its training evaluation at
+about 0.85 from 2.4M env steps); PPO at 0.02 did too (resumed to 2M and 2.5M decisions, held-out
+0.670 and 0.688 against 0.682 at 1.5M)."""
 
 
 def _known_fields(cls, data: dict) -> dict:
