@@ -59,8 +59,9 @@ at about 0.69 (held-out 0.682, seed 0; 0.670 and 0.688 resumed to 2M and 2.5M de
 approximate KL's median at 0.031 and 56 % of the updates stopped early at 1.5 x 0.02. With 0.05,
 everything else the same (``pipeline.main(TrainConfig(algo="ppo", total_timesteps=1_500_000,
 target_kl=0.05, seed=k))``, then ``python eval.py --run RUN --controllers ppo``): 0.725 on train.py's
-eval env and 0.715 held-out for seed 0, 0.686 and 0.698 for seed 1; the KL's median 0.074, 44 % of
-the updates still stopped early. At the default job's 300k decisions (seed 0) 0.608 held-out
+eval env and 0.715 held-out for seed 0, 0.686 and 0.698 for seed 1 (0.02: 0.689 / 0.682 and
+0.650 / 0.656); the KL's median 0.074, 44 % of the updates still stopped early. 0.1 (seed 0):
+0.737 and 0.713, level with 0.05. At the default job's 300k decisions (seed 0) 0.608 held-out
 against 0.605: level.
 """
 
@@ -324,8 +325,9 @@ class TrainConfig:
     target_kl: float | None = 0.05
     """Stop an update's epochs early once the approximate KL exceeds 1.5 x this (None: never).
     At 0.02 (the default before) the stop ended 56 % of the long preset's updates early and PPO
-    levelled off at about 0.69; 0.05 (seed 0, 1.5M decisions) scored 0.715 held-out against
-    0.682 (seed 1: 0.698), and at the default job's 300k decisions 0.608 against 0.605 (README)."""
+    levelled off at about 0.69; at 0.05 (1.5M decisions) seeds 0 and 1 scored 0.715 and 0.698
+    held-out against 0.682 and 0.656, and at the default job's 300k decisions 0.608 against 0.605
+    (README)."""
     ent_coef: float = 0.0
     """Entropy bonus (the state-independent log std already keeps exploring)."""
     vf_coef: float = 0.5
