@@ -10,9 +10,10 @@ reward alone; the DAgger baseline ("dagger") imitates the privileged oracle and 
 and reported separately.
 
 What the PPO defaults rest on (seed 0, 16 envs, n_steps 128, batch 512, 5 epochs, lr 3e-4,
-gamma 0.98, target_kl 0.02 (0.05 since issue 23: the last paragraph), reward VecNormalize; mean final IoU of the deterministic policy
-on train.py's held-out eval env, 25 episodes, at 300k env steps; env-steps/s of the whole
-training loop, evaluations included, on the shared 2-core machine, +-30 %):
+gamma 0.98, target_kl 0.02 (0.05 since issue 23: the last paragraph), reward VecNormalize; mean
+final IoU of the deterministic policy on train.py's held-out eval env, 25 episodes, at 300k env
+steps; env-steps/s of the whole training loop, evaluations included, on the shared 2-core
+machine, +-30 %):
 
 | variant | IoU at 0 / 100k / 300k steps | env-steps/s |
 |---|---|---|
@@ -324,10 +325,7 @@ class TrainConfig:
     """PPO's ratio clip."""
     target_kl: float | None = 0.05
     """Stop an update's epochs early once the approximate KL exceeds 1.5 x this (None: never).
-    At 0.02 (the default before) the stop ended 56 % of the long preset's updates early and PPO
-    levelled off at about 0.69; at 0.05 (1.5M decisions) seeds 0 and 1 scored 0.715 and 0.698
-    held-out against 0.682 and 0.656, and at the default job's 300k decisions 0.608 against 0.605
-    (README)."""
+    0.05 since issue 23, 0.02 before: the module docstring's last paragraph has the figures."""
     ent_coef: float = 0.0
     """Entropy bonus (the state-independent log std already keeps exploring)."""
     vf_coef: float = 0.5
