@@ -199,7 +199,8 @@ def observation(pos, vel, features, target_maps, cfg: task.EnvConfig, occupancy_
     it, its values stay the histogram's and its gradient is that of the bilinear counts
     (bilinear_counts, a straight-through estimator), zero where the histogram is clipped.
     Centroid, spread and mean velocity carry gradients (but where clipped); features and target
-    maps are constants of the episode.
+    maps are constants of the episode. The velocity map (velocity_in_obs; raster.velocity_map)
+    is, like the histogram, a constant of each step.
     """
     batch, n, _ = pos.shape
     side = cfg.obs_grid
@@ -221,6 +222,11 @@ def observation(pos, vel, features, target_maps, cfg: task.EnvConfig, occupancy_
     parts = [features, grid, 2.0 * centre / box - 1.0, spread.clamp(max=1.0), mean_v.clamp(-1.0, 1.0)]
     if cfg.observes_target:
         parts.append(target_maps)
+    if cfg.velocity_in_obs:
+        sums = torch.zeros(batch, 2, side * side, dtype=pos.dtype, device=pos.device)
+        sums.scatter_add_(2, flat[:, None, :].expand(-1, 2, -1), vel.detach().transpose(1, 2))
+        mean_cell = torch.where(counts[:, None] > 0, sums / counts[:, None].clamp(min=1.0), 0.0)
+        parts.append((mean_cell / (raster.VELOCITY_MAP_SCALE * cfg.max_speed)).clamp(-1.0, 1.0).reshape(batch, -1))
     return torch.cat(parts, dim=1)
 
 

@@ -28,7 +28,8 @@ class SwarmHandEnv(gym.Env):
 
     ## Observation Space
     ``Box(float32)`` of ``6 + g^2 + 6`` entries (``g = obs_grid``, default 16: 268 entries),
-    plus ``g^2`` when the target map is observed (``randomize_pose`` or ``target_in_obs``):
+    plus ``g^2`` when the target map is observed (``randomize_pose`` or ``target_in_obs``) and
+    ``2 g^2`` when the velocity map is (``velocity_in_obs``):
 
     | slice | content | range |
     |---|---|---|
@@ -37,7 +38,8 @@ class SwarmHandEnv(gym.Env):
     | next 2 | swarm centroid (x, y), -1 .. 1 across the box | [-1, 1] |
     | next 2 | spread (std of x, y) over half the box | [0, 1] |
     | next 2 | mean velocity over the terminal speed | [-1, 1] |
-    | last g^2 (optional) | target map: covered share of each cell | [0, 1] |
+    | next g^2 (optional) | target map: covered share of each cell | [0, 1] |
+    | last 2 g^2 (optional) | velocity map: each cell's mean particle velocity, x then y, over a fifth of the terminal speed, clipped (0 where empty) | [-1, 1] |
 
     ## Rewards
     A sum of named terms, each in ``info`` every step as ``reward_<name>``:

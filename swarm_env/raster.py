@@ -138,6 +138,49 @@ def summarise_swarm(pos, vel, dx, h, width, height, max_speed, target_mask, dens
     return mask_iou(density >= 0.5, target_mask)
 
 
+VELOCITY_MAP_SCALE = 0.2
+"""The velocity map's full scale as a share of max_speed (EnvConfig.velocity_in_obs): a
+settling swarm moves at a few per cent of max_speed, so the map resolves those speeds and
+clips what goes faster than a fifth of it."""
+
+
+@njit(cache=True)
+def velocity_map(pos, vel, width, height, full_scale, out):
+    """Each observation cell's mean particle velocity over full_scale, clipped to [-1, 1].
+
+    v(c) = clip(sum_{j in c} v_j / (n_c full_scale), -1, 1), 0 where the cell holds no
+    particle; the cells are the occupancy grid's (side = sqrt(len(out) / 2)), a particle in
+    the cell of summarise_swarm's histogram. pos, vel: float64 (N, 2) [m], [m/s]; full_scale
+    [m/s]; out: float32 (2 side^2,), written: x components row-major from the bottom, then y.
+    """
+    side = int(np.sqrt(out.shape[0] // 2) + 0.5)
+    cells = side * side
+    cw = width / side
+    ch = height / side
+    sums = np.zeros(2 * cells)
+    counts = np.zeros(cells)
+    for p in range(pos.shape[0]):
+        i = min(int(pos[p, 0] / cw), side - 1)
+        j = min(int(pos[p, 1] / ch), side - 1)
+        k = j * side + i
+        counts[k] += 1.0
+        sums[k] += vel[p, 0]
+        sums[cells + k] += vel[p, 1]
+    for k in range(cells):
+        for c in range(2):
+            value = 0.0 if counts[k] == 0.0 else sums[c * cells + k] / counts[k] / full_scale
+            out[c * cells + k] = min(max(value, -1.0), 1.0)
+
+
+@njit(cache=True)
+def velocity_map_batch(pos, vel, width, height, full_scale, out):
+    """velocity_map for each of B swarms (serially: a few microseconds each).
+
+    pos, vel: float64 (B, N, 2); out: float32 (B, 2 side^2), written."""
+    for b in range(pos.shape[0]):
+        velocity_map(pos[b], vel[b], width, height, full_scale, out[b])
+
+
 @njit(cache=True)
 def summarise_batch(pos, vel, dx, h, width, height, max_speed, target_masks, density, out, iou):
     """summarise_swarm for each of B swarms, serially (for B = 1, where threads only cost).

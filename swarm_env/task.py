@@ -21,8 +21,9 @@ from scipy.optimize import linear_sum_assignment
 from swarm_env import DEFAULT_MAX_EPISODE_STEPS
 from swarm_env.physics import PhysicsConfig, lattice_block, sph
 from swarm_env.physics.solver import kernel_args
-from swarm_env.raster import (SUMMARY_SIZE, step_and_summarise_batch, step_and_summarise_parallel,
-                              summarise_batch, summarise_batch_parallel)
+from swarm_env.raster import (SUMMARY_SIZE, VELOCITY_MAP_SCALE, step_and_summarise_batch,
+                              step_and_summarise_parallel, summarise_batch, summarise_batch_parallel,
+                              velocity_map_batch)
 from swarm_env.vision import FEATURE_NAMES, PRESHAPES, analyse, extract_features, render_preshape
 
 # The target raster is drawn at this many samples per cell side, then averaged: a cell
@@ -86,6 +87,12 @@ class EnvConfig:
     canonical centred, upright hand; the target map then joins the observation."""
     target_in_obs: bool = False
     """Append the coarse target map to the observation even in the canonical pose."""
+    velocity_in_obs: bool = False
+    """Append the velocity map to the observation: each observation cell's mean particle
+    velocity (x, then y) over raster.VELOCITY_MAP_SCALE x max_speed, clipped to [-1, 1], 0 in
+    empty cells. The occupancy grid says where the swarm is, not where it goes: a controller
+    that sees only positions cannot brake a swarm that is still flowing (the oracle reads the
+    particles' velocities)."""
     start_offset: float = 0.1
     """The starting block's centre is shifted from the box centre by up to this share of the
     box in x and y (uniform)."""
@@ -131,6 +138,10 @@ class EnvConfig:
             raise ValueError(f"fluid_area_fraction must be in (0, 0.5], got {self.fluid_area_fraction!r}")
         if not 0 <= self.start_offset <= 0.25:
             raise ValueError(f"start_offset must be in [0, 0.25], got {self.start_offset!r}")
+        for name in ("randomize_pose", "target_in_obs", "velocity_in_obs"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, bool(getattr(self, name)))
         for name in ("reward_overlap", "reward_progress", "reward_force", "reward_shaping"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
@@ -201,9 +212,11 @@ class EnvConfig:
 
     @property
     def observation_dim(self) -> int:
-        """6 features + obs_grid^2 occupancy + 6 swarm statistics (+ obs_grid^2 target map)."""
+        """6 features + obs_grid^2 occupancy + 6 swarm statistics (+ obs_grid^2 target map)
+        (+ 2 obs_grid^2 velocity map)."""
         grid = self.obs_grid ** 2
-        return len(FEATURE_NAMES) + grid + SUMMARY_SIZE + (grid if self.observes_target else 0)
+        return (len(FEATURE_NAMES) + grid + SUMMARY_SIZE + (grid if self.observes_target else 0)
+                + (2 * grid if self.velocity_in_obs else 0))
 
     @property
     def iou_cells(self) -> int:
@@ -482,6 +495,7 @@ class Summary:
         self.cfg = cfg
         self.density = np.zeros((batch, cfg.iou_cells, cfg.iou_cells))
         self.swarm = np.zeros((batch, cfg.obs_grid ** 2 + SUMMARY_SIZE), dtype=np.float32)
+        self.velocity = np.zeros((batch, 2 * cfg.obs_grid ** 2), dtype=np.float32) if cfg.velocity_in_obs else None
         self.iou = np.zeros(batch)
         self._finite = np.ones(batch, dtype=bool)
         serial = batch == 1  # one swarm gains nothing from a parallel region, which costs tens of us
@@ -495,7 +509,7 @@ class Summary:
     def __call__(self, pos, vel, target_masks, features, target_maps) -> tuple[np.ndarray, np.ndarray]:
         """Observations float32 (B, observation_dim) and IoU float64 (B,), fresh arrays."""
         self._kernel(pos, vel, *self._scalars, target_masks, self.density, self.swarm, self.iou)
-        return self._assemble(features, target_maps)
+        return self._assemble(pos, vel, features, target_maps)
 
     def step(self, pos, vel, actions, target_masks, features, target_maps) -> tuple[np.ndarray, np.ndarray]:
         """Apply clipped actions (B, action_dim) from check_actions as region forces for one env
@@ -508,22 +522,40 @@ class Summary:
         if not self._finite.all():
             raise FloatingPointError("SPH state became non-finite; the physics time step is too long "
                                      "for this configuration")
-        return self._assemble(features, target_maps)
+        return self._assemble(pos, vel, features, target_maps)
 
-    def _assemble(self, features, target_maps):
+    def _assemble(self, pos, vel, features, target_maps):
         parts = [features, self.swarm]
         if self.cfg.observes_target:
             parts.append(target_maps)
+        if self.velocity is not None:
+            velocity_map_batch(pos, vel, self.cfg.box_size, self.cfg.box_size,
+                               VELOCITY_MAP_SCALE * self.cfg.max_speed, self.velocity)
+            parts.append(self.velocity)
         return np.concatenate(parts, axis=1), self.iou.copy()
 
 
+OBSERVATION_OPTIONS = ("velocity_in_obs",)
+"""EnvConfig fields that change what a controller observes and nothing else (targets, physics,
+rewards and their bits stay): controllers in one report may differ in them."""
+
+
+def same_task(a: EnvConfig, b: EnvConfig) -> bool:
+    """Whether two env configs pose the same task, the same episodes bit for bit, observed
+    perhaps differently (OBSERVATION_OPTIONS)."""
+    return dataclasses.replace(a, **{name: getattr(b, name) for name in OBSERVATION_OPTIONS}) == b
+
+
 def observation_bounds(cfg: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Low and high of the observation Box: [0, 1] but for centroid and mean velocity."""
+    """Low and high of the observation Box: [0, 1] but for centroid, mean velocity and the
+    velocity map ([-1, 1])."""
     low = np.zeros(cfg.observation_dim, dtype=np.float32)
     high = np.ones(cfg.observation_dim, dtype=np.float32)
     stats = len(FEATURE_NAMES) + cfg.obs_grid ** 2
     low[stats:stats + 2] = -1.0      # centroid
     low[stats + 4:stats + 6] = -1.0  # mean velocity
+    if cfg.velocity_in_obs:
+        low[-2 * cfg.obs_grid ** 2:] = -1.0
     return low, high
 
 

@@ -12,10 +12,10 @@ from swarm_env.vector import SwarmHandVectorEnv  # noqa: E402
 CFG = task.EnvConfig()
 
 
-@pytest.mark.parametrize("backend", ["engine", "twin"])
-def test_reset_and_steps_match_the_vector_env(backend):
-    venv = SwarmHandVectorEnv(2, target_in_obs=True)
-    env = diff.make(2, target_in_obs=True, backend=backend)
+@pytest.mark.parametrize("backend, velocity", [("engine", False), ("twin", False), ("engine", True)])
+def test_reset_and_steps_match_the_vector_env(backend, velocity):
+    venv = SwarmHandVectorEnv(2, target_in_obs=True, velocity_in_obs=velocity)
+    env = diff.make(2, target_in_obs=True, velocity_in_obs=velocity, backend=backend)
     obs, info = venv.reset(seed=11)
     twin_obs = env.reset(seed=11)
     assert twin_obs.shape == obs.shape and twin_obs.dtype == torch.float64
@@ -28,6 +28,7 @@ def test_reset_and_steps_match_the_vector_env(backend):
             obs, reward, _, _, info = venv.step(actions)
             twin_obs, twin_reward, terminated, truncated, twin_info = env.step(torch.tensor(actions))
             assert np.abs(twin_obs.numpy() - obs).max() < 1e-6
+            assert not velocity or np.abs(obs[:, -512:]).max() > 0.01  # the velocity map is compared too
             np.testing.assert_array_equal(twin_info["iou"], info["iou"])
             if backend == "engine":  # the engine's own bits
                 assert np.array_equal(env.pos.numpy(), venv._pos)

@@ -84,6 +84,35 @@ def test_spaces_match_the_documented_layout():
     np.testing.assert_array_equal(obs[-256:], with_target.target.target_map)
 
 
+def test_velocity_map_is_each_cells_mean_velocity_over_a_fifth_of_the_terminal_speed():
+    env = SwarmHandEnv(velocity_in_obs=True, target_in_obs=True)
+    cfg, g = env.config, env.config.obs_grid
+    obs, _ = env.reset(seed=4)
+    assert obs.shape == (6 + g * g + 6 + g * g + 2 * g * g,) == (cfg.observation_dim,)
+    assert not obs[-2 * g * g:].any()  # the block starts at rest
+    assert env.observation_space.low[-2 * g * g:].min() == -1.0
+    rng = np.random.default_rng(1)
+    for _ in range(6):
+        obs, *_ = env.step(rng.uniform(-1, 1, 128))
+    pos, vel = env.particles
+    cell = np.minimum((pos / (cfg.box_size / g)).astype(int), g - 1)
+    flat = cell[:, 1] * g + cell[:, 0]
+    count = np.bincount(flat, minlength=g * g)
+    expected = np.zeros((2, g * g))
+    for c in range(2):
+        mean = np.bincount(flat, weights=vel[:, c], minlength=g * g) / np.maximum(count, 1)
+        expected[c] = np.clip(mean / (0.2 * cfg.max_speed), -1.0, 1.0)
+    np.testing.assert_allclose(obs[-2 * g * g:], expected.ravel(), atol=1e-6)
+    assert (obs[-2 * g * g:] != 0).sum() > 10 and obs in env.observation_space
+    np.testing.assert_array_equal(obs[6 + g * g + 6:6 + 2 * g * g + 6], env.target.target_map)
+
+
+def test_same_task_ignores_only_the_observation_options():
+    assert task.same_task(task.EnvConfig(), task.EnvConfig(velocity_in_obs=True))
+    assert not task.same_task(task.EnvConfig(), task.EnvConfig(target_in_obs=True, velocity_in_obs=True))
+    assert not task.same_task(task.EnvConfig(), task.EnvConfig(reward_shaping=2.0))
+
+
 def test_observation_accessor_repeats_the_last_observation():
     env = SwarmHandEnv(**SMALL)
     obs, _ = env.reset(seed=5)
@@ -112,7 +141,8 @@ def test_same_seed_and_actions_give_identical_results():
     assert not np.array_equal(a[-1][0], c[-1][0])
 
 
-@pytest.mark.parametrize("options", [SMALL, {**SMALL, "reward_shaping": 2.0}], ids=["default", "shaping"])
+@pytest.mark.parametrize("options", [SMALL, {**SMALL, "reward_shaping": 2.0}, {**SMALL, "velocity_in_obs": True}],
+                         ids=["default", "shaping", "velocity"])
 def test_vector_env_i_equals_single_env_seeded_s_plus_i_across_autoreset(options):
     n, seed, steps = 3, 11, 30  # 30 steps cross two autoresets at 12 steps per episode
     actions = np.random.default_rng(2).uniform(-1.2, 1.2, (steps, n, 128)).astype(np.float32)
@@ -307,6 +337,7 @@ def test_bad_actions_raise_clear_errors_and_large_ones_are_clipped():
     (dict(aperture_range=(0.8, 0.2)), "aperture_range"), (dict(target_style="sketch"), "target_style"),
     (dict(substeps=0), "substeps"), (dict(fluid_area_fraction=0.9), "fluid_area_fraction"),
     (dict(step_duration=0.0), "step_duration"), (dict(substeps=4, step_duration=0.01), "step_duration"),
+    (dict(velocity_in_obs="yes"), "velocity_in_obs"), (dict(target_in_obs=1), "target_in_obs"),
 ])
 def test_bad_config_values_name_the_field(kwargs, field):
     with pytest.raises(ValueError, match=field):
@@ -505,7 +536,7 @@ def test_random_valid_configs_survive_extreme_actions():
     configs under every action pattern, nothing non-finite, outside the box or raised."""
     from swarm_env.bench.fuzz import FUZZ_ACTIONS, bench_fuzz
 
-    result = bench_fuzz(steps=4000, seed=3)
+    result = bench_fuzz(steps=4000, seed=8)  # three configs, the first with the velocity map observed
     assert result["env_steps"] >= 4000 and result["configs"] >= 2
     assert result["failures"] == [] and result["exceptions"] == 0
     assert result["non_finite"] == 0 and result["outside_box"] == 0

@@ -56,24 +56,27 @@ class ConvTrunk(torch.nn.Module):
 
     The input image, obs_grid x obs_grid, row 0 at the bottom: the occupancy, the target map, the
     cell centres' x and y in [-1, 1], and the 12 global entries (features, swarm summary)
-    broadcast to every cell (16 channels). Then 3 x 3 convolutions of ``channels`` channels:
+    broadcast to every cell (16 channels); with ``velocity``, also the observation's velocity
+    map (EnvConfig.velocity_in_obs: x and y, 18 channels). Then 3 x 3 convolutions of ``channels`` channels:
     one at the observation grid, one of stride obs_grid / rows down to the region grid, one
     dilated by 2 (receptive field 15 observation cells at 16 x 16 over 8 x 8 regions); a 1 x 1
     convolution to (fx, fy) per region, laid out as the env's action (row-major from the
     bottom-left region, x then y).
     """
 
-    def __init__(self, obs_grid: int, region_grid: tuple[int, int], channels: int, activation: str):
+    def __init__(self, obs_grid: int, region_grid: tuple[int, int], channels: int, activation: str,
+                 velocity: bool = False):
         super().__init__()
         rows, cols = region_grid
         if rows != cols or obs_grid % rows:
             raise ValueError(f"the conv policy needs a square region grid whose side divides obs_grid "
                              f"(got region_grid {tuple(region_grid)}, obs_grid {obs_grid})")
         self.grid = int(obs_grid)
+        self.velocity = bool(velocity)
         stride = obs_grid // rows
         act = ACTIVATIONS[activation]
         self.body = torch.nn.Sequential(
-            torch.nn.Conv2d(4 + 12, channels, 3, padding=1), act(),
+            torch.nn.Conv2d(4 + 12 + 2 * self.velocity, channels, 3, padding=1), act(),
             torch.nn.Conv2d(channels, channels, 3, stride=stride, padding=1), act(),
             torch.nn.Conv2d(channels, channels, 3, padding=2, dilation=2), act())
         self.out = torch.nn.Conv2d(channels, 2, 1)
@@ -82,18 +85,21 @@ class ConvTrunk(torch.nn.Module):
         self.register_buffer("coords", torch.stack([x, y]))  # (2, G, G)
 
     def image(self, obs: torch.Tensor) -> torch.Tensor:
-        """The input image of observations (B, observation_dim): (B, 16, obs_grid, obs_grid),
+        """The input image of observations (B, observation_dim): (B, 16 or 18, obs_grid, obs_grid),
         [:, c, j, i] channel c at cell row j (from the bottom), column i."""
         g2 = self.grid * self.grid
         batch = obs.shape[0]
-        n_features = obs.shape[1] - 2 * g2 - SUMMARY_SIZE
+        n_features = len(FEATURE_NAMES)
         occupancy = obs[:, n_features:n_features + g2]
         summary = obs[:, n_features + g2:n_features + g2 + SUMMARY_SIZE]
-        target = obs[:, n_features + g2 + SUMMARY_SIZE:]
-        maps = torch.stack([occupancy, target], dim=1).reshape(batch, 2, self.grid, self.grid)
+        target = obs[:, n_features + g2 + SUMMARY_SIZE:n_features + 2 * g2 + SUMMARY_SIZE]
+        maps = [occupancy[:, None], target[:, None]]
+        if self.velocity:
+            maps.append(obs[:, n_features + 2 * g2 + SUMMARY_SIZE:].reshape(batch, 2, g2))
+        maps = torch.cat(maps, dim=1).reshape(batch, -1, self.grid, self.grid)
         glob = torch.cat([obs[:, :n_features], summary], dim=1)[:, :, None, None]
-        return torch.cat([maps, self.coords.expand(batch, -1, -1, -1),
-                          glob.expand(-1, -1, self.grid, self.grid)], dim=1)
+        return torch.cat([maps[:, :2], self.coords.expand(batch, -1, -1, -1),
+                          glob.expand(-1, -1, self.grid, self.grid), maps[:, 2:]], dim=1)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         field = self.out(self.body(self.image(obs)))  # (B, 2, rows, cols)
@@ -108,12 +114,14 @@ class APGPolicy(torch.nn.Module):
     entries. The MLP puts out 2 m^2 tanh coefficients times the fixed basis (the raw entries
     through tanh with m = 0); the conv net (ConvTrunk, ``channels`` wide, on an observation with
     the target map and an obs_grid x obs_grid occupancy) one tanh force per region entry,
-    projected onto the m x m modes' span (none with m = 0). The env clips the forces to [-1, 1].
+    projected onto the m x m modes' span (none with m = 0); with ``velocity`` the conv net also
+    reads the observation's velocity map (EnvConfig.velocity_in_obs). The env clips the forces
+    to [-1, 1].
     """
 
     def __init__(self, observation_dim: int, region_grid: tuple[int, int], hidden: tuple[int, ...] = (256, 256),
                  activation: str = "tanh", action_modes: int = 6, kind: str = "mlp", obs_grid: int = 16,
-                 channels: int = 32):
+                 channels: int = 32, velocity: bool = False):
         super().__init__()
         if kind not in POLICY_KINDS:
             raise ValueError(f"kind must be one of {POLICY_KINDS}, got {kind!r}")
@@ -128,16 +136,17 @@ class APGPolicy(torch.nn.Module):
             out = torch.nn.Linear(width, basis.shape[1])
             self.net = torch.nn.Sequential(*layers, out, torch.nn.Tanh())
         else:
-            expected = len(FEATURE_NAMES) + SUMMARY_SIZE + 2 * obs_grid * obs_grid
+            expected = len(FEATURE_NAMES) + SUMMARY_SIZE + (4 if velocity else 2) * obs_grid * obs_grid
             if observation_dim != expected:
-                raise ValueError(f"the conv policy reads the occupancy and the target map: an observation of "
-                                 f"{expected} entries at obs_grid {obs_grid} (target_in_obs or randomize_pose), "
-                                 f"got {observation_dim}")
-            self.arch.update(obs_grid=int(obs_grid), channels=int(channels))
+                raise ValueError(f"the conv policy reads the occupancy and the target map"
+                                 f"{' and the velocity map' if velocity else ''}: an observation of "
+                                 f"{expected} entries at obs_grid {obs_grid} (target_in_obs or randomize_pose"
+                                 f"{', velocity_in_obs' if velocity else ''}), got {observation_dim}")
+            self.arch.update(obs_grid=int(obs_grid), channels=int(channels), velocity=bool(velocity))
             # the orthogonal projection onto the modes' span (its columns are orthogonal)
             basis = (modes @ torch.diag(1.0 / (modes * modes).sum(0)) @ modes.T if action_modes
                      else torch.eye(2 * rows * cols))
-            trunk = ConvTrunk(obs_grid, region_grid, channels, activation)
+            trunk = ConvTrunk(obs_grid, region_grid, channels, activation, velocity)
             out = trunk.out
             self.net = torch.nn.Sequential(trunk, torch.nn.Tanh())
         with torch.no_grad():
@@ -179,7 +188,8 @@ def load_apg_policy(path) -> tuple[APGPolicy, dict]:
                          f"{POLICY_FORMAT!r}): retrain it with this release's `python train.py --algo apg`")
     try:
         arch = saved["arch"]
-        conv = {"obs_grid": arch["obs_grid"], "channels": arch["channels"]} if arch.get("kind") == "conv" else {}
+        conv = ({"obs_grid": arch["obs_grid"], "channels": arch["channels"], "velocity": arch.get("velocity", False)}
+                if arch.get("kind") == "conv" else {})
         policy = APGPolicy(arch["observation_dim"], tuple(arch["region_grid"]), tuple(arch["hidden"]),
                            arch["activation"], arch["action_modes"], arch.get("kind", "mlp"), **conv)
         policy.load_state_dict(saved["state_dict"])

@@ -27,7 +27,8 @@ from swarm_env.agents.evaluation.pretrained import pretrained_dir, verify_pretra
 from swarm_env.agents.evaluation.episodes import (EpisodeSpec, evaluate_controller, held_out_hands, held_out_set,
                                                   run_episode, summarise)
 from swarm_env.agents.evaluation.runs import (CONTROLLERS, LEARNED, LEARNED_VIA, MLP_FILE, RUN_CONFIG, TRAINED_FROM,
-                                    RunFolder, build_controller, load_paper_mlp, load_run, load_runs)
+                                    RunFolder, build_controller, load_paper_mlp, load_run, load_runs,
+                                    observed_env_config)
 from swarm_env import task
 from swarm_env.env import SwarmHandEnv
 from swarm_env.vision.features import FEATURE_NAMES, LOW_CONFIDENCE, analyse
@@ -217,7 +218,7 @@ def select_controllers(cfg: EvalConfig, runs: list[RunFolder]) -> tuple[list, di
             skipped[name] = why
             continue
         trained_on = getattr(controller, "env_config", None)
-        if trained_on is not None and trained_on != runs[0].env_config:
+        if trained_on is not None and not task.same_task(trained_on, runs[0].env_config):
             raise ValueError(f"controller {name!r} was trained on another env config than the "
                              f"\"env\" of {Path(controller.run) / RUN_CONFIG}")
         if controller.trained_from not in TRAINED_FROM:
@@ -258,10 +259,11 @@ def evaluate_run(cfg: EvalConfig) -> dict:
           f"{len(env_cfg.preshapes)} classes ({cfg.targets}) -> {out}", flush=True)
     held_out = held_out_hands if cfg.targets == "hands" else held_out_set
     specs = held_out(env_cfg.preshapes, cfg.episodes, cfg.apertures, cfg.seed)
-    env = SwarmHandEnv(render_mode="rgb_array", config=env_cfg)
     results, seconds = {}, {}
     for controller in controllers:
         started = time.perf_counter()
+        # the same task for every controller, each observing it as it trained (APG: the velocity map)
+        env = SwarmHandEnv(render_mode="rgb_array", config=observed_env_config(controller, env_cfg))
         results[controller.name] = evaluate_controller(env, controller, specs)
         seconds[controller.name] = time.perf_counter() - started
     # What trained each controller and how, where it came from, and on which backend (the learned ones).
@@ -318,7 +320,7 @@ def image_controller(cfg: EvalConfig, run: RunFolder | None):
         controller = build_controller(name, run, cfg.seed)  # SB3 or RLlib, as the run trained
     except FileNotFoundError as err:
         raise ValueError(f"controller {name!r} is not available in {run.path}: {err}") from None
-    return controller, env_cfg, f"{name} policy of {run.path}"
+    return controller, observed_env_config(controller, env_cfg), f"{name} policy of {run.path}"
 
 
 def low_confidence_warning(info: dict) -> str | None:

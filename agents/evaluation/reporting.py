@@ -154,7 +154,9 @@ def _apg_description(train: dict) -> str:
             f"{a.get('window')} env steps, decisions every {a.get('action_repeat')}, "
             + (f"actions: {modes} x {modes} force modes per component" if modes else "actions: the raw region forces"))
     if a.get("policy", POLICY_BEFORE_CONV) == "conv":
-        text += f"; a convolutional policy ({a.get('conv_channels')} channels) on the occupancy and target maps"
+        velocity = a.get("observe_velocity") or (train.get("env") or {}).get("velocity_in_obs")
+        maps = "occupancy, target and velocity maps" if velocity else "occupancy and target maps"
+        text += f"; a convolutional policy ({a.get('conv_channels')} channels) on the {maps}"
     else:
         text += f"; an MLP policy ({'-'.join(map(str, a.get('net_arch', ())))} {a.get('activation')}) on the flat observation"
     if a.get("distance_weight"):
@@ -195,6 +197,8 @@ def _policy_description(name: str, train: dict | None, trained_from: str) -> str
     env = train.get("env") or {}
     if env.get("target_in_obs") or env.get("randomize_pose"):
         text += "; the policy observes the target map (env option)"
+    if env.get("velocity_in_obs"):
+        text += "; the policy observes the velocity map (env option)"
     if env.get("reward_shaping"):
         text += f"; reward with the distance shaping term (weight {env['reward_shaping']})"
     return text

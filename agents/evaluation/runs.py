@@ -87,6 +87,12 @@ def load_runs(paths) -> list[RunFolder]:
     return runs
 
 
+def observed_env_config(controller, run_env: task.EnvConfig) -> task.EnvConfig:
+    """The env a controller meets the run's task in: its own config where it observes the task
+    otherwise (APG on the velocity map, task.same_task), else the run's."""
+    return getattr(controller, "env_config", None) or run_env
+
+
 def build_controller(name: str, run: RunFolder, seed: int):
     """The controller called ``name``, loaded from the run where it is learned.
 

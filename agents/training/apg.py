@@ -71,10 +71,11 @@ class Learner:
 
     def __init__(self, cfg: TrainConfig):
         a = cfg.apg
-        env_cfg = cfg.env_config
+        env_cfg = cfg.apg_env_config
         torch.manual_seed(cfg.seed)
         self.policy = APGPolicy(env_cfg.observation_dim, env_cfg.region_grid, a.net_arch, a.activation,
-                                a.action_modes, a.policy, env_cfg.obs_grid, a.conv_channels)
+                                a.action_modes, a.policy, env_cfg.obs_grid, a.conv_channels,
+                                env_cfg.velocity_in_obs)
         self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=a.learning_rate)
         self.critic = self.target_critic = self.critic_optimizer = None
         if a.critic:
@@ -131,16 +132,19 @@ def load_checkpoint(path: Path) -> dict:
 
 
 def make_env(cfg: TrainConfig) -> diff.DiffSwarmEnv:
-    """The differentiable env the learner trains on: cfg.apg.num_envs swarms of the run's env."""
+    """The differentiable env the learner trains on: cfg.apg.num_envs swarms of the run's env, as
+    APG observes it (TrainConfig.apg_env_config)."""
     a = cfg.apg
-    return diff.make(a.num_envs, config=cfg.env_config, sharpness=a.sharpness, occupancy_gradient=a.occupancy_gradient)
+    return diff.make(a.num_envs, config=cfg.apg_env_config, sharpness=a.sharpness,
+                     occupancy_gradient=a.occupancy_gradient)
 
 
 def evaluate_apg(policy: APGPolicy, cfg: TrainConfig) -> dict:
     """Mean final IoU (and per class) of the policy on the benchmark's held-out eval envs (the
     numba vector env, hard IoU; cfg.eval_episodes envs seeded seed + EVAL_SEED_OFFSET + i)."""
 
-    return evaluate_batch_policy(policy.act, cfg, cfg.seed + EVAL_SEED_OFFSET, cfg.apg.action_repeat)
+    return evaluate_batch_policy(policy.act, cfg, cfg.seed + EVAL_SEED_OFFSET, cfg.apg.action_repeat,
+                                 cfg.apg_env_config)
 
 
 def td_lambda_targets(rewards: torch.Tensor, next_values: torch.Tensor, gamma: float, lam: float) -> torch.Tensor:
@@ -372,4 +376,4 @@ def load_apg_controller(run_dir) -> APGController:
         learner = Learner(cfg)
         learner.load_state_dict(load_checkpoint(latest[1])["learner"])
         policy = learner.policy
-    return APGController(policy, cfg.env_config, cfg.apg.action_repeat)
+    return APGController(policy, cfg.apg_env_config, cfg.apg.action_repeat)

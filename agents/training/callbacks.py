@@ -18,6 +18,7 @@ from stable_baselines3.common.vec_env import sync_envs_normalization
 
 from swarm_env.agents.training.config import EVAL_SEED_OFFSET, TrainConfig
 from swarm_env.agents.training.ppo import restore_resume_state, resume_state, save_checkpoint
+from swarm_env.task import EnvConfig
 from swarm_env.vector import SwarmHandVectorEnv
 
 
@@ -103,12 +104,14 @@ def final_evaluation(model, venv, eval_env, cfg: TrainConfig) -> dict:
     return recorder.summary()
 
 
-def evaluate_batch_policy(decide, cfg: TrainConfig, seed: int, action_repeat: int = 1) -> dict:
+def evaluate_batch_policy(decide, cfg: TrainConfig, seed: int, action_repeat: int = 1,
+                          env_config: EnvConfig | None = None) -> dict:
     """Mean final IoU (overall and per class, as FinalIoU.summary) of a deterministic batch policy,
     ``decide(obs float32 (E, dim)) -> actions (E, action_dim)``, on cfg.eval_episodes held-out
     envs of the native vector env (sub-env i seeded seed + i, one episode each), deciding at
-    env steps 0, action_repeat, 2 action_repeat, ... and holding each action in between."""
-    env = SwarmHandVectorEnv(num_envs=cfg.eval_episodes, **cfg.env)
+    env steps 0, action_repeat, 2 action_repeat, ... and holding each action in between.
+    env_config: the env as the policy observes it (default: the run's, cfg.env_config)."""
+    env = SwarmHandVectorEnv(num_envs=cfg.eval_episodes, config=env_config or cfg.env_config)
     obs, _ = env.reset(seed=seed)
     for t in range(env.max_episode_steps):
         if t % action_repeat == 0:

@@ -14,6 +14,7 @@ and calls it. It is the ``swarm-train`` command of an install (``run``) and, in 
     python train.py --preset long        # the same at the long budgets into runs/all_long_seed0
     python train.py --algo apg --apg-env-steps 400000 --name grad1   # the gradient learner alone
     python train.py --algo apg --apg-policy mlp --env target_in_obs=false   # APG's MLP on the features
+    python train.py --algo apg --no-apg-velocity   # APG without the velocity map (the default before)
     python train.py --algo dagger        # the DAgger baseline into runs/dagger_seed0
     python train.py --algo ppo --timesteps 200000 --num-envs 16 --seed 1 --name try1
     python train.py --name try1 --resume --timesteps 400000   # continue try1 up to 400k steps
@@ -93,6 +94,9 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
                         help="APG's network: conv (the default) on the occupancy and target maps (the "
                              "env must observe the target: target_in_obs, on by default, or randomize_pose), "
                              "or mlp on the flat observation")
+    parser.add_argument("--apg-velocity", action=argparse.BooleanOptionalAction, default=defaults.apg.observe_velocity,
+                        help="APG observes the velocity map (APGConfig.observe_velocity; on by default, "
+                             "--no-apg-velocity for the observation before)")
     parser.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                         help="a SwarmHand-v0 option (an EnvConfig field) for every learner of the run, its "
                              "value as JSON (true, 0.5, [8, 8], \"photo\"; a bare word is a string); repeat "
@@ -139,7 +143,7 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
         name = f"{args.algo}_{args.preset}_seed{args.seed}"
     try:
         apg = replace(defaults.apg, env_steps=preset.apg_env_steps if args.apg_env_steps is None else args.apg_env_steps,
-                      policy=args.apg_policy)
+                      policy=args.apg_policy, observe_velocity=args.apg_velocity)
         if args.algo == "apg":  # --num-envs and --action-repeat are the learner's being trained
             apg = replace(apg, num_envs=defaults.apg.num_envs if args.num_envs is None else num_envs,
                           action_repeat=args.action_repeat or apg.action_repeat)

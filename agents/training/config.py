@@ -141,7 +141,8 @@ class APGConfig:
     policy: str = "conv"
     """The policy's network (swarm_env.agents.controllers.apg.APGPolicy): "conv", fully
     convolutional on the occupancy and target maps (the env must observe the target:
-    target_in_obs or randomize_pose), a force per region, which follows a target wherever it lies;
+    target_in_obs or randomize_pose) and, when the env observes it (velocity_in_obs), the velocity
+    map, a force per region, which follows a target wherever it lies;
     "mlp" on the flat observation (the default before: level on the canonical preshapes, but it
     forms the features' class, not the shape shown, so it fails on hands; README)."""
     conv_channels: int = 32
@@ -180,6 +181,13 @@ class APGConfig:
     held-out set: 0.785 / 0.761 / 0.761 with it, 0.742 / 0.739 / 0.745 without (README)."""
     sharpness: float = 20.0
     """The soft IoU's threshold slope (swarm_env.diff.DEFAULT_SHARPNESS)."""
+    observe_velocity: bool = True
+    """APG observes the velocity map (EnvConfig.velocity_in_obs) whatever the run's env says: its
+    env is TrainConfig.apg_env_config, and its controller acts on that observation in eval.py.
+    A policy that sees only positions cannot brake a flowing swarm: at the long preset's budget,
+    0.896 held-out with it against 0.835 without (README). PPO's MLP on the same map did worse,
+    0.660 against 0.715, so the run's other learners keep the run's env. A config saved before
+    this field loads with False, which is how it trained."""
     critic: bool = False
     """SHAC: add gamma^H V(s_H) of a learned value to each window's return (not at an episode's
     end, where nothing follows), V fitted to TD(lambda) targets of its target network."""
@@ -232,7 +240,7 @@ class APGConfig:
             raise ValueError(f"apg.activation must be one of {ACTIVATIONS}, got {self.activation!r}")
         if self.policy not in POLICY_KINDS:
             raise ValueError(f"apg.policy must be one of {POLICY_KINDS}, got {self.policy!r}")
-        for name in ("critic", "occupancy_gradient"):
+        for name in ("critic", "occupancy_gradient", "observe_velocity"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"apg.{name} must be True or False, got {getattr(self, name)!r}")
         arch = tuple(self.net_arch)
@@ -251,8 +259,9 @@ class APGConfig:
     def from_dict(cls, data: dict) -> "APGConfig":
         """Inverse of asdict (lists back to tuples, as JSON stores them); unknown keys raise. A
         config saved before the conv policy has no "policy": its policy was the MLP (today's
-        default is the conv one, so the missing field must not take it)."""
-        return cls(**_known_fields(cls, {"policy": POLICY_BEFORE_CONV, **data}))
+        default is the conv one, so the missing field must not take it); one saved before the
+        velocity map has no "observe_velocity": it observed none."""
+        return cls(**_known_fields(cls, {"policy": POLICY_BEFORE_CONV, "observe_velocity": False, **data}))
 
 
 @dataclass(frozen=True)
@@ -406,7 +415,8 @@ class TrainConfig:
     default env. The default adds the distance shaping term to the reward (EnvConfig.
     reward_shaping): PPO still learns from the reward alone, a denser one (see the table above);
     the IoU the reports score is the same. It also observes the target map (target_in_obs), which
-    APG's conv policy reads; PPO's MLP gets the same observation, so both learners see the same."""
+    APG's conv policy reads; PPO's MLP gets the same observation. APG adds the velocity map to its
+    own (APGConfig.observe_velocity; apg_env_config)."""
 
     def __post_init__(self):
         if self.name is not None and (not isinstance(self.name, str) or not self.name
@@ -551,6 +561,13 @@ class TrainConfig:
     def env_config(self) -> EnvConfig:
         return EnvConfig.from_kwargs(**self.env)
 
+    @property
+    def apg_env_config(self) -> EnvConfig:
+        """The env APG trains and acts on: the run's, with the velocity map observed when
+        apg.observe_velocity (the same task, targets and bits; a longer observation)."""
+        env = self.env_config
+        return replace(env, velocity_in_obs=True) if self.apg.observe_velocity else env
+
     def policy_config(self, algo: str) -> "TrainConfig":
         """The config the policy of ``algo`` ("ppo" or "dagger") is built with: DAgger's acts on
         the raw region entries, the oracle's labels, every env step, with plain Gaussian noise."""
@@ -595,14 +612,15 @@ PRESETS = {
 """The presets. "default" is ``python train.py``'s job (about 18 minutes here: APG 896k env
 steps, PPO 300k decisions = 1.2M env steps). "long" is 4x APG's and 5x PPO's budget (3.6M env
 steps, 1.5M decisions = 6M env steps); it made the policies shipped in the package (README).
-Measured here (seed 0, the conv APG policy, the target map observed): APG 37.9 min (1,584
-env-steps/s), and PPO with target_kl 0.05 23.8-27.9 min (1,052 and 899 decisions/s, seeds 1 and
-0, light jobs beside them; 21.6 min at 1,156 decisions/s with the KL stop at 0.02, whose earlier
-stops save update time), evaluations included: 62-66 minutes. At default5_seed0's slower rates
-(1,277 env-steps/s for APG, 853 decisions/s for PPO at 0.02, so about 780 at 0.05) 47 + 32 = 79
-minutes, within 90 on this 2-core machine. APG levels off within it (its training evaluation at
-about 0.85 from 2.4M env steps); PPO at 0.02 did too (resumed to 2M and 2.5M decisions, held-out
-0.670 and 0.688 against 0.682 at 1.5M)."""
+Measured here (seed 0, the conv APG policy, the target map observed): APG 42.3 min on the
+velocity map (1,418 env-steps/s, light jobs beside it; 37.9 min at 1,584 without the map), and
+PPO with target_kl 0.05 23.8-27.9 min (1,052 and 899 decisions/s, seeds 1 and 0, light jobs
+beside them; 21.6 min at 1,156 decisions/s with the KL stop at 0.02, whose earlier stops save
+update time), evaluations included: 66-70 minutes. At default5_seed0's slower rates (1,277
+env-steps/s for APG, 853 decisions/s for PPO at 0.02, so about 780 at 0.05) 47 + 32 = 79
+minutes, within 90 on this 2-core machine. APG's training evaluation was still rising at the end
+(0.906 at 3.0M env steps, 0.911 at 3.6M); PPO at 0.02 levelled off (resumed to 2M and 2.5M
+decisions, held-out 0.670 and 0.688 against 0.682 at 1.5M)."""
 
 
 def _known_fields(cls, data: dict) -> dict:

@@ -40,10 +40,11 @@ from swarm_env.agents.training.pipeline import main as train
 from hands import hand_scores  # docs/study/hands.py, beside this script
 
 HERE = Path(__file__).resolve().parent
-STUDY_BASE = {"policy": "mlp", "action_modes": 6}
+STUDY_BASE = {"policy": "mlp", "action_modes": 6, "observe_velocity": False}
 """The APGConfig fields the screens started from where today's defaults differ: the transport
 default, an MLP on 6 x 6 force modes (the conv policy, apg_conv, is the default since the
-20-minute confirmation). Every arm is a change from it, so a record keeps its meaning."""
+20-minute confirmation), no velocity map (observed by default since the long preset's run with
+it). Every arm is a change from it, so a record keeps its meaning."""
 STUDY_ENV = {"reward_shaping": 2.0}
 """The run's env the screens started from (today's default also observes the target map)."""
 CONV = {"policy": "conv", "action_modes": 0, "env": {"target_in_obs": True}}
@@ -81,6 +82,8 @@ APG_ARMS = {
     "apg_conv_ch64": {**CONV, "conv_channels": 64},
     "apg_conv_transport2": {**CONV, "transport_weight": 2.0},
     "apg_conv_sharp40": {**CONV, "sharpness": 40.0},
+    # the swarm still flows at the episode's end (docs/study/settling.py): the velocity map observed
+    "apg_conv_vel": {**CONV, "observe_velocity": True},
 }
 """APG arms: APGConfig fields changed from STUDY_BASE ("env": options added to STUDY_ENV).
 apg_transport0 is the default before the transport term (docs/study/before_transport/ holds the

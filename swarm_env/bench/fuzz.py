@@ -41,6 +41,7 @@ def _fuzz_config(rng: np.random.Generator):
         target_style=str(rng.choice(["mask", "photo"])),
         randomize_pose=bool(rng.random() < 0.5),
         target_in_obs=bool(rng.random() < 0.5),
+        velocity_in_obs=bool(rng.random() < 0.5),
     )
     return cfg, int(rng.integers(1, 33))
 

@@ -18,7 +18,7 @@ from swarm_env.agents.evaluation.evaluate import EvalConfig
 from swarm_env.agents.evaluation.make_pretrained import make_pretrained
 from swarm_env.agents.evaluation.pretrained import (FORMAT, MANIFEST, SHIPPED_FILES, pretrained_dir, read_manifest,
                                                     verify_pretrained)
-from swarm_env.agents.evaluation.runs import build_controller, load_run
+from swarm_env.agents.evaluation.runs import build_controller, load_run, observed_env_config
 from swarm_env.agents.training.paper_mlp import train_paper_mlp
 from swarm_env.env import SwarmHandEnv
 from swarm_env.vision.preshapes import render_preshape
@@ -54,7 +54,7 @@ def test_shipped_policies_reproduce_their_recorded_figures(name):
     manifest = verify_pretrained()
     run = load_run(pretrained_dir())
     controller = build_controller(name, run, manifest["eval_config"]["seed"])
-    env = SwarmHandEnv(config=run.env_config)
+    env = SwarmHandEnv(config=observed_env_config(controller, run.env_config))
     episodes = manifest["held_out"]["episodes"]
     firsts = [i for i, spec in enumerate(episodes) if i == 0 or episodes[i - 1]["kind"] != spec["kind"]]
     assert len(firsts) == len(run.env_config.preshapes)

@@ -75,7 +75,7 @@ def test_run_folder(trained):
 def test_a_small_step_along_the_gradient_lowers_the_window_loss(terms):
     cfg = tiny("unused", **terms)
     learner = apg.Learner(cfg)
-    env = diff.make(2, config=cfg.env_config)
+    env = diff.make(2, config=cfg.apg_env_config)
 
     def loss():
         obs = env.reset(seed=5)
@@ -169,9 +169,9 @@ def test_the_controller_acts_as_trained(trained):
     cfg, _ = trained
     controller = apg.load_apg_controller(cfg.run_dir)
     assert (controller.name, controller.trained_from, controller.learned_via) == ("apg", "reward", "simulator gradients")
-    env = SwarmHandEnv(config=cfg.env_config)
+    env = SwarmHandEnv(config=cfg.apg_env_config)
     env.reset(seed=7)
-    twin = diff.make(1, config=cfg.env_config)
+    twin = diff.make(1, config=cfg.apg_env_config)
     obs = twin.reset(seed=7)
     with torch.no_grad():
         expected = np.clip(controller.policy(obs)[0].numpy(), -1, 1)
@@ -193,7 +193,7 @@ def test_eval_reports_how_it_learned(trained, tmp_path):
     assert report["controllers"]["zero"]["learned_via"] == "nothing"
     markdown = (tmp_path / "report" / "report.md").read_text()
     assert "| learned via |" in markdown and "simulator gradients" in markdown
-    assert "exact adjoint" in markdown and "convolutional policy (8 channels) on the occupancy and target maps" in markdown
+    assert "exact adjoint" in markdown and "convolutional policy (8 channels) on the occupancy, target and velocity maps" in markdown
 
 
 def test_a_damaged_or_foreign_policy_file_is_refused(trained, tmp_path):
@@ -254,6 +254,7 @@ def test_train_cli_apg_flags(capsys):
     assert cfg.num_envs == TrainConfig().num_envs and cfg.action_repeat == TrainConfig().action_repeat
     default = train.parse_args([])
     assert default.algo == "all" and default.apg == APGConfig() and default.env == TrainConfig().env
+    assert default.apg.observe_velocity and not train.parse_args(["--no-apg-velocity"]).apg.observe_velocity
     assert default.apg.policy == "conv" and default.env_config.observes_target
     mlp = train.parse_args(["--algo", "apg", "--apg-policy", "mlp", "--env", "target_in_obs=false",
                             "--env", "region_grid=[8, 8]", "--env", "target_style=photo"])
@@ -329,6 +330,71 @@ def test_conv_policy_reads_its_maps_where_they_lie_and_acts_in_the_envs_layout()
         APGPolicy(EnvConfig(**NO_TARGET_ENV).observation_dim, (8, 8), kind="conv")
 
 
+def test_conv_policy_reads_the_velocity_map_as_two_more_channels_and_old_files_still_load(tmp_path):
+    from swarm_env.agents.controllers.apg import APGPolicy, save_apg_policy
+
+    env_cfg = EnvConfig(**TINY_ENV, velocity_in_obs=True)
+    g = env_cfg.obs_grid
+    policy = APGPolicy(env_cfg.observation_dim, env_cfg.region_grid, action_modes=0, kind="conv",
+                       obs_grid=g, channels=4, velocity=True)
+    obs = torch.zeros(1, env_cfg.observation_dim)
+    obs[0, -2 * g * g + 5 * g + 7] = 0.75    # velocity x at row 5, column 7
+    obs[0, -g * g + 3] = -0.5                # velocity y at row 0, column 3
+    obs[0, 6 + g * g + 6 + 2] = 1.0          # the target map stays where it was
+    image = policy.net[0].image(obs)
+    assert image.shape == (1, 18, g, g)
+    assert image[0, 16].nonzero().tolist() == [[5, 7]] and image[0, 17].nonzero().tolist() == [[0, 3]]
+    assert image[0, 1].nonzero().tolist() == [[0, 2]] and image[0, 0].abs().sum() == 0
+    saved = tmp_path / "velocity.pt"
+    save_apg_policy(saved, policy)
+    loaded, _ = load_apg_policy(saved)
+    assert loaded.arch["velocity"] and torch.equal(loaded(obs), policy(obs))
+    with pytest.raises(ValueError, match="velocity map"):
+        APGPolicy(EnvConfig(**TINY_ENV).observation_dim, (8, 8), kind="conv", velocity=True)
+    # a policy file written before the velocity map (no "velocity" in its arch) loads without it
+    old = APGPolicy(EnvConfig(**TINY_ENV).observation_dim, (8, 8), kind="conv", channels=4)
+    save_apg_policy(saved, old)
+    state = torch.load(saved, weights_only=True)
+    del state["arch"]["velocity"]
+    torch.save(state, saved)
+    assert load_apg_policy(saved)[0].arch["velocity"] is False
+
+
+def test_apg_observes_the_velocity_map_where_the_runs_env_does_not_and_acts_on_it_in_eval(tmp_path):
+    cfg = tiny(tmp_path, name="velocity", env_steps=EPISODE)
+    assert cfg.apg.observe_velocity and not cfg.env_config.velocity_in_obs  # the defaults
+    assert cfg.apg_env_config == replace(cfg.env_config, velocity_in_obs=True)
+    assert not replace(cfg, apg=replace(cfg.apg, observe_velocity=False)).apg_env_config.velocity_in_obs
+    train.main(cfg)
+    controller = apg.load_apg_controller(cfg.run_dir)
+    assert controller.policy.arch["velocity"] and controller.policy.net[0].body[0].in_channels == 18
+    assert controller.env_config == cfg.apg_env_config
+    env = SwarmHandEnv(config=cfg.apg_env_config)
+    twin = diff.make(1, config=cfg.apg_env_config)
+    env.reset(seed=7)
+    twin.reset(seed=7)
+    rng = np.random.default_rng(0)
+    for _ in range(3):  # a moving swarm, so that the velocity map is not all zero
+        push = rng.uniform(-1, 1, 128)
+        env.step(push)
+        twin.step(torch.tensor(push[None]))
+    obs = twin.observation()
+    assert obs[0, -2 * 16 * 16:].abs().max() > 0.01
+    with torch.no_grad():
+        expected = np.clip(controller.policy(obs)[0].numpy(), -1, 1)
+    np.testing.assert_allclose(controller.act(env), expected, atol=1e-5)
+    # one report, one task: APG on its observation, the zero controller on the run's env
+    report = evaluate(EvalConfig(run=str(cfg.run_dir), controllers=("apg", "zero"), episodes=1, video=False,
+                                 out=str(tmp_path / "report")))
+    assert "on the occupancy, target and velocity maps" in (tmp_path / "report" / "report.md").read_text()
+    assert report["controllers"]["apg"]["learned_via"] == "simulator gradients"
+    assert report["env_config"] == cfg.env_config.to_dict()
+    # an APG config saved before the velocity map loads as it trained, without it
+    saved = json.loads((cfg.run_dir / "config.json").read_text())
+    del saved["train"]["apg"]["observe_velocity"]
+    assert not APGConfig.from_dict(saved["train"]["apg"]).observe_velocity
+
+
 def test_conv_policy_with_occupancy_gradient_trains_saves_and_acts(tmp_path):
     cfg = tiny(tmp_path, name="conv", env=TINY_ENV, policy="conv", conv_channels=4, action_modes=4,
                occupancy_gradient=True)
@@ -338,16 +404,16 @@ def test_conv_policy_with_occupancy_gradient_trains_saves_and_acts(tmp_path):
     assert policy.arch["kind"] == "conv" and policy.arch["channels"] == 4
     trained = apg.Learner(cfg)
     trained.load_state_dict(apg.load_checkpoint(apg.latest_checkpoint(cfg.run_dir / "checkpoints")[1])["learner"])
-    obs = torch.rand(3, cfg.env_config.observation_dim)
+    obs = torch.rand(3, cfg.apg_env_config.observation_dim)
     with torch.no_grad():
         assert torch.equal(policy(obs), trained.policy(obs))
         actions = policy(obs)
     # with 4 x 4 modes its forces lie in their span: the projection leaves them as they are
     np.testing.assert_allclose((actions @ policy.basis.T).numpy(), actions.numpy(), atol=1e-5)
     controller = apg.load_apg_controller(cfg.run_dir)
-    env = SwarmHandEnv(config=cfg.env_config)
+    env = SwarmHandEnv(config=cfg.apg_env_config)
     env.reset(seed=3)
-    assert controller.act(env).shape == (cfg.env_config.action_dim,)
+    assert controller.act(env).shape == (cfg.apg_env_config.action_dim,)
 
 
 def test_the_mlp_policy_on_the_flat_observation_trains_saves_and_acts(tmp_path):
@@ -355,11 +421,11 @@ def test_the_mlp_policy_on_the_flat_observation_trains_saves_and_acts(tmp_path):
     train.main(cfg)
     policy, _ = load_apg_policy(cfg.run_dir / apg.POLICY_PATH)
     assert policy.arch["kind"] == "mlp" and policy.arch["action_modes"] == 6 and policy.arch["hidden"] == [32, 32]
-    assert policy.basis.shape == (cfg.env_config.action_dim, 2 * 6 * 6)  # 6 x 6 modes per component
+    assert policy.basis.shape == (cfg.apg_env_config.action_dim, 2 * 6 * 6)  # 6 x 6 modes per component
     controller = apg.load_apg_controller(cfg.run_dir)
-    env = SwarmHandEnv(config=cfg.env_config)
+    env = SwarmHandEnv(config=cfg.apg_env_config)
     env.reset(seed=3)
-    assert controller.act(env).shape == (cfg.env_config.action_dim,)
+    assert controller.act(env).shape == (cfg.apg_env_config.action_dim,)
 
 
 @pytest.mark.parametrize("changes, env, match", [
