@@ -8,7 +8,8 @@ RUN: a run folder with apg/policy.pt (the package's shipped folder included). Th
 learning with the run's APGConfig, --set's fields changed (KEY=VALUE, the value as JSON), the
 learning rate constant at --lr, on targets no training episode of the run met (episodes 20,000
 on); the optimiser starts fresh. Prints one JSON line: the changes, the training seconds and the
-held-out mean final IoU with its per-class means (40 episodes, 8 per class, as eval.py).
+held-out mean final IoU with its per-class means (40 episodes, 8 per class, as eval.py;
+velocity_finetune.held_out).
 """
 
 from __future__ import annotations
@@ -19,30 +20,16 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
-from swarm_env.agents.controllers.apg import APGController, load_apg_policy
-from swarm_env.agents.evaluation.episodes import held_out_set, run_episode
-from swarm_env.agents.evaluation.evaluate import EvalConfig
+from swarm_env.agents.controllers.apg import load_apg_policy
 from swarm_env.agents.training import apg
 from swarm_env.agents.training.config import read_run_config
-from swarm_env.env import SwarmHandEnv
+
+from velocity_finetune import held_out  # docs/study/velocity_finetune.py, beside this script
 
 FIRST_EPISODE = 20_000
 """The continuation's first training episode index (its targets: apg.episode_seed)."""
-
-
-def held_out(policy, cfg) -> list:
-    env = SwarmHandEnv(config=cfg.apg_env_config)
-    defaults = EvalConfig(run="unused")
-    specs = held_out_set(cfg.env_config.preshapes, defaults.episodes, defaults.apertures, defaults.seed)
-    controller = APGController(policy, cfg.apg_env_config, cfg.apg.action_repeat)
-    episodes = [run_episode(env, controller, spec) for spec in specs]
-    policy.train()
-    per_class = {k: round(float(np.mean([e.final_iou for e in episodes if e.spec.kind == k])), 3)
-                 for k in cfg.env_config.preshapes}
-    return [round(float(np.mean([e.final_iou for e in episodes])), 4), per_class]
 
 
 def main(argv=None) -> dict:
