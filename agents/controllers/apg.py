@@ -93,13 +93,12 @@ class ConvTrunk(torch.nn.Module):
         occupancy = obs[:, n_features:n_features + g2]
         summary = obs[:, n_features + g2:n_features + g2 + SUMMARY_SIZE]
         target = obs[:, n_features + g2 + SUMMARY_SIZE:n_features + 2 * g2 + SUMMARY_SIZE]
-        maps = [occupancy[:, None], target[:, None]]
-        if self.velocity:
-            maps.append(obs[:, n_features + 2 * g2 + SUMMARY_SIZE:].reshape(batch, 2, g2))
-        maps = torch.cat(maps, dim=1).reshape(batch, -1, self.grid, self.grid)
+        maps = torch.stack([occupancy, target], dim=1).reshape(batch, 2, self.grid, self.grid)
         glob = torch.cat([obs[:, :n_features], summary], dim=1)[:, :, None, None]
-        return torch.cat([maps[:, :2], self.coords.expand(batch, -1, -1, -1),
-                          glob.expand(-1, -1, self.grid, self.grid), maps[:, 2:]], dim=1)
+        channels = [maps, self.coords.expand(batch, -1, -1, -1), glob.expand(-1, -1, self.grid, self.grid)]
+        if self.velocity:  # last, so a policy without it has the channels it always had
+            channels.append(obs[:, n_features + 2 * g2 + SUMMARY_SIZE:].reshape(batch, 2, self.grid, self.grid))
+        return torch.cat(channels, dim=1)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         field = self.out(self.body(self.image(obs)))  # (B, 2, rows, cols)
