@@ -159,6 +159,8 @@ def _apg_description(train: dict) -> str:
         text += f"; a convolutional policy ({a.get('conv_channels')} channels) on the {maps}"
     else:
         text += f"; an MLP policy ({'-'.join(map(str, a.get('net_arch', ())))} {a.get('activation')}) on the flat observation"
+    if a.get("train_preshapes"):
+        text += f"; trained on the kinds {', '.join(a['train_preshapes'])} (uniform over the list)"
     if a.get("distance_weight"):
         text += f"; loss plus {a['distance_weight']} x the change of the particles' mean distance to the target"
     if a.get("transport_weight"):

@@ -133,9 +133,10 @@ def load_checkpoint(path: Path) -> dict:
 
 def make_env(cfg: TrainConfig) -> diff.DiffSwarmEnv:
     """The differentiable env the learner trains on: cfg.apg.num_envs swarms of the run's env, as
-    APG observes it (TrainConfig.apg_env_config)."""
+    APG observes it, its kinds drawn from apg.train_preshapes where set
+    (TrainConfig.apg_train_env_config)."""
     a = cfg.apg
-    return diff.make(a.num_envs, config=cfg.apg_env_config, sharpness=a.sharpness,
+    return diff.make(a.num_envs, config=cfg.apg_train_env_config, sharpness=a.sharpness,
                      occupancy_gradient=a.occupancy_gradient)
 
 

@@ -11,10 +11,11 @@ and calls it. It is the ``swarm-train`` command of an install (``run``) and, in 
 ``python train.py`` (the same flags).
 
     python train.py                      # the default job: MLP, APG, then PPO with the default budgets
-    python train.py --preset long        # the same at the long budgets into runs/all_long_seed0
+    python train.py --preset long        # the long budgets, a 64-channel APG, into runs/all_long_seed0
     python train.py --algo apg --apg-env-steps 400000 --name grad1   # the gradient learner alone
     python train.py --algo apg --apg-policy mlp --env target_in_obs=false   # APG's MLP on the features
     python train.py --algo apg --no-apg-velocity   # APG without the velocity map (the default before)
+    python train.py --algo apg --apg-conv-channels 64   # a wider conv policy (the long preset's)
     python train.py --algo dagger        # the DAgger baseline into runs/dagger_seed0
     python train.py --algo ppo --timesteps 200000 --num-envs 16 --seed 1 --name try1
     python train.py --name try1 --resume --timesteps 400000   # continue try1 up to 400k steps
@@ -75,8 +76,9 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
                         help="mlp, apg (from reward, through the simulator's gradients), ppo (from reward "
                              "alone, model-free), dagger (imitation of the oracle), all (mlp, apg, then ppo)")
     parser.add_argument("--preset", choices=tuple(PRESETS), default="default",
-                        help="the budgets of APG and PPO (default: the 18-minute job; long: 60-76 minutes here, "
-                             "the budgets that made the shipped policies); --apg-env-steps and --timesteps override")
+                        help="the budgets of APG and PPO and APG's width (default: the 18-minute job; long: "
+                             "the budgets and width that made the shipped policies, about 80 minutes here); "
+                             "--apg-env-steps, --timesteps and --apg-conv-channels override")
     parser.add_argument("--timesteps", type=int, default=None,
                         help=f"PPO budget in policy decisions, each held for --action-repeat env steps "
                              f"(default: the preset's, {defaults.total_timesteps} in the default one; with --resume: the new total)")
@@ -94,6 +96,13 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
                         help="APG's network: conv (the default) on the occupancy and target maps (the "
                              "env must observe the target: target_in_obs, on by default, or randomize_pose), "
                              "or mlp on the flat observation")
+    parser.add_argument("--apg-conv-channels", type=int, default=None,
+                        help=f"channels of APG's conv policy (default: the preset's, {defaults.apg.conv_channels} "
+                             "in the default one)")
+    parser.add_argument("--apg-train-preshapes", default=None, metavar="KIND,KIND,...",
+                        help="the kinds APG's training resets draw from, uniformly (a kind named twice is "
+                             "drawn twice as often), or 'env' for the env's preshapes (default: the preset's; "
+                             "the env's in the default one)")
     parser.add_argument("--apg-velocity", action=argparse.BooleanOptionalAction, default=defaults.apg.observe_velocity,
                         help="APG observes the velocity map (APGConfig.observe_velocity; on by default, "
                              "--no-apg-velocity for the observation before)")
@@ -128,6 +137,14 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
         parser.error("--timesteps is PPO's budget; give the APG budget with --apg-env-steps")
     if args.algo in ("ppo", "dagger", "mlp") and args.apg_env_steps is not None:
         parser.error(f"--apg-env-steps is the APG budget; --algo {args.algo} trains no APG")
+    if args.algo in ("ppo", "dagger", "mlp"):
+        for flag, value in (("--apg-conv-channels", args.apg_conv_channels),
+                            ("--apg-train-preshapes", args.apg_train_preshapes)):
+            if value is not None:
+                parser.error(f"{flag} is an APG option; --algo {args.algo} trains no APG")
+    if args.apg_conv_channels is not None and args.apg_policy != "conv":
+        parser.error(f"--apg-conv-channels is the width of APG's conv policy; --apg-policy {args.apg_policy} "
+                     "has no conv layers")
     preset = PRESETS[args.preset]
     env = dict(defaults.env)
     for item in args.env:
@@ -143,7 +160,9 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
         name = f"{args.algo}_{args.preset}_seed{args.seed}"
     try:
         apg = replace(defaults.apg, env_steps=preset.apg_env_steps if args.apg_env_steps is None else args.apg_env_steps,
-                      policy=args.apg_policy, observe_velocity=args.apg_velocity)
+                      policy=args.apg_policy, observe_velocity=args.apg_velocity,
+                      conv_channels=preset.apg_conv_channels if args.apg_conv_channels is None else args.apg_conv_channels,
+                      train_preshapes=_train_preshapes(args.apg_train_preshapes, preset.apg_train_preshapes))
         if args.algo == "apg":  # --num-envs and --action-repeat are the learner's being trained
             apg = replace(apg, num_envs=defaults.apg.num_envs if args.num_envs is None else num_envs,
                           action_repeat=args.action_repeat or apg.action_repeat)
@@ -157,6 +176,13 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
                            envs_per_runner=args.envs_per_runner)
     except ValueError as err:
         parser.error(str(err))
+
+
+def _train_preshapes(flag: str | None, preset_value):
+    """--apg-train-preshapes: None keeps the preset's, "env" the env's kinds, else the listed kinds."""
+    if flag is None:
+        return preset_value
+    return None if flag.strip() == "env" else tuple(kind.strip() for kind in flag.split(","))
 
 
 def run(argv: list[str] | None = None) -> None:

@@ -76,7 +76,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm_env.task import EnvConfig
+from swarm_env.task import PRESHAPES, EnvConfig
 
 ALGOS = ("mlp", "apg", "ppo", "dagger", "all")
 """What train.py can train: the paper MLP, the analytic policy gradient through the simulator
@@ -148,7 +148,8 @@ class APGConfig:
     conv_channels: int = 32
     """Channels of the conv policy's layers (policy "conv"). 64 at equal wall time (20 minutes,
     seeds 0-2, eval.py's held-out set): IQM 0.817 [0.812, 0.822] against 32's 0.809 [0.802, 0.818],
-    overlapping; each step costs about 1.3x (README's 20-minute table)."""
+    overlapping; each step costs about 1.2-1.3x (README's 20-minute table). At the long preset's
+    3.6M env steps 64 pay (seed 0, held-out 0.906 against 0.896), so that preset sets 64 (README)."""
     occupancy_gradient: bool = False
     """Pass a gradient through the observation's occupancy grid (swarm_env.diff.observation:
     its values stay the benchmark's histogram, its gradient is the bilinear counts'); False: the
@@ -181,6 +182,10 @@ class APGConfig:
     held-out set: 0.785 / 0.761 / 0.761 with it, 0.742 / 0.739 / 0.745 without (README)."""
     sharpness: float = 20.0
     """The soft IoU's threshold slope (swarm_env.diff.DEFAULT_SHARPNESS)."""
+    train_preshapes: tuple[str, ...] | None = None
+    """The kinds APG's training resets draw from, uniformly, so a kind named twice is drawn
+    twice as often (each must be one of the env's preshapes); None: the env's preshapes. Only
+    training changes: the evaluations, and the task the policy is measured on, stay the env's."""
     observe_velocity: bool = True
     """APG observes the velocity map (EnvConfig.velocity_in_obs) whatever the run's env says: its
     env is TrainConfig.apg_env_config, and its controller acts on that observation in eval.py.
@@ -243,6 +248,13 @@ class APGConfig:
         for name in ("critic", "occupancy_gradient", "observe_velocity"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"apg.{name} must be True or False, got {getattr(self, name)!r}")
+        if self.train_preshapes is not None:
+            kinds = self.train_preshapes
+            if isinstance(kinds, str) or not isinstance(kinds, (tuple, list)) or not kinds \
+                    or any(kind not in PRESHAPES for kind in kinds):
+                raise ValueError(f"apg.train_preshapes must be None or a non-empty sequence of preshapes "
+                                 f"from {PRESHAPES}, got {kinds!r}")
+            object.__setattr__(self, "train_preshapes", tuple(kinds))
         arch = tuple(self.net_arch)
         if not arch or any(isinstance(w, bool) or not isinstance(w, (int, np.integer)) or w < 1 for w in arch):
             raise ValueError(f"apg.net_arch must be a non-empty sequence of integers >= 1, got {self.net_arch!r}")
@@ -495,6 +507,10 @@ class TrainConfig:
             env = EnvConfig.from_kwargs(**self.env)
         except (TypeError, ValueError) as err:
             raise ValueError(f"env: {err}") from err
+        missing = sorted(set(self.apg.train_preshapes or ()) - set(env.preshapes))
+        if missing:
+            raise ValueError(f"apg.train_preshapes names {missing}, which the env's preshapes {env.preshapes} "
+                             "leave out: APG would train on kinds it is never measured on")
         if self.action_modes > min(env.region_grid):
             raise ValueError(f"action_modes must be <= the env's smaller region grid side "
                              f"{min(env.region_grid)}, got {self.action_modes}")
@@ -568,6 +584,13 @@ class TrainConfig:
         env = self.env_config
         return replace(env, velocity_in_obs=True) if self.apg.observe_velocity else env
 
+    @property
+    def apg_train_env_config(self) -> EnvConfig:
+        """The env APG's training resets draw from: apg_env_config, its kinds drawn from
+        apg.train_preshapes where set."""
+        env = self.apg_env_config
+        return env if self.apg.train_preshapes is None else replace(env, preshapes=self.apg.train_preshapes)
+
     def policy_config(self, algo: str) -> "TrainConfig":
         """The config the policy of ``algo`` ("ppo" or "dagger") is built with: DAgger's acts on
         the raw region entries, the oracle's labels, every env step, with plain Gaussian noise."""
@@ -594,33 +617,37 @@ class TrainConfig:
 
 @dataclass(frozen=True)
 class Preset:
-    """A named pair of budgets, ``python train.py --preset NAME``: the job's learners at that size.
-    An explicit --apg-env-steps or --timesteps overrides its entry; every other option is the
-    defaults'. The run folder's default name is ``<algo>_<NAME>_seed<seed>`` (``<algo>_seed<seed>``
-    for "default")."""
+    """A named job size, ``python train.py --preset NAME``: the learners' budgets and the APG
+    policy's width at that size. An explicit --apg-env-steps, --timesteps or --apg-conv-channels
+    overrides its entry; every other option is the defaults'. The run folder's default name is
+    ``<algo>_<NAME>_seed<seed>`` (``<algo>_seed<seed>`` for "default")."""
 
     apg_env_steps: int
     """APGConfig.env_steps: APG's budget in env steps."""
     total_timesteps: int
     """TrainConfig.total_timesteps: PPO's budget in decisions (4 env steps each by default)."""
+    apg_conv_channels: int = APGConfig.conv_channels
+    """APGConfig.conv_channels: the conv policy's width (a wider net pays at a longer budget)."""
+    apg_train_preshapes: tuple[str, ...] | None = APGConfig.train_preshapes
+    """APGConfig.train_preshapes: the mix of kinds APG trains on (None: the env's, uniformly)."""
 
 
 PRESETS = {
     "default": Preset(APGConfig.env_steps, TrainConfig.total_timesteps),
-    "long": Preset(apg_env_steps=3_600_000, total_timesteps=1_500_000),
+    "long": Preset(apg_env_steps=3_600_000, total_timesteps=1_500_000, apg_conv_channels=64),
 }
 """The presets. "default" is ``python train.py``'s job (about 18 minutes here: APG 896k env
 steps, PPO 300k decisions = 1.2M env steps). "long" is 4x APG's and 5x PPO's budget (3.6M env
-steps, 1.5M decisions = 6M env steps); it made the policies shipped in the package (README).
-Measured here (seed 0, the conv APG policy, the target map observed): APG 42.3 min on the
-velocity map (1,418 env-steps/s, light jobs beside it; 37.9 min at 1,584 without the map), and
-PPO with target_kl 0.05 23.8-27.9 min (1,052 and 899 decisions/s, seeds 1 and 0, light jobs
-beside them; 21.6 min at 1,156 decisions/s with the KL stop at 0.02, whose earlier stops save
-update time), evaluations included: 66-70 minutes. At default5_seed0's slower rates (1,277
-env-steps/s for APG, 853 decisions/s for PPO at 0.02, so about 780 at 0.05) 47 + 32 = 79
-minutes, within 90 on this 2-core machine. APG's training evaluation was still rising at the end
-(0.906 at 3.0M env steps, 0.911 at 3.6M); PPO at 0.02 levelled off (resumed to 2M and 2.5M
-decisions, held-out 0.670 and 0.688 against 0.682 at 1.5M)."""
+steps, 1.5M decisions = 6M env steps) with APG's conv policy 64 channels wide; it made the
+policies shipped in the package (README). Measured here (seed 0, the target map observed): APG
+51.8 min at 64 channels on the velocity map (1,160 env-steps/s, light jobs beside it; 42.3 min at
+1,418 with 32 channels, 37.9 min at 1,584 without the map), and PPO with target_kl 0.05
+23.8-27.9 min (1,052 and 899 decisions/s, seeds 1 and 0, light jobs beside them), evaluations
+included: 76-80 minutes. At default5_seed0's slower rates (1,277 env-steps/s for the 32-channel
+APG, so about 1,040 at 64, and about 780 decisions/s for PPO at 0.05) 58 + 32 = 90 minutes, the
+limit on this 2-core machine. APG's training evaluation was still rising at the end (0.906 at
+3.0M env steps, 0.919 at 3.6M); PPO at 0.02 levelled off (resumed to 2M and 2.5M decisions,
+held-out 0.670 and 0.688 against 0.682 at 1.5M)."""
 
 
 def _known_fields(cls, data: dict) -> dict:
@@ -631,6 +658,8 @@ def _known_fields(cls, data: dict) -> dict:
     data = dict(data)
     if "net_arch" in data:
         data["net_arch"] = tuple(data["net_arch"])
+    if data.get("train_preshapes") is not None:
+        data["train_preshapes"] = tuple(data["train_preshapes"])
     return data
 
 

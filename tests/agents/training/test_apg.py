@@ -439,3 +439,42 @@ def test_the_mlp_policy_on_the_flat_observation_trains_saves_and_acts(tmp_path):
 def test_bad_policy_options_are_named(changes, env, match):
     with pytest.raises(ValueError, match=match):
         TrainConfig(algo="apg", env=env, apg=APGConfig(**changes))
+
+
+@pytest.mark.parametrize("kinds, env, match", [
+    ("v", TINY_ENV, "apg.train_preshapes must be None or a non-empty sequence"),
+    ((), TINY_ENV, "apg.train_preshapes must be None or a non-empty sequence"),
+    (("v", "w"), TINY_ENV, "apg.train_preshapes must be None or a non-empty sequence"),
+    (("u", "v"), {**TINY_ENV, "preshapes": ["u"]}, r"names \['v'\], which the env's preshapes"),
+])
+def test_bad_train_preshapes_are_named(kinds, env, match):
+    with pytest.raises(ValueError, match=match):
+        TrainConfig(algo="apg", env=env, apg=APGConfig(train_preshapes=kinds))
+
+
+def test_train_preshapes_set_the_training_draw_only(tmp_path):
+    """APG's training env draws its kinds from train_preshapes (a kind named twice twice as often);
+    its evaluation and its controller's env keep the run's preshapes; None leaves the env as it was."""
+    weighted = tiny(tmp_path, num_envs=400, train_preshapes=["u", "line_curve", "line_curve"])
+    assert weighted.apg.train_preshapes == ("u", "line_curve", "line_curve")
+    assert read_run_config_roundtrip(weighted) == weighted
+    env = apg.make_env(weighted)
+    env.reset(seed=0)
+    drawn = [t.kind for t in env.targets]
+    assert set(drawn) == {"u", "line_curve"}
+    assert 0.6 < drawn.count("line_curve") / len(drawn) < 0.73  # 2/3, 400 draws
+    assert weighted.apg_env_config.preshapes == EnvConfig().preshapes  # evaluation, controller, same_task
+    plain = tiny(tmp_path)
+    assert plain.apg.train_preshapes is None and plain.apg_train_env_config == plain.apg_env_config
+
+
+def read_run_config_roundtrip(cfg: TrainConfig) -> TrainConfig:
+    """cfg through config.json's JSON form and back."""
+    return TrainConfig.from_dict(json.loads(json.dumps(cfg.to_dict())))
+
+
+def test_the_report_says_which_kinds_apg_trained_on(tmp_path):
+    from swarm_env.agents.evaluation.reporting import _apg_description
+    weighted = tiny(tmp_path, train_preshapes=("u", "v", "v")).to_dict()
+    assert "trained on the kinds u, v, v (uniform over the list)" in _apg_description(weighted)
+    assert "trained on the kinds" not in _apg_description(tiny(tmp_path).to_dict())

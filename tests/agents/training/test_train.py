@@ -458,21 +458,46 @@ def test_parse_args():
 
 
 def test_presets():
-    """--preset sets both learners' budgets (an explicit budget wins) and the run folder's name;
-    the default preset is python train.py's job."""
+    """--preset sets both learners' budgets and APG's width (an explicit value wins) and the run
+    folder's name; the default preset is python train.py's job."""
     default, long = PRESETS["default"], PRESETS["long"]
-    assert (default.apg_env_steps, default.total_timesteps) == (TrainConfig().apg.env_steps, TrainConfig().total_timesteps)
+    assert (default.apg_env_steps, default.total_timesteps, default.apg_conv_channels) == (
+        TrainConfig().apg.env_steps, TrainConfig().total_timesteps, TrainConfig().apg.conv_channels)
     assert train.parse_args(["--preset", "default"]) == TrainConfig()
     cfg = train.parse_args(["--preset", "long", "--seed", "2"])
     assert (cfg.apg.env_steps, cfg.total_timesteps, cfg.run_name) == (long.apg_env_steps, long.total_timesteps,
                                                                        "all_long_seed2")
     assert cfg == TrainConfig(seed=2, name="all_long_seed2", total_timesteps=long.total_timesteps,
-                              apg=replace(TrainConfig().apg, env_steps=long.apg_env_steps))
+                              apg=replace(TrainConfig().apg, env_steps=long.apg_env_steps,
+                                          conv_channels=long.apg_conv_channels,
+                                          train_preshapes=long.apg_train_preshapes))
+    assert long.apg_conv_channels == 64 != TrainConfig().apg.conv_channels
+    assert train.parse_args(["--preset", "long", "--apg-conv-channels", "16"]).apg.conv_channels == 16
+    assert train.parse_args(["--algo", "apg", "--apg-conv-channels", "48"]).apg.conv_channels == 48
+    assert cfg.apg.train_preshapes == long.apg_train_preshapes
+    mixed = train.parse_args(["--preset", "long", "--apg-train-preshapes", "u,v"])
+    assert mixed.apg.train_preshapes == ("u", "v")
+    assert train.parse_args(["--apg-train-preshapes", "env"]).apg.train_preshapes is None
+    assert train.parse_args(["--algo", "apg", "--apg-train-preshapes", "u, v,v"]).apg.train_preshapes == ("u", "v", "v")
     cfg = train.parse_args(["--preset", "long", "--timesteps", "1000", "--name", "mine"])
     assert (cfg.apg.env_steps, cfg.total_timesteps, cfg.run_name) == (long.apg_env_steps, 1000, "mine")
     cfg = train.parse_args(["--preset", "long", "--algo", "apg", "--apg-env-steps", "5000"])
     assert (cfg.apg.env_steps, cfg.run_name) == (5000, "apg_long_seed0")
     assert long.apg_env_steps > default.apg_env_steps and long.total_timesteps > default.total_timesteps
+
+
+def test_apg_flags_without_an_apg_to_apply_to_are_clear_errors(capsys):
+    for argv, reason in ((["--algo", "ppo", "--apg-conv-channels", "64"], "--algo ppo trains no APG"),
+                         (["--algo", "mlp", "--apg-train-preshapes", "u"], "--algo mlp trains no APG"),
+                         (["--algo", "apg", "--apg-policy", "mlp", "--env", "target_in_obs=false",
+                           "--apg-conv-channels", "64"], "--apg-policy mlp has no conv layers")):
+        with pytest.raises(SystemExit) as exit_info:
+            train.parse_args(argv)
+        assert exit_info.value.code == 2
+        assert reason in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        train.parse_args(["--algo", "apg", "--apg-conv-channels", "0"])
+    assert "apg.conv_channels must be an integer >= 1" in capsys.readouterr().err
 
 
 def test_unknown_algo_is_a_clear_error(capsys):
