@@ -185,7 +185,9 @@ class APGConfig:
     train_preshapes: tuple[str, ...] | None = None
     """The kinds APG's training resets draw from, uniformly, so a kind named twice is drawn
     twice as often (each must be one of the env's preshapes); None: the env's preshapes. Only
-    training changes: the evaluations, and the task the policy is measured on, stay the env's."""
+    training changes: the evaluations, and the task the policy is measured on, stay the env's.
+    One seed of the long preset with line_curve drawn 3x, u, v and two_curves 2x as often as
+    line ended level on train.py's eval (0.920 against 0.919), so the preset keeps None (README)."""
     observe_velocity: bool = True
     """APG observes the velocity map (EnvConfig.velocity_in_obs) whatever the run's env says: its
     env is TrainConfig.apg_env_config, and its controller acts on that observation in eval.py.
