@@ -78,7 +78,7 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
     parser.add_argument("--preset", choices=tuple(PRESETS), default="default",
                         help="the budgets of APG and PPO and APG's width (default: the 18-minute job; long: "
                              "the budgets and width that made the shipped policies, about 80 minutes here); "
-                             "--apg-env-steps, --timesteps and --apg-conv-channels override")
+                             "--apg-env-steps, --timesteps, --apg-conv-channels and --apg-train-preshapes override")
     parser.add_argument("--timesteps", type=int, default=None,
                         help=f"PPO budget in policy decisions, each held for --action-repeat env steps "
                              f"(default: the preset's, {defaults.total_timesteps} in the default one; with --resume: the new total)")

@@ -620,8 +620,9 @@ class TrainConfig:
 @dataclass(frozen=True)
 class Preset:
     """A named job size, ``python train.py --preset NAME``: the learners' budgets and the APG
-    policy's width at that size. An explicit --apg-env-steps, --timesteps or --apg-conv-channels
-    overrides its entry; every other option is the defaults'. The run folder's default name is
+    policy's width and training mix at that size. An explicit --apg-env-steps, --timesteps,
+    --apg-conv-channels or --apg-train-preshapes overrides its entry; every other option is the
+    defaults'. The run folder's default name is
     ``<algo>_<NAME>_seed<seed>`` (``<algo>_seed<seed>`` for "default")."""
 
     apg_env_steps: int
@@ -629,7 +630,7 @@ class Preset:
     total_timesteps: int
     """TrainConfig.total_timesteps: PPO's budget in decisions (4 env steps each by default)."""
     apg_conv_channels: int = APGConfig.conv_channels
-    """APGConfig.conv_channels: the conv policy's width (a wider net pays at a longer budget)."""
+    """APGConfig.conv_channels: the conv policy's width (64 paid at the long budget, seed 0; README)."""
     apg_train_preshapes: tuple[str, ...] | None = APGConfig.train_preshapes
     """APGConfig.train_preshapes: the mix of kinds APG trains on (None: the env's, uniformly)."""
 
