@@ -135,13 +135,12 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
                     else max(args.num_env_runners, 1) * args.envs_per_runner)
     if args.algo == "apg" and args.timesteps is not None:
         parser.error("--timesteps is PPO's budget; give the APG budget with --apg-env-steps")
-    if args.algo in ("ppo", "dagger", "mlp") and args.apg_env_steps is not None:
-        parser.error(f"--apg-env-steps is the APG budget; --algo {args.algo} trains no APG")
     if args.algo in ("ppo", "dagger", "mlp"):
-        for flag, value in (("--apg-conv-channels", args.apg_conv_channels),
-                            ("--apg-train-preshapes", args.apg_train_preshapes)):
+        for flag, value, what in (("--apg-env-steps", args.apg_env_steps, "the APG budget"),
+                                  ("--apg-conv-channels", args.apg_conv_channels, "an APG option"),
+                                  ("--apg-train-preshapes", args.apg_train_preshapes, "an APG option")):
             if value is not None:
-                parser.error(f"{flag} is an APG option; --algo {args.algo} trains no APG")
+                parser.error(f"{flag} is {what}; --algo {args.algo} trains no APG")
     if args.apg_conv_channels is not None and args.apg_policy != "conv":
         parser.error(f"--apg-conv-channels is the width of APG's conv policy; --apg-policy {args.apg_policy} "
                      "has no conv layers")

@@ -661,8 +661,6 @@ def _known_fields(cls, data: dict) -> dict:
     data = dict(data)
     if "net_arch" in data:
         data["net_arch"] = tuple(data["net_arch"])
-    if data.get("train_preshapes") is not None:
-        data["train_preshapes"] = tuple(data["train_preshapes"])
     return data
 
 
