@@ -62,10 +62,11 @@ def test_wheel_holds_the_package_and_its_commands(wheel):
     assert {t for t in tops if not DIST_INFO.fullmatch(t)} == {"swarm_env"}, tops  # no train, eval, agents, tests
     package = {n for n in names if n.startswith("swarm_env/")}
     # every module of the checkout, agents/ as swarm_env/agents/, the shipped pretrained policies with
-    # their manifest, and nothing else (no cache, no other data)
+    # their manifest, the photo segmenter's weights, and nothing else (no cache, no other data)
     expected = {p.relative_to(ROOT).as_posix() for p in (ROOT / "swarm_env").rglob("*.py")}
     expected |= {"swarm_env/" + p.relative_to(ROOT).as_posix() for p in (ROOT / "agents").rglob("*.py")}
     expected |= {f"swarm_env/pretrained/{name}" for name in (*SHIPPED_FILES, MANIFEST)}
+    expected.add("swarm_env/vision/segmenter.npz")
     assert package == expected, (sorted(package - expected), sorted(expected - package))
     kernels = {p.relative_to(ROOT).as_posix() for p in (ROOT / "swarm_env").rglob("*.py") if "@njit" in p.read_text()}
     assert {"swarm_env/physics/sph.py", "swarm_env/physics/adjoint.py", "swarm_env/raster.py",

@@ -3,7 +3,7 @@ canonical masks, the project renderer's photos and handgen's test split (bench_f
 
 import numpy as np
 
-from swarm_env.bench.timing import call_seconds
+from swarm_env.bench.timing import call_seconds, threads
 
 
 def bench_features(repeats=20):
@@ -11,8 +11,9 @@ def bench_features(repeats=20):
     90th percentile of single calls in ms, on the 15 canonical masks (5 kinds x apertures 0,
     0.5, 1: what the env extracts at reset), 15 seeded photos of the project's renderer, and
     the first 20 masks and 20 photos (cluttered scenes) of handgen's test split; targets: median
-    <= 5 ms per mask and <= 15 ms per photo. Each group's median is also given over the
-    canonical masks' median of the same run (the machine's load cancels)."""
+    <= 5 ms per mask and <= 15 ms per photo, on one thread (numba's and torch's: the photo
+    segmenter is a torch network). Each group's median is also given over the canonical masks'
+    median of the same run (the machine's load cancels)."""
     from swarm_env.vision import handgen
     from swarm_env.vision.features import extract_features
     from swarm_env.vision.preshapes import PRESHAPES, render_preshape
@@ -26,10 +27,11 @@ def bench_features(repeats=20):
         "handgen_mask": [h.image for h in hands if h.style == "mask"][:20],
         "handgen_photo": [h.image for h in hands if h.style == "photo"][:20],
     }
-    result = {"image_size": 256, "target_median_ms": {"mask": 5.0, "photo": 15.0}}
+    result = {"image_size": 256, "target_median_ms": {"mask": 5.0, "photo": 15.0}, "threads": 1}
     for name, images in groups.items():
         # the untimed first call of each image loads the numba cache and warms OpenCV
-        times = call_seconds(extract_features, images, repeats)
+        with threads(numba_threads=1, torch_threads=1):
+            times = call_seconds(extract_features, images, repeats)
         result[name] = {"images": len(images) * repeats,
                         "median_ms": 1e3 * float(np.median(times)),
                         "p90_ms": 1e3 * float(np.percentile(times, 90))}

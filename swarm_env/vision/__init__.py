@@ -1,6 +1,7 @@
 """The paper's vision side: the five hand preshapes as images (``preshapes``), the feature
 extractor and its debug CLI (``features``; ``python -m swarm_env.vision.features IMAGE``),
-its numba kernels (``kernels``: thinning, skeleton paths, the wrist walk), and an independent
+its numba kernels (``kernels``: thinning, skeleton paths, the wrist walk), the learned photo
+segmenter (``segmenter``; its weights made by ``python -m swarm_env.vision.make_segmenter``), and an independent
 hand renderer the pipeline is measured on (``handgen``: articulated fingers, photo conditions,
 dev and test splits; ``python -m swarm_env.agents.evaluation.vision_sweep --json`` reports the figures).
 

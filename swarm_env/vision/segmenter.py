@@ -1,0 +1,153 @@
+"""A small learned hand segmenter for colour photos: a U-Net whose weights ship with the package.
+
+The network maps a photo, downscaled to half the working size (``features.WORK_SIZE`` / 2 on the
+longer side), to the logit of "hand" (forearm included) per pixel of that half-size grid; the
+probability is upsampled bilinearly to the working size and thresholded at 1/2. Its weights
+(``segmenter.npz`` beside this module) are made by ``python -m swarm_env.vision.make_segmenter``
+from photos of the independent renderer's ``dev`` split with their exact silhouettes
+(``swarm_env.vision.handgen``), never from the ``test`` split; the file records how it was made.
+
+Architecture (``SegmenterNet``): LEVELS resolutions, each two 3 x 3 convolutions with batch
+normalisation and ReLU, halved by 2 x 2 max pooling on the way down; on the way up each level
+is projected to the finer level's channels (1 x 1 convolution), upsampled (nearest, x2), added
+to the encoder's features of that resolution and passed through one 3 x 3 convolution; a 1 x 1
+convolution gives the logit. Inference runs in float32 with the batch normalisation folded into
+the convolutions (eval mode), under ``torch.no_grad``.
+"""
+
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+IN_CHANNELS = 6  # B, G, R, two chromaticities, log intensity (input_tensor)
+CHANNELS = (8, 16, 32, 48, 64)  # feature channels per resolution, full (half working size) to coarsest
+LEVELS = len(CHANNELS)
+STRIDE = 2 ** (LEVELS - 1)  # the input side must be a multiple of this
+WEIGHTS = Path(__file__).with_name("segmenter.npz")
+
+
+def _network():
+    """The U-Net as a torch module (torch imported here: only photos need it)."""
+    import torch
+    from torch import nn
+
+    def block(c_in, c_out, convs):
+        layers = []
+        for k in range(convs):
+            layers += [nn.Conv2d(c_in if k == 0 else c_out, c_out, 3, padding=1, bias=False),
+                       nn.BatchNorm2d(c_out), nn.ReLU(inplace=True)]
+        return nn.Sequential(*layers)
+
+    class SegmenterNet(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.down = nn.ModuleList(block(IN_CHANNELS if i == 0 else CHANNELS[i - 1], c, 2) for i, c in enumerate(CHANNELS))
+            self.project = nn.ModuleList(nn.Conv2d(CHANNELS[i + 1], CHANNELS[i], 1) for i in range(LEVELS - 1))
+            self.up = nn.ModuleList(block(CHANNELS[i], CHANNELS[i], 1) for i in range(LEVELS - 1))
+            self.head = nn.Conv2d(CHANNELS[0], 1, 1)
+
+        def forward(self, x):
+            skips = []
+            for i, block_ in enumerate(self.down):
+                x = block_(x if i == 0 else torch.nn.functional.max_pool2d(x, 2))
+                skips.append(x)
+            for i in reversed(range(LEVELS - 1)):
+                x = torch.nn.functional.interpolate(self.project[i](x), scale_factor=2, mode="nearest")
+                x = self.up[i](x + skips[i])
+            return self.head(x)[:, 0]
+
+    return SegmenterNet()
+
+
+def network():
+    """A fresh, untrained ``SegmenterNet`` (torch module)."""
+    return _network()
+
+
+def input_tensor(images: np.ndarray):
+    """uint8 BGR (B, H, W, 3) -> float32 torch (B, IN_CHANNELS, H, W): B, G, R over 255 less 1/2;
+    the chromaticities g = G / S and r = R / S (S = B + G + R + 3) times 3 less 1, which shading,
+    shadows and illumination gradients do not move; and log(S / 384), the log intensity."""
+    import torch
+    x = images.astype(np.float32)
+    total = x.sum(-1, keepdims=True) + 3.0
+    planes = np.concatenate([x / 255.0 - 0.5, 3.0 * x[..., 1:] / total - 1.0, np.log(total / 384.0)], -1)
+    return torch.from_numpy(np.ascontiguousarray(planes.transpose(0, 3, 1, 2)))
+
+
+@lru_cache(maxsize=1)
+def load(path: str = str(WEIGHTS)):
+    """The shipped network in eval mode and its record (the dict the weights file holds under
+    "record"); ValueError naming the file when it is missing or does not fit the architecture."""
+    import torch
+    file = Path(path)
+    if not file.is_file():
+        raise ValueError(f"segmenter weights {file} are missing: make them with "
+                         "`python -m swarm_env.vision.make_segmenter`")
+    with np.load(file, allow_pickle=False) as data:
+        record = json.loads(str(data["record"]))
+        state = {key[len("w/"):]: torch.from_numpy(data[key]) for key in data.files if key.startswith("w/")}
+    net = _network()
+    try:
+        net.load_state_dict(state)
+    except RuntimeError as err:
+        raise ValueError(f"segmenter weights {file} do not fit the network of this version: {err}") from None
+    net.eval()
+    _fold_batch_norm(net)
+    return net, record
+
+
+def _fold_batch_norm(net):
+    """Each convolution followed by batch normalisation becomes one convolution with a bias (eval
+    mode: the normalisation is an affine map per channel), the normalisation an identity."""
+    import torch
+    from torch import nn
+    with torch.no_grad():
+        for module in net.modules():
+            if not isinstance(module, nn.Sequential):
+                continue
+            for k in range(len(module) - 1):
+                conv, norm = module[k], module[k + 1]
+                if not (isinstance(conv, nn.Conv2d) and isinstance(norm, nn.BatchNorm2d)):
+                    continue
+                scale = norm.weight / torch.sqrt(norm.running_var + norm.eps)
+                fused = nn.Conv2d(conv.in_channels, conv.out_channels, conv.kernel_size, padding=conv.padding)
+                fused.weight.copy_(conv.weight * scale[:, None, None, None])
+                bias = conv.bias if conv.bias is not None else torch.zeros_like(scale)
+                fused.bias.copy_(norm.bias + (bias - norm.running_mean) * scale)
+                module[k], module[k + 1] = fused, nn.Identity()
+
+
+def save(net, record: dict, path: Path = WEIGHTS) -> Path:
+    """Write net's weights and the record of how they were made into one .npz."""
+    arrays = {f"w/{key}": value.detach().cpu().numpy() for key, value in net.state_dict().items()}
+    np.savez_compressed(path, record=np.array(json.dumps(record, sort_keys=True)), **arrays)
+    load.cache_clear()
+    return Path(path)
+
+
+def half_size(img: np.ndarray) -> np.ndarray:
+    """The working image (uint8 (H, W, 3)) at half size, its sides padded up (edge pixels
+    repeated) to multiples of STRIDE: the network's input grid. Training and inference share it."""
+    h, w = img.shape[:2]
+    small = cv2.resize(img, (max(1, w // 2), max(1, h // 2)), interpolation=cv2.INTER_AREA)
+    sh, sw = small.shape[:2]
+    return cv2.copyMakeBorder(small, 0, -sh % STRIDE, 0, -sw % STRIDE, cv2.BORDER_REPLICATE)
+
+
+def hand_probability(img: np.ndarray) -> np.ndarray:
+    """P(hand) per pixel of a working-size colour photo (uint8 (H, W, 3) BGR), float32 (H, W)."""
+    import torch
+    net, _ = load()
+    h, w = img.shape[:2]
+    grid = half_size(img)
+    with torch.no_grad():
+        logit = net(input_tensor(grid[None]))[0].numpy()
+    prob = 1.0 / (1.0 + np.exp(-np.clip(logit, -30.0, 30.0)))
+    prob = prob[:max(1, h // 2), :max(1, w // 2)]
+    return cv2.resize(prob, (w, h), interpolation=cv2.INTER_LINEAR)

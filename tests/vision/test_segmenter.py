@@ -1,0 +1,128 @@
+"""The learned photo segmenter: its shipped weights, the script that makes them, its masks on
+test-split photos it was not trained or tuned on."""
+
+import numpy as np
+import pytest
+
+from swarm_env.vision import features, handgen, make_segmenter, segmenter
+
+TINY = dict(images=16, val_images=4, epochs=1, batch=8, project_share=0.25)
+
+
+def test_shipped_weights_load_and_say_how_they_were_made():
+    net, record = segmenter.load()
+    assert record["made_by"] == "python -m swarm_env.vision.make_segmenter"
+    cfg = make_segmenter.SegmenterConfig(**record["config"])  # a config this version accepts
+    assert cfg.images >= 1000
+    assert record["validation_iou"]["median"] >= 0.9, record["validation_iou"]
+    assert sum(p.numel() for p in net.parameters()) < 500_000  # small: it ships in the package
+
+
+def test_masks_of_test_photos_match_their_silhouettes():
+    """Photos of the test split (never drawn by make_segmenter): the photo segmentation covers the
+    true silhouette (forearm included) better than the hand-made cues alone. Measured when this
+    was written, on these 20 photos: IoU mean 0.867, median 0.911 (the cues: 0.767, 0.877)."""
+    ious = {"segmentation": [], "cues": []}
+    for hand in handgen.sample_set("test", 40, seed=3):
+        if hand.style != "photo":
+            continue
+        img = features._load(hand.image)
+        truth = hand.silhouette > 0
+        for name, segment in (("segmentation", features._segment_photo), ("cues", features._photo_candidates)):
+            region = segment(img)[0] > 0
+            ious[name].append(np.count_nonzero(region & truth) / np.count_nonzero(region | truth))
+    learned, cues = np.array(ious["segmentation"]), np.array(ious["cues"])
+    assert learned.size == 20
+    assert learned.mean() >= cues.mean() + 0.05 and np.median(learned) >= 0.89, (learned.round(3), cues.round(3))
+
+
+def test_probability_has_the_image_shape_and_is_deterministic():
+    hand = handgen.render_hand("v", 0.5, np.random.default_rng(0), style="photo")
+    for shape in ((256, 256), (256, 180), (100, 256)):
+        img = np.ascontiguousarray(hand.image[:shape[0], :shape[1]])
+        prob = segmenter.hand_probability(img)
+        assert prob.shape == shape and prob.dtype == np.float32
+        assert np.all((prob >= 0) & (prob <= 1))
+        np.testing.assert_array_equal(prob, segmenter.hand_probability(img.copy()))
+
+
+def test_make_segmenter_is_reproducible_and_writes_a_loadable_file(tmp_path):
+    paths = []
+    for k in range(2):
+        paths.append(tmp_path / f"seg{k}.npz")
+        assert make_segmenter.main([f"--{key.replace('_', '-')}={value}" for key, value in TINY.items()]
+                                   + ["--out", str(paths[-1])]) == 0
+    first, second = np.load(paths[0]), np.load(paths[1])
+    assert first.files == second.files and len(first.files) > 10
+    for key in first.files:
+        if key != "record":  # the record holds the training's wall time too
+            np.testing.assert_array_equal(first[key], second[key])
+    net, record = segmenter.load(str(paths[0]))
+    assert record["config"]["images"] == TINY["images"]
+    assert set(record["validation_iou"]) == {"median", "mean", "above_0.9", "handgen", "project"}
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"images": 0}, "images must be a positive integer"),
+    ({"epochs": 1.5}, "epochs must be a positive integer"),
+    ({"lr": 0.0}, "lr must be positive"),
+    ({"dice_weight": -1.0}, "dice_weight must be >= 0"),
+    ({"project_share": 1.5}, "project_share must be in"),
+])
+def test_bad_configs_are_named(change, match):
+    with pytest.raises(ValueError, match=match):
+        make_segmenter.SegmenterConfig(**change)
+
+
+def test_missing_or_foreign_weights_are_clear_errors(tmp_path):
+    with pytest.raises(ValueError, match="are missing: make them with"):
+        segmenter.load(str(tmp_path / "none.npz"))
+    foreign = tmp_path / "foreign.npz"
+    np.savez(foreign, record=np.array('{"made_by": "x"}'), **{"w/head.weight": np.zeros((1, 3, 1, 1), np.float32)})
+    with pytest.raises(ValueError, match="do not fit the network"):
+        segmenter.load(str(foreign))
+
+
+def test_an_unsure_segmentation_asks_the_hand_made_cues(monkeypatch):
+    """Below SECOND_OPINION_MARGIN the cues' region replaces the network's where their margin
+    exceeds the network's and CUES_SURE; above it, or where theirs is smaller, the network's stands."""
+    img = np.zeros((256, 256, 3), np.uint8)
+    prob = np.zeros((256, 256), np.float32)
+    prob[60:200, 100:140] = 1.0
+    prob[60:200, 140:150] = 0.6  # unsure rim: margin exp(-(1400 / 7000) / 0.5) = 0.67
+    cues = np.zeros((256, 256), np.uint8)
+    cues[50:100, 50:100] = 1
+    monkeypatch.setattr(segmenter, "hand_probability", lambda image: prob.copy())
+    monkeypatch.setattr(features, "CUES_SURE", 0.8)
+    for cue_margin, threshold, wins in ((0.9, 0.6, False), (0.9, 0.7, True), (0.75, 0.7, False), (0.5, 0.7, False)):
+        monkeypatch.setattr(features, "SECOND_OPINION_MARGIN", threshold)
+        monkeypatch.setattr(features, "_photo_candidates", lambda image: (cues, cue_margin))
+        region, margin = features._segment_photo(img)
+        assert (region[70, 70] == 1) == wins and (margin == cue_margin) == wins, (cue_margin, threshold)
+
+
+def test_without_a_hand_sized_region_the_hand_made_cues_decide(monkeypatch):
+    """Where the network finds no region of a hand's size, the classic candidates segment the
+    photo (the same region and margin as calling them directly)."""
+    hand = handgen.render_hand("u", 0.4, np.random.default_rng(5), style="photo")
+    img = features._load(hand.image)
+    direct, direct_margin = features._photo_candidates(img)
+    monkeypatch.setattr(segmenter, "hand_probability", lambda image: np.zeros(image.shape[:2], np.float32))
+    region, margin = features._segment_photo(img)
+    np.testing.assert_array_equal(region, direct)
+    assert margin == direct_margin and 0.0 <= margin <= 1.0
+
+
+def test_the_margin_falls_with_unsure_pixels_and_a_rival_region(monkeypatch):
+    img = np.zeros((256, 256, 3), np.uint8)
+    prob = np.zeros((256, 256), np.float32)
+    prob[60:200, 100:140] = 1.0  # a clean hand-sized region
+    monkeypatch.setattr(segmenter, "hand_probability", lambda image: prob.copy())
+    region, clean = features._segment_photo(img)
+    assert np.array_equal(region > 0, prob > 0.5) and clean == 1.0
+    prob[60:200, 140:150] = 0.6  # a rim of unsure pixels, still hand
+    _, unsure = features._segment_photo(img)
+    prob[10:30, 10:40] = 1.0  # a second, smaller region
+    region, rival = features._segment_photo(img)
+    assert region[20, 20] == 0 and region[100, 120] == 1
+    assert 0.0 <= rival < unsure < clean
