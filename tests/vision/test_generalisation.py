@@ -20,6 +20,7 @@ def model():
 def figures(request, model):
     result = measure(independent_samples(request.param, N, seed=0), model)
     result.pop("failures")
+    result["split"] = request.param
     return result
 
 
@@ -34,12 +35,14 @@ def test_masks_meet_the_targets(figures):
 
 
 def test_reached_levels_hold(figures):
-    """Regression guard a margin below the levels reached when this was written (the issue-10
-    report: on 500 test images 0.98 right on masks, 0.66 on photos); the photo figures are
-    below the issue's targets."""
-    assert figures["pattern_right"] >= 0.75, figures["pattern_right_per_class_and_style"]
-    assert figures["pattern_right_per_style"]["photo"] >= 0.5
-    assert figures["mlp_class_right"] >= 0.72
+    """Regression guard a margin below the levels reached with the learned photo segmenter, on
+    these 100 images of each split: right 0.97 / 0.92 (dev / test), photos 0.96 / 0.86, paper
+    MLP 0.96 / 0.88 (the hand-made cues alone: 0.90 / 0.86, 0.82 / 0.74, 0.88 / 0.81, which
+    fail these floors); the photo figures are below the issue's targets."""
+    right, photo, mlp = {"dev": (0.93, 0.9, 0.92), "test": (0.88, 0.8, 0.84)}[figures["split"]]
+    assert figures["pattern_right"] >= right, figures["pattern_right_per_class_and_style"]
+    assert figures["pattern_right_per_style"]["photo"] >= photo
+    assert figures["mlp_class_right"] >= mlp
     for kind, rho in figures["aperture_spearman_per_style"]["mask"].items():
         assert rho is not None and rho >= 0.25, (kind, rho)  # 10 images a class: coarse
 
