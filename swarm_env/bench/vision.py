@@ -28,13 +28,13 @@ def bench_features(repeats=20):
         "handgen_photo": [h.image for h in hands if h.style == "photo"][:20],
     }
     result = {"image_size": 256, "target_median_ms": {"mask": 5.0, "photo": 15.0}, "threads": 1}
-    for name, images in groups.items():
-        # the untimed first call of each image loads the numba cache and warms OpenCV
-        with threads(numba_threads=1, torch_threads=1):
+    with threads(numba_threads=1, torch_threads=1):
+        for name, images in groups.items():
+            # the untimed first call of each image loads the numba cache and warms OpenCV
             times = call_seconds(extract_features, images, repeats)
-        result[name] = {"images": len(images) * repeats,
-                        "median_ms": 1e3 * float(np.median(times)),
-                        "p90_ms": 1e3 * float(np.percentile(times, 90))}
+            result[name] = {"images": len(images) * repeats,
+                            "median_ms": 1e3 * float(np.median(times)),
+                            "p90_ms": 1e3 * float(np.percentile(times, 90))}
     for name in groups:
         result[name]["over_canonical_mask"] = (result[name]["median_ms"]
                                                / result["canonical_mask"]["median_ms"])

@@ -13,8 +13,9 @@ Pipeline (every stage is in ``analyse``, which the debugging CLI draws):
    border least. Colour photo (``_segment_photo``): a small learned U-Net (``segmenter``,
    weights shipped with the package, made by ``python -m swarm_env.vision.make_segmenter``
    from the independent renderer's dev-split photos) gives P(hand) per pixel, and the hand is
-   the largest region of P > 1/2. Where it finds no hand-sized region, hand-made cues decide
-   (``_photo_candidates``): seeds are the regions Canny edges bound,
+   the largest region of P > 1/2. Where that reading is unsure the hand-made cues
+   (``_photo_candidates``) are asked too and win where they are surer, and where it finds no
+   hand-sized region they decide alone: seeds are the regions Canny edges bound,
    the components of Chai & Ngan's YCrCb skin box and k-means regions of one chromaticity,
    ranked by a skin model (the box and an illumination-invariant rg-chromaticity locus that
    spans light to dark skin); each seed, and each seed grown by the hand's own colour model
@@ -390,7 +391,7 @@ def _segment_photo(img: np.ndarray):
 
 def _photo_candidates(img: np.ndarray):
     """Hand region of a colour photo (uint8 {0, 1}) and how sure it is, in [0, 1], from hand-made
-    cues (where the learned segmenter finds no hand-sized region): the margin
+    cues (asked where the learned segmenter is unsure or finds no hand-sized region): the margin
     of its choice, 1 - (the runner-up's score) / (its score), the runner-up being the best other
     region (overlapping it by less than RIVAL_OVERLAP), times the share of its outline on an
     image edge; (None, 0.0) when no skin-coloured region is found.

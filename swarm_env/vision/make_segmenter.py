@@ -97,7 +97,7 @@ def _project_photo(i: int, seed: int, size: int):
     return photo, cv2.medianBlur(mask, 3)
 
 
-def dev_photos(n: int, seed: int, project_share: float = 0.0, size: int = 256):
+def labelled_photos(n: int, seed: int, project_share: float = 0.0, size: int = 256):
     """n photos, the first round(n project_share) of the project's renderer and the rest of the
     independent renderer's dev split, as (images uint8 (n, size/2, size/2, 3) half size, soft
     targets float32 (n, size/2, size/2), silhouettes uint8 (n, size, size) {0, 255})."""
@@ -131,7 +131,7 @@ def train(cfg: SegmenterConfig, log=print):
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     start = time.perf_counter()
-    images, targets, _ = dev_photos(cfg.images, cfg.data_seed, cfg.project_share)
+    images, targets, _ = labelled_photos(cfg.images, cfg.data_seed, cfg.project_share)
     log(f"{cfg.images} training photos drawn in {time.perf_counter() - start:.0f} s")
     y_all = torch.from_numpy(targets)
     net = segmenter.network()
@@ -177,17 +177,12 @@ def validate(net, cfg: SegmenterConfig) -> dict:
     """IoU of the thresholded working-size mask against the true silhouette on val_images photos
     of seed data_seed + 1 (project_share of them the project renderer's): median, mean and the
     share above 0.9, over all and per renderer."""
-    import torch
-    images, _, silhouettes = dev_photos(cfg.val_images, cfg.data_seed + 1, cfg.project_share)
+    images, _, silhouettes = labelled_photos(cfg.val_images, cfg.data_seed + 1, cfg.project_share)
     n_project = round(cfg.val_images * cfg.project_share)
     ious = []
-    with torch.no_grad():
-        for grid, truth in zip(images, silhouettes):
-            logit = net(segmenter.input_tensor(grid[None]))[0].numpy()
-            prob = cv2.resize(1.0 / (1.0 + np.exp(-np.clip(logit, -30, 30))), truth.shape[::-1],
-                              interpolation=cv2.INTER_LINEAR)
-            mask, true = prob > 0.5, truth > 0
-            ious.append(np.count_nonzero(mask & true) / max(1, np.count_nonzero(mask | true)))
+    for grid, truth in zip(images, silhouettes):
+        mask, true = segmenter.grid_probability(net, grid, truth.shape) > 0.5, truth > 0
+        ious.append(np.count_nonzero(mask & true) / max(1, np.count_nonzero(mask | true)))
     ious = np.array(ious)
 
     def figures(values):

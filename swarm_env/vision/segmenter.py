@@ -31,8 +31,8 @@ STRIDE = 2 ** (LEVELS - 1)  # the input side must be a multiple of this
 WEIGHTS = Path(__file__).with_name("segmenter.npz")
 
 
-def _network():
-    """The U-Net as a torch module (torch imported here: only photos need it)."""
+def network():
+    """A fresh, untrained ``SegmenterNet`` (torch module; torch imported here: only photos need it)."""
     import torch
     from torch import nn
 
@@ -64,11 +64,6 @@ def _network():
     return SegmenterNet()
 
 
-def network():
-    """A fresh, untrained ``SegmenterNet`` (torch module)."""
-    return _network()
-
-
 def input_tensor(images: np.ndarray):
     """uint8 BGR (B, H, W, 3) -> float32 torch (B, IN_CHANNELS, H, W): B, G, R over 255 less 1/2;
     the chromaticities g = G / S and r = R / S (S = B + G + R + 3) times 3 less 1, which shading,
@@ -92,7 +87,7 @@ def load(path: str = str(WEIGHTS)):
     with np.load(file, allow_pickle=False) as data:
         record = json.loads(str(data["record"]))
         state = {key[len("w/"):]: torch.from_numpy(data[key]) for key in data.files if key.startswith("w/")}
-    net = _network()
+    net = network()
     try:
         net.load_state_dict(state)
     except RuntimeError as err:
@@ -140,14 +135,20 @@ def half_size(img: np.ndarray) -> np.ndarray:
     return cv2.copyMakeBorder(small, 0, -sh % STRIDE, 0, -sw % STRIDE, cv2.BORDER_REPLICATE)
 
 
-def hand_probability(img: np.ndarray) -> np.ndarray:
-    """P(hand) per pixel of a working-size colour photo (uint8 (H, W, 3) BGR), float32 (H, W)."""
+def grid_probability(net, grid: np.ndarray, shape) -> np.ndarray:
+    """P(hand) of net on a half-size input grid (``half_size`` of an (H, W) = shape working
+    image), upsampled bilinearly to that working size: float32 (H, W). Inference and the
+    training script's validation share it."""
     import torch
-    net, _ = load()
-    h, w = img.shape[:2]
-    grid = half_size(img)
+    h, w = shape
     with torch.no_grad():
         logit = net(input_tensor(grid[None]))[0].numpy()
     prob = 1.0 / (1.0 + np.exp(-np.clip(logit, -30.0, 30.0)))
     prob = prob[:max(1, h // 2), :max(1, w // 2)]
     return cv2.resize(prob, (w, h), interpolation=cv2.INTER_LINEAR)
+
+
+def hand_probability(img: np.ndarray) -> np.ndarray:
+    """P(hand) per pixel of a working-size colour photo (uint8 (H, W, 3) BGR) by the shipped
+    network, float32 (H, W)."""
+    return grid_probability(load()[0], half_size(img), img.shape[:2])
