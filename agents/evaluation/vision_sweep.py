@@ -7,7 +7,10 @@ runs ``analyse`` on two sources and prints, per source: the share of images whos
 indicator entries follow the paper's pattern (overall, per class, per style), the share the
 paper MLP (``swarm_env.agents.training.paper_mlp.train_paper_mlp``, trained on the project renderer's
 canonical hands) assigns to the right body-force class, the Spearman rank correlation of the aperture feature
-with the true aperture per class (``line`` has no aperture), the exceptions raised on these
+with the true aperture per class (``line`` has no aperture; where the renderer records the drawn
+fingers' tip gap over their length, also that gap's correlation with the true aperture, the
+ceiling any reading of the image meets since the camera's stretch, the rotation and the finger
+proportions move the gap too, and the feature's with the drawn gap), the exceptions raised on these
 valid images, the median milliseconds per 256 x 256 image (the pipeline only, measured in
 this run), and how well ``analyse(...)["confidence"]`` ranks the misread images (the AUROC,
 and the misread share below and above ``LOW_CONFIDENCE``). The sources:
@@ -48,18 +51,19 @@ TILE = 192  # side of one picture in the gallery [px]
 def project_samples(n: int, seed: int = 0, size: int = 256):
     """n images of the project's renderer: class i mod 5, style (i // 5) mod 2, aperture and
     pose from ``np.random.default_rng([PROJECT_KEY, seed, i])``; yields (image, kind,
-    aperture, style)."""
+    aperture, style, None): its drawn gap is not recorded."""
     for i in range(n):
         rng = np.random.default_rng([PROJECT_KEY, seed, i])
         kind, style = PRESHAPES[i % len(PRESHAPES)], STYLES[(i // len(PRESHAPES)) % len(STYLES)]
         aperture = float(rng.uniform(0.0, 1.0))
-        yield render_preshape(kind, aperture, size=size, style=style, rng=rng), kind, aperture, style
+        yield render_preshape(kind, aperture, size=size, style=style, rng=rng), kind, aperture, style, None
 
 
 def independent_samples(split: str, n: int, seed: int = 0, size: int = 256):
-    """n images of ``handgen.sample_set(split, n, seed)`` as (image, kind, aperture, style)."""
+    """n images of ``handgen.sample_set(split, n, seed)`` as (image, kind, aperture, style,
+    drawn gap: the drawn fingers' tip gap over their stroke length, None for a line)."""
     for hand in handgen.sample_set(split, n, seed, size=size):
-        yield hand.image, hand.kind, hand.aperture, hand.style
+        yield hand.image, hand.kind, hand.aperture, hand.style, hand.params["drawn_gap"]
 
 
 def _spearman(x, y) -> float | None:
@@ -70,6 +74,12 @@ def _spearman(x, y) -> float | None:
     if rx.std() == 0 or ry.std() == 0:
         return 0.0
     return float(np.corrcoef(rx, ry)[0, 1])
+
+
+def _spearman_of(records, x: str, y: str) -> float | None:
+    """_spearman of two fields over the records where both are known (None: fewer than 3)."""
+    pairs = [(r[x], r[y]) for r in records if r[x] is not None and r[y] is not None]
+    return _spearman(*zip(*pairs)) if pairs else None
 
 
 def _misread_auroc(records) -> float | None:
@@ -96,10 +106,10 @@ def _low_confidence(records) -> dict:
 
 
 def measure(samples, model=None, keep_failures: int = GALLERY_ROWS) -> dict:
-    """Run the pipeline on (image, kind, aperture, style) samples; returns the figures (see the
-    module docstring) and, under "failures", up to keep_failures misread samples."""
+    """Run the pipeline on (image, kind, aperture, style, drawn gap or None) samples; returns the
+    figures (see the module docstring) and, under "failures", up to keep_failures misread samples."""
     records, failures, times = [], [], []
-    for image, kind, aperture, style in samples:
+    for image, kind, aperture, style, drawn_gap in samples:
         start = time.perf_counter()
         try:
             info = analyse(image)
@@ -116,6 +126,7 @@ def measure(samples, model=None, keep_failures: int = GALLERY_ROWS) -> dict:
         records.append({"kind": kind, "style": style, "aperture": aperture, "read": read,
                         "ms": None if info is None else 1e3 * times[-1],
                         "mlp": mlp, "aperture_feature": None if feats is None else float(feats[5]),
+                        "drawn_gap": drawn_gap,
                         "confidence": 0.0 if info is None else info["confidence"],
                         "error": error})
         if (read != kind or (model is not None and mlp != kind)) and len(failures) < keep_failures:
@@ -132,14 +143,15 @@ def measure(samples, model=None, keep_failures: int = GALLERY_ROWS) -> dict:
             continue
         rows = [r for r in per_class[kind] if r["aperture_feature"] is not None]
         spearman[kind] = _spearman([r["aperture"] for r in rows], [r["aperture_feature"] for r in rows])
-    spearman_per_style = {}
+    # Where the renderer records the drawn gap: how well it ranks the true aperture (the ceiling
+    # of any reading of the image) and how faithfully the feature measures it.
+    drawn_ceiling = {kind: _spearman_of(per_class[kind], "aperture", "drawn_gap") for kind in PATTERN if kind != "line"}
+    spearman_per_style, feature_vs_drawn = {}, {}
     for style, rows in per_style.items():
-        spearman_per_style[style] = {}
-        for kind in PATTERN:
-            if kind != "line":
-                pairs = [(r["aperture"], r["aperture_feature"]) for r in rows
-                         if r["kind"] == kind and r["aperture_feature"] is not None]
-                spearman_per_style[style][kind] = _spearman(*zip(*pairs)) if pairs else None
+        spearman_per_style[style] = {kind: _spearman_of([r for r in rows if r["kind"] == kind], "aperture",
+                                                        "aperture_feature") for kind in PATTERN if kind != "line"}
+        feature_vs_drawn[style] = {kind: _spearman_of([r for r in rows if r["kind"] == kind], "drawn_gap",
+                                                      "aperture_feature") for kind in PATTERN if kind != "line"}
     errors = [r["error"] for r in records if r["error"] is not None]
     labels = list(PATTERN) + ["none"]
     confusion = {k: {p: sum(1 for r in per_class[k] if r["read"] == p) for p in labels} for k in PATTERN}
@@ -152,6 +164,8 @@ def measure(samples, model=None, keep_failures: int = GALLERY_ROWS) -> dict:
                                               for k in PATTERN for s in STYLES},
         "aperture_spearman": spearman,
         "aperture_spearman_per_style": spearman_per_style,
+        "aperture_spearman_drawn_ceiling": drawn_ceiling,
+        "aperture_spearman_feature_vs_drawn": feature_vs_drawn,
         "exceptions": len(errors),
         "exception_messages": sorted(set(errors))[:10],
         "median_ms_per_image": 1e3 * float(np.median(times)) if times else None,

@@ -12,7 +12,8 @@ Pipeline (every stage is in ``analyse``, which the debugging CLI draws):
 2. Segment. Grayscale or binary: Otsu, the hand being the class that touches the image
    border least. Colour photo (``_segment_photo``): a small learned U-Net (``segmenter``,
    weights shipped with the package, made by ``python -m swarm_env.vision.make_segmenter``
-   from the independent renderer's dev-split photos) gives P(hand) per pixel, and the hand is
+   from the independent renderer's dev-split photos and some of the project renderer's) gives
+   P(hand) per pixel, and the hand is
    the largest region of P > 1/2. Where that reading is unsure the hand-made cues
    (``_photo_candidates``) are asked too and win where they are surer, and where it finds no
    hand-sized region they decide alone: seeds are the regions Canny edges bound,
@@ -42,8 +43,8 @@ Pipeline (every stage is in ``analyse``, which the debugging CLI draws):
    The aperture is the tip gap over the stroke length, the stroke carried on along its end
    tangents to the outline (the skeleton stops about a radius short of each fingertip).
 7. Confidence (``analyse(...)["confidence"]``, in [0, 1]): how sure the segmentation is
-   (for a photo: how few of the segmenter's pixels are unsure and how small any second
-   region is; from the hand-made cues, the chosen region's margin over the runner-up times
+   (for a photo: how few of the segmenter's pixels away from the hand's outline are unsure
+   and how small any second region is; from the hand-made cues, the chosen region's margin over the runner-up times
    the share of its outline on image edges) times how decided the least decided indicator entry is
    (2 |entry - 0.5|). Below ``LOW_CONFIDENCE`` the reading is unsure.
 """
@@ -109,25 +110,29 @@ COLOUR_FLOOR = (0.02, 0.012, 0.35)
 RIVAL_OVERLAP = 0.5  # a photo region overlapping the chosen one this much (IoU) is no rival
 LOW_CONFIDENCE = 0.3
 """Below this ``analyse(...)["confidence"]`` the reading is unsure: on 1,000 images of the dev
-split of ``handgen`` 5.5 % fall below it and 56 % of those are misread, against 4.7 % of the rest
+split of ``handgen`` 3.8 % fall below it and 50 % of those are misread, against 3.3 % of the rest
 (``python -m swarm_env.agents.evaluation.vision_sweep --set dev --n 1000`` reports a split's figures)."""
-# Learned segmentation (_segment_photo): a pixel with P(hand) inside this band is unsure, and
-# this many unsure pixels per hand pixel cost the segmentation's margin a factor e.
+# Learned segmentation (_segment_photo): a pixel with P(hand) inside this band is unsure unless
+# it lies within UNSURE_RIM pixels of the hand region's outline (where even a clean reading
+# passes from 0 to 1), and this many unsure pixels per hand pixel cost the segmentation's
+# margin a factor e.
 UNSURE_BAND = (0.1, 0.9)
-UNSURE_SCALE = 0.5
+UNSURE_RIM = 2
+UNSURE_SCALE = 0.1
 # Below SECOND_OPINION_MARGIN the learned segmentation asks the hand-made cues
 # (_photo_candidates) too, and theirs wins where their margin exceeds both the network's and
-# CUES_SURE: the network misses parts of the thin, evenly lit strokes of the project's own
-# renderer, which the cues read cleanly and surely, while on cluttered scenes the cues are
-# often sure and wrong. Tuned on the dev split (seed 2, 1,000 images, and 200 of the project
-# renderer's; threshold pairs (SECOND_OPINION_MARGIN, CUES_SURE) -> share read right,
-# independent / project): (0.6, 0) 0.928 / 0.99, (0.6, 0.95) 0.941 / 0.98, (0.7, 0.8) 0.928 /
-# 1.0, (0.7, 0.85) 0.932 / 1.0, (0.7, 0.95) 0.940 / 1.0, (0.8, 0.95) 0.940 / 1.0; a photo's
-# median time 17-66 ms (the machine's load moved it as much as the thresholds). 0.8 rather
-# than 0.95: only then does every one of the project photos of tests/vision/test_features.py
-# keep its aperture rising with the true one (at 0.95 a u photo of 36 drops, at 0.85 a
-# line_curve one: the network unsure below 0.5, the cues right at 0.83-0.87), for 1.2 points
-# of the independent renderer's dev images.
+# CUES_SURE: a safety net for photos unlike those the network was trained on, which it reads
+# unsurely (on cluttered scenes it knows, the cues are often sure and wrong). Tuned on the dev
+# split, seeds 2 and 4 (500 photos of the independent renderer and 100 of the project's each);
+# (UNSURE_RIM, UNSURE_SCALE, SECOND_OPINION_MARGIN, CUES_SURE) -> independent / project photos
+# read right, share of photos on which the cues run, confidence AUROC on the independent ones:
+# network alone 0.916 / 0.995, 0 %, 0.88; cues alone 0.833 / 1.0; (0, 0.5, 0.7, 0.8), the rule
+# of the segmenter trained on handgen only, 0.878 / 1.0, 87 %, 0.68; (2, 0.1, 0.7, 0.8) 0.917 /
+# 1.0, 9 %, 0.91; (2, 0.1, 0.7, 0.95) 0.921 / 1.0, 9 %, 0.90; (2, 0.1, 0.9, 0.8) 0.909 / 1.0, 17 %,
+# 0.89; (1, 0.3, 0.6, 0.9) 0.923 / 1.0, 10 %, 0.87 (a 700-rule grid's best, within the 1-point
+# noise of 1,000 photos). The rule kept: the best AUROC. CUES_SURE 0.8 rather than 0.95: with the
+# segmenter trained on handgen only, only then did every project photo of
+# tests/vision/test_features.py keep its aperture rising with the true one.
 SECOND_OPINION_MARGIN = 0.7
 CUES_SURE = 0.8
 # GrabCut's refinement of the chosen photo region (see _grabcut_refine).
@@ -160,6 +165,7 @@ INWARD_TURN_WIDTH = math.radians(3.0)
 
 _DISK3 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
 _DISK5 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+_RIM_DISK = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * UNSURE_RIM + 1, 2 * UNSURE_RIM + 1))
 
 
 def _logistic(x: float) -> float:
@@ -363,22 +369,26 @@ def _segment_photo(img: np.ndarray):
     """Hand region of a colour photo (uint8 {0, 1}, forearm included) and how sure it is, in [0, 1].
 
     The learned segmenter (``segmenter.hand_probability``: a small U-Net trained on the
-    independent renderer's dev-split photos and their exact silhouettes) gives P(hand) per
+    independent renderer's dev-split photos, 8 % of the project renderer's, and their exact
+    silhouettes) gives P(hand) per
     pixel; the hand is the largest 8-connected component of P > 1/2. Its margin is
-    exp(-u / UNSURE_SCALE) (1 - o): u the pixels whose P lies inside UNSURE_BAND per hand pixel
-    (a clean reading leaves only a thin rim unsure), o the other components' area per hand pixel
-    (a second hand-like region is a rival), clipped to [0, 1]. Below SECOND_OPINION_MARGIN the
+    exp(-u / UNSURE_SCALE) (1 - o): u the pixels whose P lies inside UNSURE_BAND, away from the
+    outline of P > 1/2 by more than UNSURE_RIM pixels, per hand pixel (a clean reading is unsure
+    only along its outline), o the other components' area per hand pixel (a second hand-like
+    region is a rival), clipped to [0, 1]. Below SECOND_OPINION_MARGIN the
     hand-made cues (``_photo_candidates``) segment the photo too, and their region wins where
     their margin exceeds both this one and CUES_SURE; where no component reaches
     MIN_HAND_FRACTION of the image, they decide alone."""
     prob = segmenter.hand_probability(img)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats((prob > 0.5).astype(np.uint8), connectivity=8)
+    fg = (prob > 0.5).astype(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(fg, connectivity=8)
     areas = stats[1:, cv2.CC_STAT_AREA]
     if n < 2 or areas.max() < MIN_HAND_FRACTION * prob.size:
         return _photo_candidates(img)
     hand = 1 + int(np.argmax(areas))
     area = float(areas.max())
-    unsure = np.count_nonzero((prob > UNSURE_BAND[0]) & (prob < UNSURE_BAND[1])) / area
+    rim = cv2.dilate(fg, _RIM_DISK) > cv2.erode(fg, _RIM_DISK)
+    unsure = np.count_nonzero((prob > UNSURE_BAND[0]) & (prob < UNSURE_BAND[1]) & ~rim) / area
     others = (float(areas.sum()) - area) / area
     margin = math.exp(-unsure / UNSURE_SCALE) * max(0.0, 1.0 - others)
     region = (labels == hand).astype(np.uint8)

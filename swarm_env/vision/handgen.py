@@ -60,7 +60,9 @@ class HandImage:
     image: uint8 (S, S) mask or (S, S, 3) BGR photo; silhouette: uint8 (S, S) {0, 255} of the
     hand with its forearm; hand: the same without the forearm; kind, aperture: the class and
     its true aperture; style; forearm: whether a forearm enters from the border; params: the
-    drawn variation (for failure analysis).
+    drawn variation (for failure analysis), and ``drawn_gap``, the drawn fingers' tip gap over
+    their stroke length (None for a line): how far the aperture's rank can be read from the image
+    at all, since the camera's stretch, the rotation and the finger proportions move it too.
     """
 
     image: np.ndarray
@@ -244,8 +246,20 @@ def _geometry(kind, a, rng, size):
                               far - normal * arm_r * 1.2, start - normal * wrist]))
     params = {"finger_width_px": 2.0 * radius * px, "hand_extent_px": extent * px,
               "rotation_deg": math.degrees(rotation), "mirror": mirror, "stretch": stretch,
-              "palm": palm, "palm_ratio": palm_r / radius if palm else 0.0}
+              "palm": palm, "palm_ratio": palm_r / radius if palm else 0.0,
+              "drawn_gap": _drawn_gap(chains)}
     return chains, palm_ring, arm, params
+
+
+def _drawn_gap(chains):
+    """The tip gap of the drawn fingers over their stroke length (both fingers' joint chains and
+    the distance between their bases), in pixels, so after the camera's stretch and rotation:
+    what the aperture feature measures on an exact silhouette. None for one finger (line)."""
+    if len(chains) != 2:
+        return None
+    (a, _), (b, _) = chains
+    length = sum(float(np.hypot(*np.diff(p, axis=0).T).sum()) for p in (a, b)) + float(np.hypot(*(a[0] - b[0])))
+    return float(np.hypot(*(a[-1] - b[-1]))) / length
 
 
 def _silhouettes(chains, palm_ring, arm, size):

@@ -1,6 +1,6 @@
 """Make the photo segmenter's weights (``swarm_env/vision/segmenter.npz``) from the dev split.
 
-    python -m swarm_env.vision.make_segmenter [--images 10000] [--epochs 16] [--seed 0] [--out PATH]
+    python -m swarm_env.vision.make_segmenter [--images 12000] [--epochs 20] [--seed 0] [--out PATH]
 
 Photos of the independent renderer's ``dev`` split (``handgen.render_hand`` in style "photo",
 seeded ``[handgen.SPLITS["dev"], SegmenterConfig.data_seed, i]``; the ``test`` split is never
@@ -38,11 +38,11 @@ sequence of the project uses it (vision_sweep's are keyed 0x9E0)."""
 class SegmenterConfig:
     """How the segmenter is trained."""
 
-    images: int = 10000
+    images: int = 12000
     """training photos drawn from the dev split"""
     val_images: int = 300
     """validation photos (another dev seed) measured after training"""
-    epochs: int = 16
+    epochs: int = 20
     """passes over the training photos"""
     batch: int = 32
     """photos per Adam step"""
@@ -54,13 +54,13 @@ class SegmenterConfig:
     """torch's seed (initial weights, batch order, symmetries)"""
     data_seed: int = 1000
     """seed of the training photos; validation uses data_seed + 1"""
-    project_share: float = 0.0
+    project_share: float = 0.08
     """share of the training and validation photos drawn by the project's renderer
     (``preshapes``: uniform skin over a textured background, thinner strokes), the rest by the
-    independent renderer's dev split (``handgen``: shaded fingers, clutter, shadows). 0.25 (with
-    14 epochs) read the project's photos right without the hand-made cues' second opinion but
-    the independent renderer's dev photos 10 points worse (one run each), so the shipped
-    weights see handgen only and features.SECOND_OPINION_MARGIN covers the project's photos"""
+    independent renderer's dev split (``handgen``: shaded fingers, clutter, shadows). Measured on
+    the dev split's photos (seeds 2 and 4, the network alone; independent / project right): 0
+    (10,000 photos, 16 epochs) 0.905 / 0.555, the network missing parts of the project's thin
+    strokes; 0.15 (12,000, 18) 0.871 / 0.99; 0.08 (12,000, 20: these defaults) 0.916 / 0.995"""
     threads: int = 2
     """torch CPU threads while training"""
 

@@ -4,8 +4,9 @@ The network maps a photo, downscaled to half the working size (``features.WORK_S
 longer side), to the logit of "hand" (forearm included) per pixel of that half-size grid; the
 probability is upsampled bilinearly to the working size and thresholded at 1/2. Its weights
 (``segmenter.npz`` beside this module) are made by ``python -m swarm_env.vision.make_segmenter``
-from photos of the independent renderer's ``dev`` split with their exact silhouettes
-(``swarm_env.vision.handgen``), never from the ``test`` split; the file records how it was made.
+from photos of the independent renderer's ``dev`` split (``swarm_env.vision.handgen``; never from
+its ``test`` split) and, 8 % of them, of the project's own renderer (``preshapes``), with their
+exact silhouettes; the file records how it was made.
 
 Architecture (``SegmenterNet``): LEVELS resolutions, each two 3 x 3 convolutions with batch
 normalisation and ReLU, halved by 2 x 2 max pooling on the way down; on the way up each level
@@ -54,7 +55,7 @@ def network():
         def forward(self, x):
             skips = []
             for i, block_ in enumerate(self.down):
-                x = block_(x if i == 0 else torch.nn.functional.max_pool2d(x, 2))
+                x = block_(x if i == 0 else (torch.nn.functional.max_pool2d(x, 2) if self.training else _halve(x)))
                 skips.append(x)
             for i in reversed(range(LEVELS - 1)):
                 x = torch.nn.functional.interpolate(self.project[i](x), scale_factor=2, mode="nearest")
@@ -62,6 +63,16 @@ def network():
             return self.head(x)[:, 0]
 
     return SegmenterNet()
+
+
+def _halve(x):
+    """2 x 2 max pooling of an even-sided (B, C, H, W) tensor as two elementwise maxima: the values
+    of max_pool2d bit for bit at a tenth of its time on one CPU thread (which takes its slow
+    path with indices, a millisecond a photo); inference only, since at ties its gradient is
+    split where max_pool2d's goes to one input, and training keeps max_pool2d's."""
+    import torch
+    rows = torch.maximum(x[..., 0::2, :], x[..., 1::2, :])
+    return torch.maximum(rows[..., 0::2], rows[..., 1::2])
 
 
 def input_tensor(images: np.ndarray):

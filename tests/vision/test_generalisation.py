@@ -36,15 +36,29 @@ def test_masks_meet_the_targets(figures):
 
 def test_reached_levels_hold(figures):
     """Regression guard a margin below the levels reached with the learned photo segmenter, on
-    these 100 images of each split: right 0.97 / 0.92 (dev / test), photos 0.96 / 0.86, paper
-    MLP 0.96 / 0.88 (the hand-made cues alone: 0.90 / 0.86, 0.82 / 0.74, 0.88 / 0.81, which
-    fail these floors); the photo figures are below the issue's targets."""
-    right, photo, mlp = {"dev": (0.93, 0.9, 0.92), "test": (0.88, 0.8, 0.84)}[figures["split"]]
+    these 100 images of each split: right 0.95 / 0.94 (dev / test), photos 0.92 / 0.90, paper
+    MLP 0.94 / 0.90 (the first segmenter, trained on handgen only: 0.97 / 0.92, 0.96 / 0.86,
+    0.96 / 0.88; the hand-made cues alone: 0.90 / 0.86, 0.82 / 0.74, 0.88 / 0.81, which fail
+    these floors); the photo figures are below the issue's targets."""
+    right, photo, mlp = {"dev": (0.93, 0.9, 0.92), "test": (0.9, 0.84, 0.86)}[figures["split"]]
     assert figures["pattern_right"] >= right, figures["pattern_right_per_class_and_style"]
     assert figures["pattern_right_per_style"]["photo"] >= photo
     assert figures["mlp_class_right"] >= mlp
     for kind, rho in figures["aperture_spearman_per_style"]["mask"].items():
         assert rho is not None and rho >= 0.25, (kind, rho)  # 10 images a class: coarse
+
+
+def test_aperture_follows_the_drawn_gap_on_masks(figures):
+    """On masks the aperture feature ranks the hands as the drawn fingers' tip gap over their length
+    does (measured on these 10 masks a class, dev / test: u 0.88 / 0.93, v 0.98 / 0.98, two_curves
+    0.99 / 1.0, line_curve 0.99 / 0.96); the drawn gap's own rank correlation with the true
+    aperture, the ceiling of any reading, is reported beside it and stays below 1 (the camera's
+    stretch, the rotation and the finger proportions move the gap too)."""
+    for kind, rho in figures["aperture_spearman_feature_vs_drawn"]["mask"].items():
+        assert rho is not None and rho >= 0.8, (kind, rho)
+    ceiling = figures["aperture_spearman_drawn_ceiling"]
+    assert set(ceiling) == {"u", "v", "two_curves", "line_curve"}
+    assert all(rho is not None and 0.0 < rho < 1.0 for rho in ceiling.values()), ceiling
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError,  # any other error is a failure, not the expected one

@@ -21,7 +21,8 @@ def test_shipped_weights_load_and_say_how_they_were_made():
 def test_masks_of_test_photos_match_their_silhouettes():
     """Photos of the test split (never drawn by make_segmenter): the photo segmentation covers the
     true silhouette (forearm included) better than the hand-made cues alone. Measured when this
-    was written, on these 20 photos: IoU mean 0.867, median 0.911 (the cues: 0.767, 0.877)."""
+    was written, on these 20 photos: IoU mean 0.920, median 0.943 (the cues: 0.767, 0.877; the
+    first segmenter, trained on handgen only, with the margin counting the outline: 0.867, 0.911)."""
     ious = {"segmentation": [], "cues": []}
     for hand in handgen.sample_set("test", 40, seed=3):
         if hand.style != "photo":
@@ -33,7 +34,7 @@ def test_masks_of_test_photos_match_their_silhouettes():
             ious[name].append(np.count_nonzero(region & truth) / np.count_nonzero(region | truth))
     learned, cues = np.array(ious["segmentation"]), np.array(ious["cues"])
     assert learned.size == 20
-    assert learned.mean() >= cues.mean() + 0.05 and np.median(learned) >= 0.89, (learned.round(3), cues.round(3))
+    assert learned.mean() >= cues.mean() + 0.1 and np.median(learned) >= 0.92, (learned.round(3), cues.round(3))
 
 
 def test_probability_has_the_image_shape_and_is_deterministic():
@@ -88,8 +89,9 @@ def test_an_unsure_segmentation_asks_the_hand_made_cues(monkeypatch):
     exceeds the network's and CUES_SURE; above it, or where theirs is smaller, the network's stands."""
     img = np.zeros((256, 256, 3), np.uint8)
     prob = np.zeros((256, 256), np.float32)
-    prob[60:200, 100:140] = 1.0
-    prob[60:200, 140:150] = 0.6  # unsure rim: margin exp(-(1400 / 7000) / 0.5) = 0.67
+    prob[60:200, 100:150] = 1.0  # 7,000 hand pixels
+    rows = round(0.4 * features.UNSURE_SCALE * 7000 / 20)
+    prob[100:100 + rows, 115:135] = 0.6  # unsure inside, far from the outline: margin about e^-0.4 = 0.67
     cues = np.zeros((256, 256), np.uint8)
     cues[50:100, 50:100] = 1
     monkeypatch.setattr(segmenter, "hand_probability", lambda image: prob.copy())
@@ -113,6 +115,21 @@ def test_without_a_hand_sized_region_the_hand_made_cues_decide(monkeypatch):
     assert margin == direct_margin and 0.0 <= margin <= 1.0
 
 
+def test_unsure_pixels_along_the_outline_leave_the_margin(monkeypatch):
+    """Where P(hand) passes from 0 to 1 across the outline (within UNSURE_RIM pixels of it) a
+    clean reading is unsure too: those pixels do not count; the same pixels further out do."""
+    img = np.zeros((256, 256, 3), np.uint8)
+    prob = np.zeros((256, 256), np.float32)
+    prob[60:200, 100:140] = 1.0
+    prob[60:200, 140] = 0.3  # just outside the outline
+    prob[60:200, 99] = 0.7  # just inside it (P > 1/2: the region's own edge column)
+    monkeypatch.setattr(segmenter, "hand_probability", lambda image: prob.copy())
+    assert features._segment_photo(img)[1] == 1.0
+    prob[60:200, 140] = 0.0
+    prob[60:200, 141 + features.UNSURE_RIM] = 0.3  # beyond the rim
+    assert features._segment_photo(img)[1] < 1.0
+
+
 def test_the_margin_falls_with_unsure_pixels_and_a_rival_region(monkeypatch):
     img = np.zeros((256, 256, 3), np.uint8)
     prob = np.zeros((256, 256), np.float32)
@@ -120,7 +137,7 @@ def test_the_margin_falls_with_unsure_pixels_and_a_rival_region(monkeypatch):
     monkeypatch.setattr(segmenter, "hand_probability", lambda image: prob.copy())
     region, clean = features._segment_photo(img)
     assert np.array_equal(region > 0, prob > 0.5) and clean == 1.0
-    prob[60:200, 140:150] = 0.6  # a rim of unsure pixels, still hand
+    prob[60:200, 140:150] = 0.6  # a band of unsure pixels, still hand
     _, unsure = features._segment_photo(img)
     prob[10:30, 10:40] = 1.0  # a second, smaller region
     region, rival = features._segment_photo(img)
