@@ -137,21 +137,16 @@ def measure(samples, model=None, keep_failures: int = GALLERY_ROWS) -> dict:
 
     per_class = {k: [r for r in records if r["kind"] == k] for k in PATTERN}
     per_style = {s: [r for r in records if r["style"] == s] for s in STYLES}
-    spearman = {}
-    for kind in PATTERN:
-        if kind == "line":
-            continue
-        rows = [r for r in per_class[kind] if r["aperture_feature"] is not None]
-        spearman[kind] = _spearman([r["aperture"] for r in rows], [r["aperture_feature"] for r in rows])
+    apertured = [kind for kind in PATTERN if kind != "line"]  # line has no aperture
+    spearman = {kind: _spearman_of(per_class[kind], "aperture", "aperture_feature") for kind in apertured}
     # Where the renderer records the drawn gap: how well it ranks the true aperture (the ceiling
     # of any reading of the image) and how faithfully the feature measures it.
-    drawn_ceiling = {kind: _spearman_of(per_class[kind], "aperture", "drawn_gap") for kind in PATTERN if kind != "line"}
+    drawn_ceiling = {kind: _spearman_of(per_class[kind], "aperture", "drawn_gap") for kind in apertured}
     spearman_per_style, feature_vs_drawn = {}, {}
-    for style, rows in per_style.items():
-        spearman_per_style[style] = {kind: _spearman_of([r for r in rows if r["kind"] == kind], "aperture",
-                                                        "aperture_feature") for kind in PATTERN if kind != "line"}
-        feature_vs_drawn[style] = {kind: _spearman_of([r for r in rows if r["kind"] == kind], "drawn_gap",
-                                                      "aperture_feature") for kind in PATTERN if kind != "line"}
+    for style in STYLES:
+        rows = {kind: [r for r in per_class[kind] if r["style"] == style] for kind in apertured}
+        spearman_per_style[style] = {kind: _spearman_of(rows[kind], "aperture", "aperture_feature") for kind in apertured}
+        feature_vs_drawn[style] = {kind: _spearman_of(rows[kind], "drawn_gap", "aperture_feature") for kind in apertured}
     errors = [r["error"] for r in records if r["error"] is not None]
     labels = list(PATTERN) + ["none"]
     confusion = {k: {p: sum(1 for r in per_class[k] if r["read"] == p) for p in labels} for k in PATTERN}
