@@ -659,7 +659,8 @@ def step_swarm_recording(pos, vel, field, width, height, h, mass, rho0, b_const,
     depends only on particle indices and candidates beyond 2h add exactly 0, the result
     does not depend on when, or whether, the list was rebuilt: 10 substeps in one call and
     4 + 6 in two, with or without the workspace, give the same bits. A list that outgrows
-    the workspace is built in scratch of this call and not kept.
+    the workspace is built in scratch of this call and not kept; image entries that outgrow
+    its buffers are scratch of the call and leave the list kept.
     """
     meta, built, nbr_start, nbr, wall_i, wall_j, pair_f, ghost_ts, ghost_f = workspace
     n = pos.shape[0]
@@ -711,17 +712,19 @@ def step_swarm_recording(pos, vel, field, width, height, h, mass, rho0, b_const,
                 wall_j = np.empty(cap, dtype=np.int32)
                 pair_f = np.empty((PAIR_ROWS, cap))
                 kept = False
-            need = 3 * n + 6 * nwall
-            if need > ghost_f.shape[0]:
-                ghost_f = np.empty((need + need // 4, 5))
-                ghost_ts = np.empty(2 * ghost_f.shape[0], dtype=np.int32)
-                kept = False
             built[0, :] = xs
             built[1, :] = ys
             valid = True
         total_pairs += density_pass(xs, ys, h, nbr_start, nbr, rho, pair_f)
         for i in range(n):
             flags[i] = wall_flags(xs[i], ys[i], width, height, support)
+        need = 3 * n + 6 * nwall
+        if need > ghost_f.shape[0]:
+            # image entries beyond the workspace's buffers (a swarm along the walls: the
+            # bound exceeds 4 N + 16) go to scratch of this call; they are no part of the
+            # list, which stays the workspace's and is kept
+            ghost_f = np.empty((need + need // 4, 5))
+            ghost_ts = np.empty(2 * ghost_f.shape[0], dtype=np.int32)
         nghost = image_pass(xs, ys, flags, width, height, h, no_slip, wall_i, wall_j, nwall, rho,
                             ghost_ts, ghost_f)
         for k in range(n):

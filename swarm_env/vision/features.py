@@ -141,7 +141,11 @@ GRABCUT_BAND = 0.04
 GRABCUT_ITERATIONS = 1
 GRABCUT_SCALE = 1.0  # 0.5: twice as fast a cut, 2 % fewer dev photos right
 PALM_WIDENING = 1.45  # the stroke is this much wider than its median at a palm
-MIN_HAND_SHARE = 0.3  # the hand keeps at least this share of the skeleton when an arm is cut off
+MIN_HAND_SHARE = 0.3  # the hand keeps at least this share of the skeleton when an arm is cut off,
+ARM_WIDENING = 1.6  # ... unless the walk's stroke is this much wider than the hand's (an arm is)
+# A piece the arm's walk cuts off the skeleton (beside the hand kept) above this share of it is a
+# finger: the walk ran from a palm at the border into a finger, and there is no arm to cut.
+CUT_FINGER_SHARE = 0.2
 WRIST_DROP = 0.62  # the forearm ends where the stroke narrows below this share of its width
 PINHOLE_FRACTION = 0.02  # holes below this fraction of the hand's area are filled
 # Decision margins (dimensionless) and the logistic widths that soften them.
@@ -559,8 +563,13 @@ def _cut_forearm(crop, skel, offset, shape):
     arm's ridge inward (``walk_from_tip``) until the stroke narrows to a finger or the
     skeleton branches (the palm's fingers). Returns the skeleton without the walk (its largest
     component) and the mask without the arm's inscribed disks along the walk; both unchanged
-    when the mask does not touch the border.
-    """
+    when the mask does not touch the border, when the walk cut a finger's worth off beside
+    what it keeps (CUT_FINGER_SHARE: a palm at the border, its arm out of view, whose walk
+    ran into a finger), or when it kept less than MIN_HAND_SHARE of the skeleton along a
+    stroke no wider than the rest (a finger cut by the border, no arm; ARM_WIDENING).
+    On the dev split's masks with a forearm (1,346 of seeds 5-8) these two tests raise the
+    share read right from 96.1 to 97.8 % (all 4,000 masks: 98.1 to 98.7 %), and on its photos
+    with a forearm (673) from 88.9 to 90.2 % (all 2,000: 91.2 to 91.6 %)."""
     h, w = shape
     r0, c0 = offset
     mask = crop[2:-2, 2:-2]
@@ -586,12 +595,17 @@ def _cut_forearm(crop, skel, offset, shape):
         return skel, crop
     cut_skel = skel.copy()
     cut_skel[walk[:-1, 0], walk[:-1, 1]] = 0
-    cut_skel = _largest_component(cut_skel)
-    if np.count_nonzero(cut_skel) < MIN_HAND_SHARE * np.count_nonzero(skel):
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(cut_skel, connectivity=8)
+    pieces = np.sort(stats[1:, cv2.CC_STAT_AREA])
+    if pieces.size == 0 or (pieces.size > 1 and pieces[-2] > CUT_FINGER_SHARE * np.count_nonzero(skel)):
+        return skel, crop
+    cut_skel = (labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
+    radii = dist[walk[:, 0], walk[:, 1]]
+    if (pieces[-1] < MIN_HAND_SHARE * np.count_nonzero(skel)
+            and not np.median(radii) > ARM_WIDENING * np.median(dist[cut_skel > 0])):
         return skel, crop  # the walk ran through the whole shape: a finger cut by the border, no arm
     # The arm is the union of the walk's inscribed disks, up to one radius before the stop
     # (the stop lies in the palm or at a finger's base, which stay).
-    radii = dist[walk[:, 0], walk[:, 1]]
     last = len(walk) - 1 - int(radii[-1])
     arm = np.zeros_like(crop)
     for (r, c), rad in zip(walk[:max(last, 0)], radii[:max(last, 0)]):
@@ -681,6 +695,30 @@ def _outline_tip(crop: np.ndarray, end: np.ndarray, direction: np.ndarray):
     return point, travelled
 
 
+def indicator_entries(sag_total: float, sag_a: float, sag_b: float, turning: float, gap: float) -> np.ndarray:
+    """The six features from the stroke's measures (step 6 of the module doc): float32 (6,).
+
+    sag_total: the whole stroke's sagitta over its length; sag_a, sag_b: each branch's, beyond
+    the base; turning: the stroke's total turning [rad]; gap: the tip gap over the stroke
+    length. Each class's score is a product of logistic tests: the stroke is straight
+    (LINE_SAG) or bent, each branch straight or curved (BRANCH_SAG), and two curved branches
+    are a U or two curves by the turning (INWARD_TURN). These values are the env's
+    observation of its targets: a change of any margin moves the features of every target
+    (and with them the shipped policies' recorded figures)."""
+    p_line = _logistic((LINE_SAG - sag_total) / LINE_SAG_WIDTH)
+    straight_a = _logistic((BRANCH_SAG - sag_a) / BRANCH_SAG_WIDTH)
+    straight_b = _logistic((BRANCH_SAG - sag_b) / BRANCH_SAG_WIDTH)
+    inward = _logistic((turning - INWARD_TURN) / INWARD_TURN_WIDTH)
+    bent = 1.0 - p_line
+    p_v = bent * straight_a * straight_b
+    p_lc = bent * (straight_a * (1 - straight_b) + straight_b * (1 - straight_a))
+    both_curved = bent * (1 - straight_a) * (1 - straight_b)
+    p_tc = both_curved * inward
+    p_u = both_curved * (1 - inward)
+    return np.clip(np.array([p_line + p_lc, p_u, p_v, p_tc, p_tc + p_lc, bent * min(1.0, gap)],
+                            dtype=np.float32), 0.0, 1.0)
+
+
 def analyse(image) -> dict:
     """Run the pipeline; returns the features and every intermediate (for debugging)."""
     img = _load(image)
@@ -744,18 +782,7 @@ def analyse(image) -> dict:
     tip_b, reach_b = _outline_tip(crop, pts[-1], pts[-1] - pts[-1 - PATH_POINTS // 10])
     gap = float(np.hypot(*(tip_b - tip_a))) / max(length + reach_a + reach_b, 1e-9)
 
-    p_line = _logistic((LINE_SAG - sag_total) / LINE_SAG_WIDTH)
-    straight_a = _logistic((BRANCH_SAG - sag_a) / BRANCH_SAG_WIDTH)
-    straight_b = _logistic((BRANCH_SAG - sag_b) / BRANCH_SAG_WIDTH)
-    inward = _logistic((turning - INWARD_TURN) / INWARD_TURN_WIDTH)
-    bent = 1.0 - p_line
-    p_v = bent * straight_a * straight_b
-    p_lc = bent * (straight_a * (1 - straight_b) + straight_b * (1 - straight_a))
-    both_curved = bent * (1 - straight_a) * (1 - straight_b)
-    p_tc = both_curved * inward
-    p_u = both_curved * (1 - inward)
-    features = np.clip(np.array([p_line + p_lc, p_u, p_v, p_tc, p_tc + p_lc, bent * min(1.0, gap)],
-                                dtype=np.float32), 0.0, 1.0)
+    features = indicator_entries(sag_total, sag_a, sag_b, turning, gap)
     # The reading is only as sure as its segmentation and its least decided indicator entry.
     decision_margin = float(2.0 * np.min(np.abs(features[:5] - 0.5)))
     return {

@@ -326,6 +326,27 @@ def test_fast_swarm_rebuilds_the_list_within_a_call_and_stays_bitwise_reproducib
     assert np.isfinite(p1).all() and (p1 >= 0).all() and (p1 <= 1.0).all()
 
 
+def test_swarm_along_the_walls_keeps_its_list_across_calls():
+    # a column on the floor against both side walls: the image buffers' bound 3 N + 6 nwall
+    # exceeds the workspace's 4 N + 16, which once made every call drop its list
+    from swarm_env.physics.solver import kernel_args
+
+    cfg = PhysicsConfig(box_width=0.24, box_height=0.6, dx=0.03)
+    pos = lattice_block(8, 12, cfg.dx)
+    vel = np.zeros_like(pos)
+    field = _uniform(1, ay=-cfg.max_body_accel)[0]
+    args = kernel_args(cfg, 4)
+    workspace = sph.new_workspace(pos.shape[0])
+    fresh = (pos.copy(), vel.copy())
+    kept = (pos.copy(), vel.copy())
+    for _ in range(5):
+        sph.step_swarm(fresh[0], fresh[1], field, *args)
+        sph.step_swarm_in(kept[0], kept[1], field, *args, workspace)
+        assert 3 * pos.shape[0] + 6 * workspace[0][2] > workspace[8].shape[0]
+        assert workspace[0][0] == 1
+        assert np.array_equal(fresh[0], kept[0]) and np.array_equal(fresh[1], kept[1])
+
+
 def test_workspace_list_kept_across_calls_gives_the_same_bits():
     from swarm_env.physics.solver import kernel_args
 

@@ -4,8 +4,8 @@ import cv2
 import numpy as np
 import pytest
 
-from swarm_env.vision.features import (FEATURE_NAMES, INDICATOR_PATTERN, analyse, extract_features, main,
-                                      pattern_class)
+from swarm_env.vision.features import (BRANCH_SAG, FEATURE_NAMES, INDICATOR_PATTERN, INWARD_TURN, LINE_SAG,
+                                      analyse, extract_features, indicator_entries, main, pattern_class)
 from swarm_env.vision.preshapes import PRESHAPES, render_preshape
 
 # The paper's pattern (Fig. 4 / matrix P) of the five indicator entries per class.
@@ -280,6 +280,40 @@ def test_line_meets_curve_at_a_bare_corner(name):
 
     info = analyse(str(Path(__file__).parent / "data" / name))
     assert pattern_class(info["features"]) == "line_curve", (info["sagitta"], info["turning_deg"])
+
+
+@pytest.mark.parametrize("sags, turning, kind", [
+    ((LINE_SAG - 0.05, 0.01, 0.01), 0.5, "line"),
+    ((LINE_SAG + 0.2, 0.01, BRANCH_SAG - 0.03), 1.0, "v"),
+    ((LINE_SAG + 0.2, BRANCH_SAG + 0.03, BRANCH_SAG - 0.03), 2.0, "line_curve"),
+    ((LINE_SAG + 0.2, BRANCH_SAG + 0.05, BRANCH_SAG + 0.06), INWARD_TURN - 0.25, "u"),
+    ((LINE_SAG + 0.2, BRANCH_SAG + 0.05, BRANCH_SAG + 0.06), INWARD_TURN + 0.25, "two_curves"),
+])
+def test_indicator_entries_decide_by_the_named_margins(sags, turning, kind):
+    entries = indicator_entries(*sags, turning, 0.4)
+    assert entries.dtype == np.float32 and entries.shape == (6,)
+    assert pattern_class(entries) == kind
+    assert np.min(np.abs(entries[:5] - 0.5)) > 0.4  # 3 or more logistic widths from every margin: decided
+    assert entries[5] == pytest.approx(0.0 if kind == "line" else 0.4, abs=0.02)  # the aperture of a bent stroke
+
+
+@pytest.mark.parametrize("name, kind, rule", [
+    # a small hand on a long, wide forearm: the hand keeps under MIN_HAND_SHARE of the skeleton
+    ("forearm_small_hand_line_curve.png", "line_curve", "ARM_WIDENING"),
+    # a palm cut by the border, its arm out of view: the walk from the border runs into a finger
+    ("palm_at_border_two_curves.png", "two_curves", "CUT_FINGER_SHARE"),
+    ("palm_at_border_v.png", "v", "CUT_FINGER_SHARE"),
+])
+def test_forearm_cut_keeps_the_fingers(name, kind, rule, monkeypatch):
+    """Masks of handgen's dev split (seeds 5 and 7) that the forearm cut misread before each rule."""
+    from pathlib import Path
+
+    from swarm_env.vision import features
+
+    path = str(Path(__file__).parent / "data" / name)
+    assert pattern_class(analyse(path)["features"]) == kind
+    monkeypatch.setattr(features, rule, {"ARM_WIDENING": 1e9, "CUT_FINGER_SHARE": 1.0}[rule])
+    assert pattern_class(analyse(path)["features"]) != kind  # the rule is what reads it right
 
 
 def test_confidence():

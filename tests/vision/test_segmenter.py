@@ -143,3 +143,23 @@ def test_the_margin_falls_with_unsure_pixels_and_a_rival_region(monkeypatch):
     region, rival = features._segment_photo(img)
     assert region[20, 20] == 0 and region[100, 120] == 1
     assert 0.0 <= rival < unsure < clean
+
+
+def test_input_planes_follow_their_formulas():
+    rng = np.random.default_rng(5)
+    images = rng.integers(0, 256, (2, 16, 24, 3), dtype=np.uint8)
+    images[0, 0, 0] = (0, 0, 0)
+    images[0, 0, 1] = (255, 255, 255)
+    planes = segmenter.input_tensor(images).numpy()
+    assert planes.shape == (2, segmenter.IN_CHANNELS, 16, 24) and planes.dtype == np.float32
+    x = images.astype(np.float32)
+    total = x.sum(-1) + np.float32(3.0)
+    expected = [x[..., c] / np.float32(255.0) - np.float32(0.5) for c in range(3)]
+    expected += [np.float32(3.0) * x[..., c] / total - np.float32(1.0) for c in (1, 2)]
+    expected += [np.log(total / np.float32(384.0))]
+    for c, plane in enumerate(expected):
+        np.testing.assert_array_equal(planes[:, c], plane)
+    # black: colour -1/2, chromaticities 3 * 0 / 3 - 1, log(3 / 384); white: 1/2, 3 * 255 / 768 - 1, log 2
+    white_chroma = 3 * 255 / 768 - 1
+    np.testing.assert_allclose(planes[0, :, 0, 0], [-0.5, -0.5, -0.5, -1.0, -1.0, np.log(3 / 384)], rtol=1e-6)
+    np.testing.assert_allclose(planes[0, :, 0, 1], [0.5, 0.5, 0.5, white_chroma, white_chroma, np.log(2.0)], rtol=1e-6)
