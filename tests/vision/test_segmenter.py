@@ -1,6 +1,7 @@
 """The learned photo segmenter: its shipped weights, the script that makes them, its masks on
 test-split photos it was not trained or tuned on."""
 
+import cv2
 import numpy as np
 import pytest
 
@@ -163,3 +164,20 @@ def test_input_planes_follow_their_formulas():
     white_chroma = 3 * 255 / 768 - 1
     np.testing.assert_allclose(planes[0, :, 0, 0], [-0.5, -0.5, -0.5, -1.0, -1.0, np.log(3 / 384)], rtol=1e-6)
     np.testing.assert_allclose(planes[0, :, 0, 1], [0.5, 0.5, 0.5, white_chroma, white_chroma, np.log(2.0)], rtol=1e-6)
+
+
+def test_channels_last_inference_agrees_with_the_training_layout():
+    import torch
+
+    net = segmenter.load()[0]
+    hand = next(h for h in handgen.sample_set("test", 12, 3) if h.style == "photo")
+    img = features._load(hand.image)
+    grid = segmenter.half_size(img)
+    with torch.no_grad():
+        channels_first = net(segmenter.input_tensor(grid[None]))[0].numpy()
+    prob = 1.0 / (1.0 + np.exp(-np.clip(channels_first, -30.0, 30.0)))
+    h, w = img.shape[:2]
+    prob = cv2.resize(prob[:h // 2, :w // 2], (w, h), interpolation=cv2.INTER_LINEAR)
+    served = segmenter.grid_probability(net, grid, img.shape[:2])
+    np.testing.assert_allclose(served, prob, atol=1e-4)
+    assert np.array_equal(served > 0.5, prob > 0.5)
