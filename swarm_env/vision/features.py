@@ -27,7 +27,9 @@ Pipeline (every stage is in ``analyse``, which the debugging CLI draws):
    Then: reject noise, median filter, opening, the largest component, pinholes filled.
 3. Forearm: where the mask meets the image border, a walk along the skeleton's ridge from the
    border stops at the wrist (where the stroke narrows to a finger, or at the palm's first
-   branch point); the arm's skeleton and its inscribed disks are removed.
+   branch point); the arm's skeleton and its inscribed disks are removed, unless the walk
+   would cut a finger off (a palm at the border, its arm out of view) or ran through a
+   stroke no wider than the rest (a finger cut by the border).
 4. Sobel edges give the perimeter P; the mean stroke width is w = 2 A / P (A = hand area).
    The Zhang-Suen skeleton's longest path is the main stroke (tip to tip), trimmed by w/2 at
    each tip, smoothed on the scale of w and resampled to ``PATH_POINTS`` points.

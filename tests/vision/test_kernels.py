@@ -44,9 +44,11 @@ def test_thinning_table_holds_the_papers_conditions():
     # south-east, south): sub-iteration 1 deletes it (P4 P6 P8 = 0, P2 P4 P6 = 0)
     corner = (1 << 2) | (1 << 3) | (1 << 4)
     assert table[0, corner] and table[1, corner]
-    # a pixel joining two parts (A = 2) never goes
-    bridge = (1 << 0) | (1 << 4)
+    # a pixel joining two parts (north and north-east against south: B = 3, A = 2) never goes
+    bridge = (1 << 0) | (1 << 1) | (1 << 4)
     assert not table[:, bridge].any()
+    # with the south neighbour moved beside the others (north, north-east, east: A = 1) it may
+    assert table[1, (1 << 0) | (1 << 1) | (1 << 2)]
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
