@@ -599,11 +599,12 @@ def _cut_forearm(crop, skel, offset, shape):
     cut_skel[walk[:-1, 0], walk[:-1, 1]] = 0
     _, labels, stats, _ = cv2.connectedComponentsWithStats(cut_skel, connectivity=8)
     pieces = np.sort(stats[1:, cv2.CC_STAT_AREA])
-    if pieces.size == 0 or (pieces.size > 1 and pieces[-2] > CUT_FINGER_SHARE * np.count_nonzero(skel)):
+    skeleton_size = np.count_nonzero(skel)
+    if pieces.size == 0 or (pieces.size > 1 and pieces[-2] > CUT_FINGER_SHARE * skeleton_size):
         return skel, crop
     cut_skel = (labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
     radii = dist[walk[:, 0], walk[:, 1]]
-    if (pieces[-1] < MIN_HAND_SHARE * np.count_nonzero(skel)
+    if (pieces[-1] < MIN_HAND_SHARE * skeleton_size
             and not np.median(radii) > ARM_WIDENING * np.median(dist[cut_skel > 0])):
         return skel, crop  # the walk ran through the whole shape: a finger cut by the border, no arm
     # The arm is the union of the walk's inscribed disks, up to one radius before the stop
