@@ -20,7 +20,7 @@ and the misread share below and above ``LOW_CONFIDENCE``). The sources:
 - ``project``: ``swarm_env.vision.preshapes.render_preshape`` with random pose and style.
 
 It writes ``confusion.json`` and ``confusion.png`` (true class vs the class the indicator
-pattern reads, or "none"; and vs the MLP's class) and ``failures.png`` (each misread image
+pattern reads, or "none"; and vs the MLP's class) and ``failures.jpg`` (each misread image
 beside its debug picture) into ``--out`` per source, and prints where they are.
 """
 
@@ -44,7 +44,8 @@ from swarm_env.vision.preshapes import PRESHAPES, STYLES, render_preshape
 
 PROJECT_KEY = 0x9E0
 """Key of the project renderer's image seeds ([key, seed, index])."""
-GALLERY_ROWS = 40  # misread images shown in failures.png
+GALLERY_ROWS = 40  # misread images shown in failures.jpg
+GALLERY_JPEG_QUALITY = 80  # a photo gallery: a JPEG a fifth of the PNG's size
 TILE = 192  # side of one picture in the gallery [px]
 
 
@@ -189,7 +190,7 @@ def _tile(image) -> np.ndarray:
 
 
 def failure_gallery(failures, path: Path) -> Path | None:
-    """PNG of the misread images, each row: the image | its debug picture, with the labels."""
+    """JPEG of the misread images, each row: the image | its debug picture, with the labels."""
     if not failures:
         return None
     rows = []
@@ -207,7 +208,7 @@ def failure_gallery(failures, path: Path) -> Path | None:
         cv2.rectangle(row, (0, 0), (row.shape[1], 16), (0, 0, 0), -1)
         cv2.putText(row, text, (4, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
         rows.append(row)
-    if not cv2.imwrite(str(path), np.vstack(rows)):
+    if not cv2.imwrite(str(path), np.vstack(rows), [cv2.IMWRITE_JPEG_QUALITY, GALLERY_JPEG_QUALITY]):
         raise ValueError(f"could not write {path}")
     return path
 
@@ -266,8 +267,8 @@ def run(split: str = "test", n: int = 500, project_n: int = 500, seed: int = 0,
                 {"pattern": result["confusion_pattern"], "mlp": result.get("confusion_mlp")}, indent=2))
             files = {"confusion_json": f"{name}_confusion.json",
                      "confusion_png": confusion_figure(result, name, folder / f"{name}_confusion.png").name}
-            gallery = failure_gallery(failures, folder / f"{name}_failures.png")
-            files["failures_png"] = None if gallery is None else gallery.name
+            gallery = failure_gallery(failures, folder / f"{name}_failures.jpg")
+            files["failures_jpg"] = None if gallery is None else gallery.name
             result["files"] = files
         report[name] = result
     if folder is not None:

@@ -134,7 +134,9 @@ UNSURE_SCALE = 0.1
 # 0.89; (1, 0.3, 0.6, 0.9) 0.923 / 1.0, 10 %, 0.87 (a 700-rule grid's best, within the 1-point
 # noise of 1,000 photos). The rule kept: the best AUROC. CUES_SURE 0.8 rather than 0.95: with the
 # segmenter trained on handgen only, only then did every project photo of
-# tests/vision/test_features.py keep its aperture rising with the true one.
+# tests/vision/test_features.py keep its aperture rising with the true one. Re-checked with the
+# shipped weights of 14,000 photos x 22 epochs (the same seeds, a 300-rule grid): the rule kept
+# reads 0.934 / 1.0, AUROC 0.87; the grid's best 0.94 / 0.97-0.99, within the noise, so it stays.
 SECOND_OPINION_MARGIN = 0.7
 CUES_SURE = 0.8
 # GrabCut's refinement of the chosen photo region (see _grabcut_refine).

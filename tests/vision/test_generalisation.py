@@ -2,6 +2,8 @@
 sample of the dev and test splits at fixed seeds; the full sweep is
 ``python -m swarm_env.agents.evaluation.vision_sweep --json``."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -35,12 +37,13 @@ def test_masks_meet_the_targets(figures):
 
 
 def test_reached_levels_hold(figures):
-    """Regression guard a margin below the levels reached with the learned photo segmenter, on
-    these 100 images of each split: right 0.95 / 0.94 (dev / test), photos 0.92 / 0.90, paper
-    MLP 0.94 / 0.90 (the first segmenter, trained on handgen only: 0.97 / 0.92, 0.96 / 0.86,
-    0.96 / 0.88; the hand-made cues alone: 0.90 / 0.86, 0.82 / 0.74, 0.88 / 0.81, which fail
-    these floors); the photo figures are below the issue's targets."""
-    right, photo, mlp = {"dev": (0.93, 0.9, 0.92), "test": (0.9, 0.84, 0.86)}[figures["split"]]
+    """Regression guard a margin below the levels reached with the shipped photo segmenter, on
+    these 100 images of each split: right 0.97 / 0.98 (dev / test), photos 0.96 / 0.98, paper
+    MLP 0.96 / 0.92 (its previous weights, 12,000 photos x 20 epochs: 0.95 / 0.94, 0.92 / 0.90,
+    0.94 / 0.90; the first segmenter, trained on handgen only: 0.97 / 0.92, 0.96 / 0.86, 0.96 /
+    0.88; the hand-made cues alone: 0.90 / 0.86, 0.82 / 0.74, 0.88 / 0.81, which fail these
+    floors); the full test split's figures are below the issue's targets."""
+    right, photo, mlp = {"dev": (0.94, 0.92, 0.93), "test": (0.95, 0.94, 0.89)}[figures["split"]]
     assert figures["pattern_right"] >= right, figures["pattern_right_per_class_and_style"]
     assert figures["pattern_right_per_style"]["photo"] >= photo
     assert figures["mlp_class_right"] >= mlp
@@ -81,9 +84,21 @@ def test_project_renderer_stays_right(model):
     assert result["mlp_class_right"] >= 0.97
 
 
-def test_confidence_ranks_misreads(figures):
+@pytest.fixture(scope="module")
+def both_splits():
+    """The pipeline's figures on the dev and the test images above together: misreads are few
+    (5 of 200 when this was written), too few in one split to rank."""
+    result = measure(itertools.chain(independent_samples("dev", N, seed=0), independent_samples("test", N, seed=0)))
+    result.pop("failures")
+    return result
+
+
+def test_confidence_ranks_misreads(both_splits):
     """The confidence ranks misread images below right ones (the full test split: see the
-    README); at this size a coarse floor."""
-    assert figures["confidence_auroc"] is not None and figures["confidence_auroc"] >= 0.65
-    low = figures["low_confidence"]
+    README); at this size a coarse floor. Measured when this was written: AUROC 0.79, misread
+    below LOW_CONFIDENCE 29 % against 1.6 % above (with the previous segmenter's weights 0.94,
+    64 % / 1.6 %, on 10 misreads: the remaining misreads are more often sure ones)."""
+    assert both_splits["n_images"] == 2 * N
+    assert both_splits["confidence_auroc"] is not None and both_splits["confidence_auroc"] >= 0.65
+    low = both_splits["low_confidence"]
     assert low["misread_below"] is not None and low["misread_below"] > low["misread_above"]

@@ -14,7 +14,7 @@ def test_shipped_weights_load_and_say_how_they_were_made():
     net, record = segmenter.load()
     assert record["made_by"] == "python -m swarm_env.vision.make_segmenter"
     cfg = make_segmenter.SegmenterConfig(**record["config"])  # a config this version accepts
-    assert cfg.images >= 1000
+    assert cfg == make_segmenter.SegmenterConfig()  # the script's defaults remake the shipped file
     assert record["validation_iou"]["median"] >= 0.9, record["validation_iou"]
     assert sum(p.numel() for p in net.parameters()) < 500_000  # small: it ships in the package
 
@@ -22,8 +22,9 @@ def test_shipped_weights_load_and_say_how_they_were_made():
 def test_masks_of_test_photos_match_their_silhouettes():
     """Photos of the test split (never drawn by make_segmenter): the photo segmentation covers the
     true silhouette (forearm included) better than the hand-made cues alone. Measured when this
-    was written, on these 20 photos: IoU mean 0.920, median 0.943 (the cues: 0.767, 0.877; the
-    first segmenter, trained on handgen only, with the margin counting the outline: 0.867, 0.911)."""
+    was written, on these 20 photos: IoU mean 0.924, median 0.952 (the cues: 0.767, 0.877; the
+    previous weights, 12,000 photos x 20 epochs: 0.920, 0.943; the first segmenter, trained on
+    handgen only, with the margin counting the outline: 0.867, 0.911)."""
     ious = {"segmentation": [], "cues": []}
     for hand in handgen.sample_set("test", 40, seed=3):
         if hand.style != "photo":
