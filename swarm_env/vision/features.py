@@ -112,8 +112,9 @@ COLOUR_FLOOR = (0.02, 0.012, 0.35)
 RIVAL_OVERLAP = 0.5  # a photo region overlapping the chosen one this much (IoU) is no rival
 LOW_CONFIDENCE = 0.3
 """Below this ``analyse(...)["confidence"]`` the reading is unsure: on 1,000 images of the dev
-split of ``handgen`` 3.8 % fall below it and 50 % of those are misread, against 3.3 % of the rest
-(``python -m swarm_env.agents.evaluation.vision_sweep --set dev --n 1000`` reports a split's figures)."""
+split of ``handgen`` (seed 0) 3.1 % fall below it and 35 % of those are misread, against 2.4 % of
+the rest (``python -m swarm_env.agents.evaluation.vision_sweep --set dev --n 1000`` reports a
+split's figures)."""
 # Learned segmentation (_segment_photo): a pixel with P(hand) inside this band is unsure unless
 # it lies within UNSURE_RIM pixels of the hand region's outline (where even a clean reading
 # passes from 0 to 1), and this many unsure pixels per hand pixel cost the segmentation's
@@ -134,9 +135,10 @@ UNSURE_SCALE = 0.1
 # 0.89; (1, 0.3, 0.6, 0.9) 0.923 / 1.0, 10 %, 0.87 (a 700-rule grid's best, within the 1-point
 # noise of 1,000 photos). The rule kept: the best AUROC. CUES_SURE 0.8 rather than 0.95: with the
 # segmenter trained on handgen only, only then did every project photo of
-# tests/vision/test_features.py keep its aperture rising with the true one. Re-checked with the
-# shipped weights of 14,000 photos x 22 epochs (the same seeds, a 300-rule grid): the rule kept
-# reads 0.934 / 1.0, AUROC 0.87; the grid's best 0.94 / 0.97-0.99, within the noise, so it stays.
+# tests/vision/test_features.py keep its aperture rising with the true one. Re-checked for the
+# weights of 14,000 photos x 22 epochs and for the shipped ones, 16,000 x 26 (the same seeds, a
+# 300-rule grid): the rule kept reads 0.934 / 1.0, AUROC 0.87, and 0.936 / 1.0, AUROC 0.90; the
+# grids' best 0.94 (within the noise of 500 photos), so it stays.
 SECOND_OPINION_MARGIN = 0.7
 CUES_SURE = 0.8
 # GrabCut's refinement of the chosen photo region (see _grabcut_refine).

@@ -1,6 +1,6 @@
 """Make the photo segmenter's weights (``swarm_env/vision/segmenter.npz``) from the dev split.
 
-    python -m swarm_env.vision.make_segmenter [--images 14000] [--epochs 22] [--seed 0] [--out PATH]
+    python -m swarm_env.vision.make_segmenter [--images 16000] [--epochs 26] [--seed 0] [--out PATH]
 
 Photos of the independent renderer's ``dev`` split (``handgen.render_hand`` in style "photo",
 seeded ``[handgen.SPLITS["dev"], SegmenterConfig.data_seed, i]``; the ``test`` split is never
@@ -38,11 +38,11 @@ sequence of the project uses it (vision_sweep's are keyed 0x9E0)."""
 class SegmenterConfig:
     """How the segmenter is trained."""
 
-    images: int = 14000
+    images: int = 16000
     """training photos drawn from the dev split"""
     val_images: int = 300
     """validation photos (another dev seed) measured after training"""
-    epochs: int = 22
+    epochs: int = 26
     """passes over the training photos"""
     batch: int = 32
     """photos per Adam step"""
@@ -60,10 +60,10 @@ class SegmenterConfig:
     independent renderer's dev split (``handgen``: shaded fingers, clutter, shadows). Measured on
     the dev split's photos (seeds 2 and 4, the network alone; independent / project right): 0
     (10,000 photos, 16 epochs) 0.905 / 0.555, the network missing parts of the project's thin
-    strokes; 0.15 (12,000, 18) 0.871 / 0.99; 0.08 (12,000, 20) 0.916 / 0.995. Then 0.08 with these
-    defaults' 14,000 photos and 22 epochs: 0.932 / 0.96, against 0.912 / 0.99 for the 12,000 x 20
-    weights re-measured beside them with the same analysis; with the hand-made cues' second
-    opinion (the pipeline) 0.934 / 1.0 against 0.91 / 1.0"""
+    strokes; 0.15 (12,000, 18) 0.871 / 0.99; 0.08 (12,000, 20) 0.916 / 0.995. Then, at 0.08 and
+    with the analysis of 2026-12-18 (the 12,000 x 20 weights re-measured: 0.912 / 0.99; with the
+    hand-made cues' second opinion, the pipeline, 0.91 / 1.0): 14,000 photos and 22 epochs 0.932 /
+    0.96 (pipeline 0.934 / 1.0); these defaults, 16,000 and 26, 0.938 / 1.0 (pipeline 0.936 / 1.0)"""
     threads: int = 2
     """torch CPU threads while training"""
 

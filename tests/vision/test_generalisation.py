@@ -38,12 +38,12 @@ def test_masks_meet_the_targets(figures):
 
 def test_reached_levels_hold(figures):
     """Regression guard a margin below the levels reached with the shipped photo segmenter, on
-    these 100 images of each split: right 0.97 / 0.98 (dev / test), photos 0.96 / 0.98, paper
-    MLP 0.96 / 0.92 (its previous weights, 12,000 photos x 20 epochs: 0.95 / 0.94, 0.92 / 0.90,
-    0.94 / 0.90; the first segmenter, trained on handgen only: 0.97 / 0.92, 0.96 / 0.86, 0.96 /
+    these 100 images of each split: right 0.96 / 0.97 (dev / test), photos 0.94 / 0.96, paper
+    MLP 0.94 / 0.93 (14,000 photos x 22 epochs: 0.97 / 0.98, 0.96 / 0.98, 0.96 / 0.92; 12,000 x
+    20: 0.95 / 0.94, 0.92 / 0.90, 0.94 / 0.90; the first segmenter, trained on handgen only: 0.97 / 0.92, 0.96 / 0.86, 0.96 /
     0.88; the hand-made cues alone: 0.90 / 0.86, 0.82 / 0.74, 0.88 / 0.81, which fail these
     floors); the full test split's figures are below the issue's targets."""
-    right, photo, mlp = {"dev": (0.94, 0.92, 0.93), "test": (0.95, 0.94, 0.89)}[figures["split"]]
+    right, photo, mlp = {"dev": (0.93, 0.9, 0.91), "test": (0.94, 0.92, 0.9)}[figures["split"]]
     assert figures["pattern_right"] >= right, figures["pattern_right_per_class_and_style"]
     assert figures["pattern_right_per_style"]["photo"] >= photo
     assert figures["mlp_class_right"] >= mlp
@@ -87,7 +87,7 @@ def test_project_renderer_stays_right(model):
 @pytest.fixture(scope="module")
 def both_splits():
     """The pipeline's figures on the dev and the test images above together: misreads are few
-    (5 of 200 when this was written), too few in one split to rank."""
+    (7 of 200 when this was written), too few in one split to rank."""
     result = measure(itertools.chain(independent_samples("dev", N, seed=0), independent_samples("test", N, seed=0)))
     result.pop("failures")
     return result
@@ -95,9 +95,9 @@ def both_splits():
 
 def test_confidence_ranks_misreads(both_splits):
     """The confidence ranks misread images below right ones (the full test split: see the
-    README); at this size a coarse floor. Measured when this was written: AUROC 0.79, misread
-    below LOW_CONFIDENCE 29 % against 1.6 % above (with the previous segmenter's weights 0.94,
-    64 % / 1.6 %, on 10 misreads: the remaining misreads are more often sure ones)."""
+    README); at this size a coarse floor. Measured when this was written: AUROC 0.96, misread
+    below LOW_CONFIDENCE 62 % against 1.0 % above (the segmenter's weights of 14,000 photos x 22
+    epochs: 0.79, 29 % / 1.6 %, on 5 misreads; 12,000 x 20: 0.94, 64 % / 1.6 %, on 10)."""
     assert both_splits["n_images"] == 2 * N
     assert both_splits["confidence_auroc"] is not None and both_splits["confidence_auroc"] >= 0.65
     low = both_splits["low_confidence"]

@@ -22,8 +22,8 @@ def test_shipped_weights_load_and_say_how_they_were_made():
 def test_masks_of_test_photos_match_their_silhouettes():
     """Photos of the test split (never drawn by make_segmenter): the photo segmentation covers the
     true silhouette (forearm included) better than the hand-made cues alone. Measured when this
-    was written, on these 20 photos: IoU mean 0.924, median 0.952 (the cues: 0.767, 0.877; the
-    previous weights, 12,000 photos x 20 epochs: 0.920, 0.943; the first segmenter, trained on
+    was written, on these 20 photos: IoU mean 0.937, median 0.951 (the cues: 0.767, 0.877; the
+    weights of 14,000 photos x 22 epochs: 0.924, 0.952; 12,000 x 20: 0.920, 0.943; the first segmenter, trained on
     handgen only, with the margin counting the outline: 0.867, 0.911)."""
     ious = {"segmentation": [], "cues": []}
     for hand in handgen.sample_set("test", 40, seed=3):
