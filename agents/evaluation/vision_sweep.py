@@ -45,7 +45,7 @@ from swarm_env.vision.preshapes import PRESHAPES, STYLES, render_preshape
 PROJECT_KEY = 0x9E0
 """Key of the project renderer's image seeds ([key, seed, index])."""
 GALLERY_ROWS = 40  # misread images shown in failures.jpg
-GALLERY_JPEG_QUALITY = 80  # a photo gallery: a JPEG a fifth of the PNG's size
+GALLERY_JPEG_QUALITY = 80  # a gallery of photos: as a JPEG about a quarter of the PNG's size
 TILE = 192  # side of one picture in the gallery [px]
 
 
