@@ -65,8 +65,9 @@ def test_aperture_follows_the_drawn_gap_on_masks(figures):
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError,  # any other error is a failure, not the expected one
-                   reason="issue 10's targets are not reached on photos yet "
-                          "(segmentation of cluttered, skin-coloured scenes)")
+                   reason="issues 10 and 25's targets are not all reached: on these 100 images a "
+                          "split the pattern reads 0.96-0.97 right; on the full test split the paper "
+                          "MLP reads 95.4 % and the aperture's Spearman stays below 0.9 (README)")
 def test_issue_targets(figures):
     assert figures["pattern_right"] >= 0.97
     assert min(figures["pattern_right_per_class"].values()) >= 0.93
