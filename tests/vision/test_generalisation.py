@@ -40,9 +40,10 @@ def test_reached_levels_hold(figures):
     """Regression guard a margin below the levels reached with the shipped photo segmenter, on
     these 100 images of each split: right 0.96 / 0.97 (dev / test), photos 0.94 / 0.96, paper
     MLP 0.94 / 0.93 (14,000 photos x 22 epochs: 0.97 / 0.98, 0.96 / 0.98, 0.96 / 0.92; 12,000 x
-    20: 0.95 / 0.94, 0.92 / 0.90, 0.94 / 0.90; the first segmenter, trained on handgen only: 0.97 / 0.92, 0.96 / 0.86, 0.96 /
-    0.88; the hand-made cues alone: 0.90 / 0.86, 0.82 / 0.74, 0.88 / 0.81, which fail these
-    floors); the full test split's figures are below the issue's targets."""
+    20: 0.95 / 0.94, 0.92 / 0.90, 0.94 / 0.90; the first segmenter, trained on handgen only:
+    0.97 / 0.92, 0.96 / 0.86, 0.96 / 0.88; the hand-made cues alone: 0.90 / 0.86, 0.82 / 0.74,
+    0.88 / 0.81, which fail these floors); the full test split's figures are below the issue's
+    targets."""
     right, photo, mlp = {"dev": (0.93, 0.9, 0.91), "test": (0.94, 0.92, 0.9)}[figures["split"]]
     assert figures["pattern_right"] >= right, figures["pattern_right_per_class_and_style"]
     assert figures["pattern_right_per_style"]["photo"] >= photo

@@ -23,8 +23,8 @@ def test_masks_of_test_photos_match_their_silhouettes():
     """Photos of the test split (never drawn by make_segmenter): the photo segmentation covers the
     true silhouette (forearm included) better than the hand-made cues alone. Measured when this
     was written, on these 20 photos: IoU mean 0.937, median 0.951 (the cues: 0.767, 0.877; the
-    weights of 14,000 photos x 22 epochs: 0.924, 0.952; 12,000 x 20: 0.920, 0.943; the first segmenter, trained on
-    handgen only, with the margin counting the outline: 0.867, 0.911)."""
+    weights of 14,000 photos x 22 epochs: 0.924, 0.952; 12,000 x 20: 0.920, 0.943; the first
+    segmenter, trained on handgen only, with the margin counting the outline: 0.867, 0.911)."""
     ious = {"segmentation": [], "cues": []}
     for hand in handgen.sample_set("test", 40, seed=3):
         if hand.style != "photo":
