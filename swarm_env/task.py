@@ -21,7 +21,7 @@ from scipy.optimize import linear_sum_assignment
 from swarm_env import DEFAULT_MAX_EPISODE_STEPS
 from swarm_env.physics import PhysicsConfig, lattice_block, sph
 from swarm_env.physics.solver import kernel_args
-from swarm_env.raster import (SUMMARY_SIZE, VELOCITY_MAP_SCALE, step_and_summarise_batch,
+from swarm_env.raster import (SUMMARY_SIZE, VELOCITY_MAP_SCALE, cell_shares, step_and_summarise_batch,
                               step_and_summarise_parallel, summarise_batch, summarise_batch_parallel,
                               velocity_map_batch)
 from swarm_env.vision import FEATURE_NAMES, PRESHAPES, analyse, extract_features, render_preshape
@@ -318,14 +318,15 @@ def draw_target(cfg: EnvConfig, rng: np.random.Generator, options: dict | None =
         if not 0.0 <= aperture <= 1.0:
             raise ValueError(f"aperture must be in [0, 1], got {options['aperture']!r}")
     canonical = not cfg.randomize_pose
+    photo = cfg.target_style == "photo"
     for _ in range(RENDER_ATTEMPTS):
         # render_preshape draws the hand's geometry first, whatever the style: a copy of the
         # generator gives the photo of the very hand whose mask is the target.
-        photo_rng = copy.deepcopy(rng)
+        photo_rng = copy.deepcopy(rng) if photo else None
         mask_img = render_preshape(kind, aperture, size=cfg.image_size, style="mask", rng=rng,
                                    canonical=canonical)
         image = mask_img
-        if cfg.target_style == "photo":
+        if photo:
             image = render_preshape(kind, aperture, size=cfg.image_size, style="photo", rng=photo_rng,
                                     canonical=canonical)
         try:
@@ -409,15 +410,15 @@ def _uniform_between(rng: np.random.Generator, low: float, high: float) -> float
 
 def _placement(mask_img, cfg, rng):
     """The target's transform (see Target) and its binary IoU raster."""
-    ys, xs = np.nonzero(mask_img > _MASK_LEVEL)
-    if xs.size == 0:
+    covered = mask_img > _MASK_LEVEL
+    area = np.count_nonzero(covered)
+    if area == 0:
         raise ValueError("the rendered preshape is empty")
-    uc = 0.5 * (xs.min() + xs.max() + 1)
-    vc = 0.5 * (ys.min() + ys.max() + 1)
-    width_px = xs.max() + 1 - xs.min()
-    height_px = ys.max() + 1 - ys.min()
+    left, top, width_px, height_px = cv2.boundingRect(covered.view(np.uint8))
+    uc = 0.5 * (2 * left + width_px)
+    vc = 0.5 * (2 * top + height_px)
     largest = 0.9 * cfg.box_size / max(width_px, height_px)
-    scale = min(math.sqrt(cfg.n_particles * cfg.dx ** 2 / xs.size), largest)
+    scale = min(math.sqrt(cfg.n_particles * cfg.dx ** 2 / area), largest)
     x0 = y0 = 0.5 * cfg.box_size
     if cfg.randomize_pose:
         margin = 0.05 * cfg.box_size
@@ -429,10 +430,11 @@ def _placement(mask_img, cfg, rng):
     # target raster holds the swarm's area, so that a perfect imitation scores an IoU near 1.
     cells = cfg.iou_cells
     wanted = cfg.n_particles * (cfg.dx * cells / cfg.box_size) ** 2
+    silhouette = covered.astype(np.float32)
     best = None
     for _ in range(4):
         transform = (scale, uc, vc, x0, y0)
-        mask = rasterise_target(mask_img, transform, cfg.box_size, cells) >= 0.5
+        mask = _rasterise_silhouette(silhouette, transform, cfg.box_size, cells, _SUPERSAMPLE) >= 0.5
         count = int(mask.sum())
         if best is None or abs(count - wanted) < abs(best[0] - wanted):
             best = (count, transform, mask)
@@ -446,6 +448,13 @@ def rasterise_target(mask_img, transform, box_size, cells, supersample=_SUPERSAM
     """Covered share of each of cells x cells raster cells by the silhouette (float64 in
     [0, 1], row 0 at the bottom), from the image through transform (see Target), sampled
     supersample x supersample times per cell."""
+    return _rasterise_silhouette((mask_img > _MASK_LEVEL).astype(np.float32), transform, box_size, cells,
+                                 supersample)
+
+
+def _rasterise_silhouette(silhouette, transform, box_size, cells, supersample):
+    # rasterise_target of the float32 0 / 1 silhouette, binarised once (_placement tries up to
+    # four scales)
     s, uc, vc, x0, y0 = transform
     fine = cells * supersample
     cell = box_size / fine
@@ -453,10 +462,10 @@ def rasterise_target(mask_img, transform, box_size, cells, supersample=_SUPERSAM
     # x = (c + 0.5) cell, y = box - (r + 0.5) cell; u = uc + (x - x0)/s, v = vc - (y - y0)/s.
     inv = np.array([[cell / s, 0.0, uc + (0.5 * cell - x0) / s],
                     [0.0, cell / s, vc - (box_size - 0.5 * cell - y0) / s]])
-    warped = cv2.warpAffine((mask_img > _MASK_LEVEL).astype(np.float32), inv, (fine, fine),
-                            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+    warped = cv2.warpAffine(silhouette, inv, (fine, fine), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                             borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
-    share = warped.reshape(cells, supersample, cells, supersample).mean(axis=(1, 3))
+    share = np.empty((cells, cells), dtype=np.float32)
+    cell_shares(warped, supersample, share)
     return np.ascontiguousarray(share[::-1].astype(np.float64))
 
 

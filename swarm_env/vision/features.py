@@ -62,7 +62,7 @@ import cv2
 import numpy as np
 
 from swarm_env.vision import segmenter
-from swarm_env.vision.kernels import (best_branch_split, foreground_pixels, skeleton_longest_path,
+from swarm_env.vision.kernels import (best_branch_split, foreground_pixels, outline_tip, skeleton_longest_path,
                                       walk_from_tip, zhang_suen_thin)
 
 FEATURE_NAMES = ("line_edge", "u_fit", "v_fit", "two_curves_fit", "one_curve_fit", "aperture")
@@ -685,21 +685,9 @@ def _straight_reach(pts: np.ndarray, width: float):
 
 def _outline_tip(crop: np.ndarray, end: np.ndarray, direction: np.ndarray):
     """Where the stroke leaves the mask (crop, uint8 {0, 1}) going on from its end point (x, y)
-    along direction, in half-pixel steps; and how far that is [px]."""
-    norm = float(np.hypot(*direction))
-    point = end.astype(np.float64)
-    if norm < 1e-9:
-        return point, 0.0  # no direction: the end point is the tip
-    step = 0.5 * direction / norm
-    h, w = crop.shape
-    travelled = 0.0
-    for _ in range(2 * (h + w)):  # a straight walk leaves the crop within h + w pixels
-        ahead = point + step
-        c, r = int(round(ahead[0])), int(round(ahead[1]))
-        if not (0 <= r < h and 0 <= c < w) or not crop[r, c]:
-            break
-        point, travelled = ahead, travelled + 0.5
-    return point, travelled
+    along direction, in half-pixel steps (kernels.outline_tip); and how far that is [px]."""
+    x, y, travelled = outline_tip(crop, float(end[0]), float(end[1]), float(direction[0]), float(direction[1]))
+    return np.array([x, y]), travelled
 
 
 def indicator_entries(sag_total: float, sag_a: float, sag_b: float, turning: float, gap: float) -> np.ndarray:
@@ -730,20 +718,21 @@ def analyse(image) -> dict:
     """Run the pipeline; returns the features and every intermediate (for debugging)."""
     img = _load(image)
     mask, segmentation_margin = _segment(img)
-    ys, xs = np.nonzero(mask)
-    r0, r1, c0, c1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+    # the bounding box of the (non-empty) mask: cv2's scan, a twentieth of np.nonzero's time
+    c0, r0, box_w, box_h = cv2.boundingRect(mask)
+    r1, c1 = r0 + box_h, c0 + box_w
     crop = np.zeros((r1 - r0 + 4, c1 - c0 + 4), np.uint8)
     crop[2:-2, 2:-2] = mask[r0:r1, c0:c1]
     skel, crop = _cut_forearm(crop, zhang_suen_thin(crop), (int(r0) - 2, int(c0) - 2), mask.shape)
     mask = np.zeros_like(mask)
     mask[r0:r1, c0:c1] = crop[2:-2, 2:-2]
-    ys = np.nonzero(crop)[0]
+    area = np.count_nonzero(crop)
     fmask = crop.astype(np.float32)
     grad = np.hypot(cv2.Sobel(fmask, cv2.CV_32F, 1, 0), cv2.Sobel(fmask, cv2.CV_32F, 0, 1))
     edges = grad > 1.0
     # A step edge lights two pixel rows under the 3x3 Sobel, so the perimeter is half the count.
     perimeter = max(1.0, 0.5 * np.count_nonzero(edges))
-    width = 2.0 * float(len(ys)) / perimeter
+    width = 2.0 * float(area) / perimeter
     path_rc = skeleton_longest_path(skel)
     if len(path_rc) < 4:
         raise ValueError("no hand-like shape in the image: the region has no elongated stroke")

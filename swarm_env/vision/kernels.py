@@ -356,3 +356,34 @@ def walk_from_tip(skel, dist, start_r, start_c, drop, min_steps, max_steps):
         if n > min_steps and dist[r, c] < drop * widest:
             break
     return out[:n]
+
+
+@njit(cache=True)
+def outline_tip(crop, end_x, end_y, dir_x, dir_y):
+    """Where a stroke leaves the mask going on from its end point (end_x, end_y) [px, (x, y) =
+    (col, row)] along (dir_x, dir_y), in half-pixel steps, and how far that is [px].
+
+    crop: (H, W) uint8 {0, 1}. A step goes to the pixel nearest the next point (halves to even,
+    as Python's round); the walk stops before a step that leaves the crop or the mask. Returns
+    (x, y, travelled); a zero direction (norm below 1e-9) returns the end point and 0.
+    """
+    norm = np.hypot(dir_x, dir_y)
+    if norm < 1e-9:
+        return end_x, end_y, 0.0
+    step_x = 0.5 * dir_x / norm
+    step_y = 0.5 * dir_y / norm
+    h, w = crop.shape
+    x = end_x
+    y = end_y
+    travelled = 0.0
+    for _ in range(2 * (h + w)):  # a straight walk leaves the crop within h + w pixels
+        ahead_x = x + step_x
+        ahead_y = y + step_y
+        c = int(np.rint(ahead_x))
+        r = int(np.rint(ahead_y))
+        if not (0 <= r < h and 0 <= c < w) or crop[r, c] == 0:
+            break
+        x = ahead_x
+        y = ahead_y
+        travelled += 0.5
+    return x, y, travelled

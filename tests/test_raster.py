@@ -1,0 +1,43 @@
+"""swarm_env.raster's target-raster kernel against the numpy expression it replaced."""
+
+import numpy as np
+import pytest
+
+from swarm_env import task
+from swarm_env.raster import cell_shares
+
+
+@pytest.mark.parametrize("supersample", [1, 2, 3, 4, 7, 8, 9, 12, 17])
+def test_cell_shares_has_the_bits_of_numpys_block_mean(supersample):
+    """cell_shares sums in numpy's order (pairwise from 8 terms on), so the drawn targets keep the
+    bits they had under fine.reshape(...).mean(axis=(1, 3)): random fractions, and the quantised
+    values a linear warp of a 0 / 1 silhouette takes."""
+    rng = np.random.default_rng(supersample)
+    for trial in range(20):
+        cells = int(rng.integers(3, 40))
+        fine = rng.uniform(0.0, 1.0, (cells * supersample, cells * supersample)).astype(np.float32)
+        if trial % 2:
+            fine = (np.round(fine * 32) / 32).astype(np.float32)
+        expected = fine.reshape(cells, supersample, cells, supersample).mean(axis=(1, 3))
+        out = np.empty((cells, cells), np.float32)
+        cell_shares(fine, supersample, out)
+        assert out.dtype == expected.dtype and np.array_equal(out.view(np.uint32), expected.view(np.uint32))
+
+
+def test_a_drawn_targets_raster_is_the_block_mean_of_its_warped_silhouette():
+    """rasterise_target of a drawn target, recomputed through cv2 and numpy's block mean."""
+    import cv2
+
+    cfg = task.EnvConfig(randomize_pose=True)
+    target = task.draw_target(cfg, np.random.default_rng(3))
+    s, uc, vc, x0, y0 = target.transform
+    cells, supersample = cfg.iou_cells, 4
+    cell = cfg.box_size / (cells * supersample)
+    inv = np.array([[cell / s, 0.0, uc + (0.5 * cell - x0) / s],
+                    [0.0, cell / s, vc - (cfg.box_size - 0.5 * cell - y0) / s]])
+    warped = cv2.warpAffine((target.silhouette > 127).astype(np.float32), inv, (cells * supersample,) * 2,
+                            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT)
+    expected = warped.reshape(cells, supersample, cells, supersample).mean(axis=(1, 3))[::-1].astype(np.float64)
+    share = task.rasterise_target(target.silhouette, target.transform, cfg.box_size, cells, supersample)
+    assert np.array_equal(share, expected)
+    assert np.array_equal(share >= 0.5, target.mask)
