@@ -235,7 +235,7 @@ class DiffSwarmEnv:
 
     def __init__(self, num_envs: int, device="cpu", sharpness: float = DEFAULT_SHARPNESS,
                  backend: str = "auto", config: task.EnvConfig | None = None, occupancy_gradient: bool = False,
-                 **options):
+                 iou_in_info: bool = True, **options):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         if config is not None and options:
@@ -249,6 +249,9 @@ class DiffSwarmEnv:
         if not isinstance(occupancy_gradient, bool):
             raise ValueError(f"occupancy_gradient must be True or False, got {occupancy_gradient!r}")
         self.occupancy_gradient = occupancy_gradient
+        if not isinstance(iou_in_info, bool):
+            raise ValueError(f"iou_in_info must be True or False, got {iou_in_info!r}")
+        self.iou_in_info = iou_in_info
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         if backend == "auto":
@@ -290,7 +293,8 @@ class DiffSwarmEnv:
         """One env step: actions (B, action_dim) tensor in [-1, 1] (clipped). Returns (obs, reward,
         terminated, truncated, info): obs float64 (B, dim) and reward (B,) carry gradients;
         terminated is all False, truncated True once max_episode_steps are done (then reset);
-        info: "soft_iou" (tensor), "iou" (the benchmark's, numpy) and the reward terms."""
+        info: "soft_iou" (tensor), "iou" (the benchmark's, numpy; left out with iou_in_info=False,
+        see make) and the reward terms."""
         if self.pos is None:
             raise RuntimeError("call reset() before step()")
         cfg = self.config
@@ -314,7 +318,8 @@ class DiffSwarmEnv:
         reward = sum(terms.values())
         self._steps += 1
         done = torch.full((self.num_envs,), self._steps >= cfg.max_episode_steps, device=self.device)
-        info = {"soft_iou": self._soft, "iou": self.iou(), **{f"reward_{k}": v for k, v in terms.items()}}
+        info = {"soft_iou": self._soft, **({"iou": self.iou()} if self.iou_in_info else {}),
+                **{f"reward_{k}": v for k, v in terms.items()}}
         return self.observation(), reward, torch.zeros_like(done), done, info
 
     def observation(self):
@@ -367,10 +372,12 @@ class DiffSwarmEnv:
 
 
 def make(num_envs: int = 1, device="cpu", sharpness: float = DEFAULT_SHARPNESS, backend: str = "auto",
-         occupancy_gradient: bool = False, **env_config) -> DiffSwarmEnv:
+         occupancy_gradient: bool = False, iou_in_info: bool = True, **env_config) -> DiffSwarmEnv:
     """A DiffSwarmEnv of num_envs swarms on device ("cpu", "cuda", a torch.device) with the
     dynamics of backend (BACKENDS), with any EnvConfig field as a keyword (or
     config=EnvConfig(...)); occupancy_gradient: the observation's occupancy grid passes the
-    bilinear counts' gradient (observation)."""
+    bilinear counts' gradient (observation); iou_in_info: step's info carries the benchmark's IoU
+    (a numba raster per swarm, about a tenth of an engine forward step at 64 envs). A learner
+    that needs it only now and then passes False and calls iou() where it does."""
     return DiffSwarmEnv(num_envs, device=device, sharpness=sharpness, backend=backend,
-                        occupancy_gradient=occupancy_gradient, **env_config)
+                        occupancy_gradient=occupancy_gradient, iou_in_info=iou_in_info, **env_config)

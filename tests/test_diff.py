@@ -127,6 +127,24 @@ def test_benchmark_iou_of_a_batch_is_each_swarms_summary_iou_bit_for_bit():
     assert len(set(single)) > 3  # the swarms score apart: a mix-up between them would show
 
 
+def test_iou_in_info_false_leaves_out_only_the_benchmark_iou_which_iou_still_gives():
+    envs = [diff.make(2, n_particles=36, iou_in_info=flag) for flag in (True, False)]
+    action = torch.full((2, CFG.action_dim), 0.4, dtype=torch.float64)
+    infos = []
+    for env in envs:
+        env.reset(seed=4)
+        with torch.no_grad():
+            for _ in range(3):
+                obs, reward, _, _, info = env.step(action)
+        infos.append((obs, reward, info))
+    (obs_a, reward_a, info_a), (obs_b, reward_b, info_b) = infos
+    assert set(info_a) - set(info_b) == {"iou"} and set(info_b) < set(info_a)
+    assert torch.equal(obs_a, obs_b) and torch.equal(reward_a, reward_b)
+    assert envs[1].iou().tolist() == info_a["iou"].tolist()
+    with pytest.raises(ValueError, match="iou_in_info"):
+        diff.make(1, iou_in_info=1)
+
+
 def test_soft_iou_kernel_equals_its_torch_form_in_value_and_gradient():
     env = diff.make(3)
     env.reset(seed=2)

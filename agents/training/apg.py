@@ -134,10 +134,11 @@ def load_checkpoint(path: Path) -> dict:
 def make_env(cfg: TrainConfig) -> diff.DiffSwarmEnv:
     """The differentiable env the learner trains on: cfg.apg.num_envs swarms of the run's env, as
     APG observes it, its kinds drawn from apg.train_preshapes where set
-    (TrainConfig.apg_train_env_config)."""
+    (TrainConfig.apg_train_env_config). Without the benchmark IoU in each step's info: the
+    learner reads it once an episode (run_episode)."""
     a = cfg.apg
     return diff.make(a.num_envs, config=cfg.apg_train_env_config, sharpness=a.sharpness,
-                     occupancy_gradient=a.occupancy_gradient)
+                     occupancy_gradient=a.occupancy_gradient, iou_in_info=False)
 
 
 def evaluate_apg(policy: APGPolicy, cfg: TrainConfig) -> dict:
@@ -256,7 +257,7 @@ def run_episode(learner: Learner, env, cfg: TrainConfig, seconds: dict, generato
     info = window["info"]
     summary = {k: float(np.mean(v)) for k, v in figures.items() if v}
     summary["final_soft_iou"] = info["soft_iou"].detach().mean().item()
-    summary["final_iou"] = float(np.mean(info["iou"]))
+    summary["final_iou"] = float(np.mean(env.iou()))
     return summary
 
 
