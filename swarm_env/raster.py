@@ -306,13 +306,13 @@ cells whose centres are within 4h of it in x and in y, where the Gaussian has fa
 
 
 @njit(cache=True)
-def _soft_weights(x, cells, length, h, out, slope):
+def _soft_weights(x, cells, length, h, q, out, slope):
     """exp(-(c - x)^2 / h^2) and its derivative in x at the cell centres c within the stencil
     |c - x| < SOFT_REACH h: written into out[:k], slope[:k] for cells first .. first + k - 1.
-    Returns (first, k). Along the row the Gaussian is a product recurrence (three exp per
+    Returns (first, k). Along the row the Gaussian is a product recurrence (two exp per
     particle and axis instead of one per cell): w_{k+1} = w_k r_k, r_{k+1} = r_k q with
-    r_k = exp(-(2 d_k dc + dc^2) / h^2) and q = exp(-2 dc^2 / h^2), dc the cell width
-    (relative rounding below 1e-14 over a stencil)."""
+    r_k = exp(-(2 d_k dc + dc^2) / h^2) and q = exp(-2 dc^2 / h^2) (the caller's, one per
+    axis), dc the cell width (relative rounding below 1e-14 over a stencil)."""
     cell = length / cells
     reach = SOFT_REACH * h
     first = max(int(np.floor((x - reach) / cell - 0.5)), 0)
@@ -322,7 +322,6 @@ def _soft_weights(x, cells, length, h, out, slope):
     d = (first + 0.5) * cell - x
     w = np.exp(-(d * d) * inv_h2)
     r = np.exp(-(2.0 * d * cell + cell * cell) * inv_h2)
-    q = np.exp(-2.0 * cell * cell * inv_h2)
     k = 0
     while first + k < cells and d < reach:
         out[k] = w
@@ -355,15 +354,24 @@ def soft_iou_swarm(pos, h, width, height, n_rest, target, sharpness, density, gr
     sx = np.empty((n, span))
     wy = np.empty((n, span))
     sy = np.empty((n, span))
+    inv_h2 = 1.0 / (h * h)
+    q_x = np.exp(-2.0 * (width / cols) ** 2 * inv_h2)
+    q_y = np.exp(-2.0 * (height / rows) ** 2 * inv_h2)
+    inv_rest = 1.0 / n_rest
     density[:] = 0.0
     for p in range(n):
-        first[p, 0], count[p, 0] = _soft_weights(pos[p, 0], cols, width, h, wx[p], sx[p])
-        first[p, 1], count[p, 1] = _soft_weights(pos[p, 1], rows, height, h, wy[p], sy[p])
-        for b in range(count[p, 1]):
-            row = density[first[p, 1] + b]
-            wyb = wy[p, b] / n_rest
-            for a in range(count[p, 0]):
-                row[first[p, 0] + a] += wyb * wx[p, a]
+        fx, kx = _soft_weights(pos[p, 0], cols, width, h, q_x, wx[p], sx[p])
+        fy, ky = _soft_weights(pos[p, 1], rows, height, h, q_y, wy[p], sy[p])
+        first[p, 0] = fx
+        first[p, 1] = fy
+        count[p, 0] = kx
+        count[p, 1] = ky
+        wxp = wx[p, :kx]
+        for b in range(ky):
+            row = density[fy + b, fx:fx + kx]
+            wyb = wy[p, b] * inv_rest
+            for a in range(kx):
+                row[a] += wyb * wxp[a]
     inter = 0.0
     union = 0.0
     # most cells are beyond every particle's stencil: their sigmoid is one constant
@@ -381,20 +389,30 @@ def soft_iou_swarm(pos, h, width, height, n_rest, target, sharpness, density, gr
         return 0.0
     iou = inter / union
     # d IoU~ / d n per cell, in place of m: (t U - I (1 - t)) / U^2 * sharpness m (1 - m)
+    scale = sharpness / (union * n_rest)
     for j in range(rows):
         for i in range(cols):
             m = density[j, i]
             t = 1.0 if target[j, i] else 0.0
-            density[j, i] = (t - iou * (1.0 - t)) / union * sharpness * m * (1.0 - m) / n_rest
+            density[j, i] = (t - iou * (1.0 - t)) * scale * m * (1.0 - m)
+    # the stencil is separable: per row b, two dot products over its columns, then the row's weights
     for p in range(n):
+        fx = first[p, 0]
+        fy = first[p, 1]
+        kx = count[p, 0]
+        wxp = wx[p, :kx]
+        sxp = sx[p, :kx]
         gx = 0.0
         gy = 0.0
         for b in range(count[p, 1]):
-            row = density[first[p, 1] + b]
-            for a in range(count[p, 0]):
-                g = row[first[p, 0] + a]
-                gx += g * wy[p, b] * sx[p, a]
-                gy += g * sy[p, b] * wx[p, a]
+            row = density[fy + b, fx:fx + kx]
+            dot_slope = 0.0
+            dot_weight = 0.0
+            for a in range(kx):
+                dot_slope += row[a] * sxp[a]
+                dot_weight += row[a] * wxp[a]
+            gx += wy[p, b] * dot_slope
+            gy += sy[p, b] * dot_weight
         grad[p, 0] = gx
         grad[p, 1] = gy
     return iou
