@@ -367,7 +367,7 @@ class DiffSwarmEnv:
         self._soft = self._soft.detach()
 
     def _potential(self):
-        phi = task.potential(self.pos.detach().cpu().numpy(), self._distances, self.config)
+        phi = task.shaping_potential(self.pos.detach().cpu().numpy(), self._distances, self.config)
         return torch.as_tensor(phi, device=self.device)
 
 

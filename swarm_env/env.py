@@ -153,7 +153,7 @@ class SwarmHandEnv(gym.Env):
         return self._summary(self._pos, self._vel, t.mask[None], t.features[None], t.target_map[None])
 
     def _potential(self):
-        return task.potential(self._pos, self.target.distance[None], self.config)
+        return task.shaping_potential(self._pos, self.target.distance[None], self.config)
 
     def _info(self, terms):
         info = {"iou": float(self._iou[0]), "preshape": self.target.kind,

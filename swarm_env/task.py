@@ -364,6 +364,15 @@ def potential(pos: np.ndarray, distance_maps: np.ndarray, cfg: EnvConfig) -> np.
     return -distance_maps[batch, index[..., 1], index[..., 0]].mean(axis=1, dtype=np.float64)
 
 
+def shaping_potential(pos: np.ndarray, distance_maps: np.ndarray, cfg: EnvConfig) -> np.ndarray:
+    """What the envs keep as Phi for the shaping term: potential where the term weighs it
+    (reward_shaping != 0), else zeros, float64 (B,): the term is then 0 whatever Phi is, and the
+    lookup would cost a tenth of a default single-env step."""
+    if cfg.reward_shaping == 0.0:
+        return np.zeros(pos.shape[0])
+    return potential(pos, distance_maps, cfg)
+
+
 def goal_sites(target: Target, cfg: EnvConfig) -> np.ndarray:
     """Centres of the target's raster cells, float64 (M, 2) [m]."""
     rows, cols = np.nonzero(target.mask)

@@ -103,7 +103,7 @@ class SwarmHandVectorEnv(VectorEnv):
             self._reset_one(i, options)
         self._started = True
         obs, self._iou = self._observe()
-        self._phi = task.potential(self._pos, self._distance_maps, self.config)
+        self._phi = task.shaping_potential(self._pos, self._distance_maps, self.config)
         return obs, self._infos({name: np.zeros(n) for name in task.REWARD_TERMS})
 
     def step(self, actions):
@@ -119,7 +119,7 @@ class SwarmHandVectorEnv(VectorEnv):
             for i in np.flatnonzero(restarting):
                 self._reset_one(i, {})
             obs, self._iou = self._observe()
-        self._phi = task.potential(self._pos, self._distance_maps, self.config)
+        self._phi = task.shaping_potential(self._pos, self._distance_maps, self.config)
         terms = task.reward_terms(self._iou, previous, self._phi, previous_phi, self._actions, self.config)
         rewards = sum(terms.values())
         self._steps[~restarting] += 1
@@ -174,7 +174,7 @@ class SwarmHandVectorEnv(VectorEnv):
         fresh, fresh_iou = self._observe()
         obs[done] = fresh[done]
         self._iou[done] = fresh_iou[done]
-        self._phi[done] = task.potential(self._pos[done], self._distance_maps[done], self.config)
+        self._phi[done] = task.shaping_potential(self._pos[done], self._distance_maps[done], self.config)
         infos = self._infos({name: np.where(done, 0.0, infos[f"reward_{name}"]) for name in task.REWARD_TERMS})
         infos["final_obs"], infos["_final_obs"] = final_obs, done.copy()
         infos["final_info"], infos["_final_info"] = final_info, done.copy()

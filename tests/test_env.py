@@ -215,6 +215,10 @@ def test_shaping_term_is_the_difference_of_the_distance_potential():
     plain = SwarmHandEnv(**SMALL)
     plain.reset(seed=0)
     assert plain.step(np.full(128, 0.5, np.float32))[4]["reward_shaping"] == 0.0
+    # the envs keep Phi only where the term weighs it
+    pos = env.particles[0][None]
+    assert task.shaping_potential(pos, target.distance[None], cfg).tolist() == [phi()]
+    assert task.shaping_potential(pos, target.distance[None], plain.config).tolist() == [0.0]
 
 
 def test_distance_map_is_exact_whatever_the_heap():
