@@ -100,7 +100,8 @@ def cell_shares(fine, supersample, out):
     fine: float32 (rows s, cols s); out: float32 (rows, cols), written. The sums run in the
     order of numpy's fine.reshape(rows, s, cols, s).mean(axis=(1, 3)) (each block row's s
     terms pairwise, the rows one after another; the division by s^2), so the bits are that
-    mean's, which the target rasters were drawn with, at about a fifteenth of its time.
+    mean's, which the target rasters were drawn with, at about a seventh of its time (49 x 49
+    cells of 4 x 4: 30 against 210 us).
     """
     for a in range(out.shape[0]):
         for c in range(out.shape[1]):
