@@ -377,7 +377,7 @@ def make(num_envs: int = 1, device="cpu", sharpness: float = DEFAULT_SHARPNESS, 
     dynamics of backend (BACKENDS), with any EnvConfig field as a keyword (or
     config=EnvConfig(...)); occupancy_gradient: the observation's occupancy grid passes the
     bilinear counts' gradient (observation); iou_in_info: step's info carries the benchmark's IoU
-    (a numba raster per swarm, about a tenth of an engine forward step at 64 envs). A learner
+    (a numba raster per swarm, about a sixth of an engine forward step at 64 envs). A learner
     that needs it only now and then passes False and calls iou() where it does."""
     return DiffSwarmEnv(num_envs, device=device, sharpness=sharpness, backend=backend,
                         occupancy_gradient=occupancy_gradient, iou_in_info=iou_in_info, **env_config)
