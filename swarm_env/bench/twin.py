@@ -57,7 +57,9 @@ def bench_twin(min_seconds=3.0, counts=(16, 64), window=4, device="cpu"):
     the numba vector env's forward in the same run as the reference, both on one thread (on
     a shared 2-core machine torch's two OpenMP threads ran 10x slower than one under load).
     time_over_numba_forward is the twin's time per env step over the numba env's (the
-    issue's target for forward+backward at batch 64: at most 4)."""
+    issue's target for forward+backward at batch 64: at most 4); engine_learner_* is the engine
+    as the gradient learner runs it, without the benchmark IoU in each step's info
+    (diff.make(..., iou_in_info=False); issue 24's target for its forward+backward: at most 2)."""
     import torch
 
     from swarm_env import diff
@@ -69,11 +71,13 @@ def bench_twin(min_seconds=3.0, counts=(16, 64), window=4, device="cpu"):
             batch, reference = _numba_reference(n, rng, min_seconds)
             actions = torch.tensor(batch, device=device)
             figures = {"numba_forward": reference}
-            for backend in ("engine", "twin"):
-                env = diff.make(n, device=device, backend=backend)
+            for label, backend, options in (("engine", "engine", {}),
+                                            ("engine_learner", "engine", {"iou_in_info": False}),
+                                            ("twin", "twin", {})):
+                env = diff.make(n, device=device, backend=backend, **options)
                 env.reset(seed=0)
                 for mode, backward in (("forward", False), ("forward_backward", True)):
-                    name = f"{backend}_{mode}"
+                    name = f"{label}_{mode}"
                     figures[name] = _twin_rates(env, actions, window, min_seconds, backward)
                     figures[name]["time_over_numba_forward"] = (reference["env_steps_per_s"]
                                                                 / figures[name]["env_steps_per_s"])
