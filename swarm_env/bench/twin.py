@@ -14,27 +14,62 @@ import numpy as np
 from swarm_env.bench.timing import env_steps_per_s, seconds_per_call, threads
 
 
-def _numba_reference(n, rng, min_seconds):
+WARM_STEPS = 30
+"""Env steps under the bench's action batch from the reset (seed 0) to the state every timed
+window starts from, in the reference and in the differentiable env alike (_warmed): a swarm
+pressed by the forces, as in an episode, not the resting block of the reset."""
+
+
+def _numba_reference(n, rng, window, min_seconds):
     """A random action batch for n envs, and the numba vector env's env-steps/s under it (the
-    reference of the twin sections)."""
+    reference of the twin sections), over windows of `window` steps from the state WARM_STEPS
+    after its reset, as _twin_rates times the differentiable env: both step the same states
+    (the engine backend bit for bit)."""
     from swarm_env.vector import SwarmHandVectorEnv
 
     numba_env = SwarmHandVectorEnv(n)
     numba_env.reset(seed=0)
     batch = rng.uniform(-1.0, 1.0, (n, numba_env.single_action_space.shape[0]))
-    numba_env.step(batch)
-    return batch, env_steps_per_s(lambda: numba_env.step(batch), n, min_seconds)
+    for _ in range(WARM_STEPS):
+        numba_env.step(batch)
+    start = (numba_env._pos.copy(), numba_env._vel.copy())
+
+    def run():
+        numba_env._pos[:], numba_env._vel[:] = start
+        numba_env._steps[:] = WARM_STEPS  # no autoreset within the timing
+        for _ in range(window):
+            numba_env.step(batch)
+
+    return batch, env_steps_per_s(run, n * window, min_seconds)
+
+
+def _warmed(env, actions):
+    """The differentiable env reset (seed 0) and stepped WARM_STEPS under actions: the
+    reference's starting state (_numba_reference)."""
+    import torch
+
+    env.reset(seed=0)
+    with torch.no_grad():
+        for _ in range(WARM_STEPS):
+            env.step(actions)
+    env.detach()
+    return env
 
 
 def _twin_rates(env, actions, window, min_seconds, backward):
     """Env-steps/s of the differentiable env over windows of `window` steps: forward under
     no_grad, or forward then the backward of the windows' summed smooth reward to the actions
-    (the graph cut after each window, as a short-horizon learner does)."""
+    (the graph cut after each window, as a short-horizon learner does). Every window starts from
+    the state the env is in at the call (_warmed in the sections), so every mode and env steps
+    the same states as the reference: run on, a faster env would reach others, whose pairs cost
+    differently (the engine's forward + backward read 2.4-3.4x the reference so)."""
     import torch
 
     sync = torch.cuda.synchronize if env.device.type == "cuda" else (lambda: None)
+    start = (env.pos.detach().clone(), env.vel.detach().clone())
 
     def run():
+        env.pos, env.vel = start[0].clone(), start[1].clone()
         if backward:
             a = actions.clone().requires_grad_(True)
             total = sum(env.step(a)[1].sum() for _ in range(window))
@@ -68,17 +103,16 @@ def bench_twin(min_seconds=3.0, counts=(16, 64), window=4, device="cpu"):
     result = {"threads": 1, "window": window, "device": device}
     with threads(numba_threads=1, torch_threads=1):
         for n in counts:
-            batch, reference = _numba_reference(n, rng, min_seconds)
+            batch, reference = _numba_reference(n, rng, window, min_seconds)
             actions = torch.tensor(batch, device=device)
             figures = {"numba_forward": reference}
             for label, backend, options in (("engine", "engine", {}),
                                             ("engine_learner", "engine", {"iou_in_info": False}),
                                             ("twin", "twin", {})):
                 env = diff.make(n, device=device, backend=backend, **options)
-                env.reset(seed=0)
                 for mode, backward in (("forward", False), ("forward_backward", True)):
                     name = f"{label}_{mode}"
-                    figures[name] = _twin_rates(env, actions, window, min_seconds, backward)
+                    figures[name] = _twin_rates(_warmed(env, actions), actions, window, min_seconds, backward)
                     figures[name]["time_over_numba_forward"] = (reference["env_steps_per_s"]
                                                                 / figures[name]["env_steps_per_s"])
             result[f"{n}_envs"] = figures
@@ -127,10 +161,10 @@ def bench_twin_gpu(counts=(1024, 2048, 4096), window=2, min_seconds=5.0):
     result = {"cuda": True, "gpu": torch.cuda.get_device_name(0), "cpu_threads": numba.get_num_threads(),
               "window": window}
     for n in counts:
-        batch, reference = _numba_reference(n, rng, min_seconds)
-        env = diff.make(n, device="cuda", backend="twin")
-        env.reset(seed=0)
-        twin = _twin_rates(env, torch.tensor(batch, device="cuda"), window, min_seconds, backward=False)
+        batch, reference = _numba_reference(n, rng, window, min_seconds)
+        actions = torch.tensor(batch, device="cuda")
+        env = _warmed(diff.make(n, device="cuda", backend="twin"), actions)
+        twin = _twin_rates(env, actions, window, min_seconds, backward=False)
         result[f"{n}_envs"] = {"numba_forward_cpu": reference, "twin_forward_cuda": twin,
                                "twin_over_numba": twin["env_steps_per_s"] / reference["env_steps_per_s"],
                                "max_memory_gib": torch.cuda.max_memory_allocated() / 2 ** 30}
