@@ -1,5 +1,6 @@
 """The bench's command lines (swarm_env.bench, swarm_env.bench.fuzz): section names, errors and
-output shape, without timing anything (the sections are replaced by stand-ins)."""
+output shape, without timing anything (the sections are replaced by stand-ins); and what the twin
+section's windows step."""
 
 import json
 
@@ -63,3 +64,42 @@ def test_fuzz_command_passes_steps_and_seed(monkeypatch, capsys):
     with pytest.raises(SystemExit) as exit_info:
         fuzz.main(["--steps", "0"])
     assert exit_info.value.code == 2 and "--steps must be >= 1" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("backward", [False, True])
+def test_every_timed_window_of_the_twin_section_starts_from_the_warmed_state(monkeypatch, backward):
+    """bench.twin times the differentiable env and its numba reference on the same states: each
+    window restarts from the state WARM_STEPS after the reset, however many windows run."""
+    import numpy as np
+    import torch
+
+    from swarm_env import diff
+    from swarm_env.bench import twin
+
+    env = diff.make(2, n_particles=36, region_grid=(2, 2))
+    actions = torch.full((2, env.config.action_dim), 0.5, dtype=torch.float64)
+    start = twin._warmed(env, actions).pos.clone()
+    seen = []
+    step = env.step
+
+    def recording(a):
+        seen.append(env.pos.detach().clone())
+        return step(a)
+
+    monkeypatch.setattr(env, "step", recording)
+    twin._twin_rates(env, actions, 3, 0.0, backward)
+    assert len(seen) == 6  # the untimed first window and one timed
+    assert all(torch.equal(seen[k], start) for k in (0, 3)) and not torch.equal(seen[1], start)
+    # and so do the reference's, from its own state WARM_STEPS after its reset
+    from swarm_env.vector import SwarmHandVectorEnv
+
+    starts = []
+    original = SwarmHandVectorEnv.step
+
+    def reference_step(self, batch):
+        starts.append(self._pos.copy())
+        return original(self, batch)
+
+    monkeypatch.setattr(SwarmHandVectorEnv, "step", reference_step)
+    twin._numba_reference(2, np.random.default_rng(0), 3, 0.0)
+    assert np.array_equal(starts[twin.WARM_STEPS], starts[twin.WARM_STEPS + 3])
