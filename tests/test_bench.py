@@ -87,8 +87,10 @@ def test_every_timed_window_of_the_twin_section_starts_from_the_warmed_state(mon
         return step(a)
 
     monkeypatch.setattr(env, "step", recording)
-    twin._twin_rates(env, actions, 3, 0.0, backward)
-    assert len(seen) == 6  # the untimed first window and one timed
+    run = twin._twin_window(env, actions, 3, backward)
+    run()
+    run()
+    assert len(seen) == 6
     assert all(torch.equal(seen[k], start) for k in (0, 3)) and not torch.equal(seen[1], start)
     # and so do the reference's, from its own state WARM_STEPS after its reset
     from swarm_env.vector import SwarmHandVectorEnv
@@ -101,5 +103,7 @@ def test_every_timed_window_of_the_twin_section_starts_from_the_warmed_state(mon
         return original(self, batch)
 
     monkeypatch.setattr(SwarmHandVectorEnv, "step", reference_step)
-    twin._numba_reference(2, np.random.default_rng(0), 3, 0.0)
+    _, reference = twin._numba_reference(2, np.random.default_rng(0), 3)
+    reference()
+    reference()
     assert np.array_equal(starts[twin.WARM_STEPS], starts[twin.WARM_STEPS + 3])

@@ -3,6 +3,7 @@
 - seconds_per_call: a call repeated until `min_seconds` of wall time, (wall, process CPU)
   seconds per call, after one untimed call (compile, warm caches);
 - env_steps_per_s: the same for a call that steps `batch` envs, as the sections report it;
+- interleaved_seconds_per_call: several calls in turn, for ratios under the same load;
 - call_seconds: each call timed on its own, for a distribution (median, percentiles) or a
   mean over a fixed set of inputs;
 - threads: numba's and/or torch's thread count set for a block and restored after.
@@ -30,6 +31,25 @@ def seconds_per_call(fn, min_seconds):
         elapsed = time.perf_counter() - start
         if elapsed >= min_seconds:
             return elapsed / calls, (time.process_time() - cpu) / calls
+
+
+def interleaved_seconds_per_call(fns, min_seconds):
+    """(wall, process CPU) seconds per call of each of fns, called in turn (a, b, a, b, ...) until
+    each has had min_seconds, after one untimed call each: a ratio of two of them then compares
+    them under the same load, which a shared machine changes from one minute to the next."""
+    for fn in fns:
+        fn()
+    wall = [0.0] * len(fns)
+    cpu = [0.0] * len(fns)
+    calls = 0
+    while min(wall) < min_seconds or calls == 0:
+        for k, fn in enumerate(fns):
+            start, start_cpu = time.perf_counter(), time.process_time()
+            fn()
+            wall[k] += time.perf_counter() - start
+            cpu[k] += time.process_time() - start_cpu
+        calls += 1
+    return [(w / calls, c / calls) for w, c in zip(wall, cpu)]
 
 
 def env_steps_per_s(step, batch, min_seconds):

@@ -11,7 +11,7 @@ Section "twin_scale": the twin's dense neighbour rows and substep at 144, 576 an
 import numba
 import numpy as np
 
-from swarm_env.bench.timing import env_steps_per_s, seconds_per_call, threads
+from swarm_env.bench.timing import interleaved_seconds_per_call, seconds_per_call, threads
 
 
 WARM_STEPS = 30
@@ -20,11 +20,11 @@ window starts from, in the reference and in the differentiable env alike (_warme
 pressed by the forces, as in an episode, not the resting block of the reset."""
 
 
-def _numba_reference(n, rng, window, min_seconds):
-    """A random action batch for n envs, and the numba vector env's env-steps/s under it (the
-    reference of the twin sections), over windows of `window` steps from the state WARM_STEPS
-    after its reset, as _twin_rates times the differentiable env: both step the same states
-    (the engine backend bit for bit)."""
+def _numba_reference(n, rng, window):
+    """A random action batch for n envs, and a window of the numba vector env under it (the
+    reference of the twin sections): `window` steps from the state WARM_STEPS after its reset,
+    as _twin_window steps the differentiable env, so both step the same states (the engine
+    backend bit for bit)."""
     from swarm_env.vector import SwarmHandVectorEnv
 
     numba_env = SwarmHandVectorEnv(n)
@@ -40,7 +40,7 @@ def _numba_reference(n, rng, window, min_seconds):
         for _ in range(window):
             numba_env.step(batch)
 
-    return batch, env_steps_per_s(run, n * window, min_seconds)
+    return batch, run
 
 
 def _warmed(env, actions):
@@ -56,10 +56,10 @@ def _warmed(env, actions):
     return env
 
 
-def _twin_rates(env, actions, window, min_seconds, backward):
-    """Env-steps/s of the differentiable env over windows of `window` steps: forward under
-    no_grad, or forward then the backward of the windows' summed smooth reward to the actions
-    (the graph cut after each window, as a short-horizon learner does). Every window starts from
+def _twin_window(env, actions, window, backward):
+    """A window of `window` steps of the differentiable env: forward under no_grad, or forward
+    then the backward of the window's summed smooth reward to the actions (the graph cut after
+    it, as a short-horizon learner does). Every window starts from
     the state the env is in at the call (_warmed in the sections), so every mode and env steps
     the same states as the reference: run on, a faster env would reach others, whose pairs cost
     differently (the engine's forward + backward read 2.4-3.4x the reference so)."""
@@ -81,7 +81,16 @@ def _twin_rates(env, actions, window, min_seconds, backward):
                     env.step(actions)
         sync()
 
-    return env_steps_per_s(run, env.num_envs * window, min_seconds)
+    return run
+
+
+def _rates(reference, run, batch, min_seconds):
+    """The reference's and run's env-steps/s and CPU seconds per env step (batch env steps a
+    call), timed in turn (interleaved_seconds_per_call), and run's time over the reference's."""
+    (ref_s, ref_cpu), (run_s, run_cpu) = interleaved_seconds_per_call([reference, run], min_seconds)
+    figures = {"env_steps_per_s": batch / run_s, "cpu_seconds_per_env_step": run_cpu / batch,
+               "time_over_numba_forward": run_s / ref_s}
+    return {"env_steps_per_s": batch / ref_s, "cpu_seconds_per_env_step": ref_cpu / batch}, figures
 
 
 def bench_twin(min_seconds=3.0, counts=(16, 64), window=4, device="cpu"):
@@ -91,8 +100,10 @@ def bench_twin(min_seconds=3.0, counts=(16, 64), window=4, device="cpu"):
     windows of `window` env steps (backward of the summed smooth reward to the actions), with
     the numba vector env's forward in the same run as the reference, both on one thread (on
     a shared 2-core machine torch's two OpenMP threads ran 10x slower than one under load).
-    time_over_numba_forward is the twin's time per env step over the numba env's (the
-    issue's target for forward+backward at batch 64: at most 4); engine_learner_* is the engine
+    time_over_numba_forward is each figure's time per env step over the numba env's, the two
+    timed in turn (_rates), both from the same state (_warmed); numba_forward is the mean of
+    the reference's figures over those pairings (the issue's target for the twin's
+    forward+backward at batch 64: at most 4); engine_learner_* is the engine
     as the gradient learner runs it, without the benchmark IoU in each step's info
     (diff.make(..., iou_in_info=False); issue 24's target for its forward+backward: at most 2)."""
     import torch
@@ -103,19 +114,19 @@ def bench_twin(min_seconds=3.0, counts=(16, 64), window=4, device="cpu"):
     result = {"threads": 1, "window": window, "device": device}
     with threads(numba_threads=1, torch_threads=1):
         for n in counts:
-            batch, reference = _numba_reference(n, rng, window, min_seconds)
+            batch, reference = _numba_reference(n, rng, window)
             actions = torch.tensor(batch, device=device)
-            figures = {"numba_forward": reference}
+            figures, references = {}, []
             for label, backend, options in (("engine", "engine", {}),
                                             ("engine_learner", "engine", {"iou_in_info": False}),
                                             ("twin", "twin", {})):
                 env = diff.make(n, device=device, backend=backend, **options)
                 for mode, backward in (("forward", False), ("forward_backward", True)):
-                    name = f"{label}_{mode}"
-                    figures[name] = _twin_rates(_warmed(env, actions), actions, window, min_seconds, backward)
-                    figures[name]["time_over_numba_forward"] = (reference["env_steps_per_s"]
-                                                                / figures[name]["env_steps_per_s"])
-            result[f"{n}_envs"] = figures
+                    run = _twin_window(_warmed(env, actions), actions, window, backward)
+                    ref, figures[f"{label}_{mode}"] = _rates(reference, run, n * window, min_seconds)
+                    references.append(ref)
+            mean = {key: float(np.mean([ref[key] for ref in references])) for key in references[0]}
+            result[f"{n}_envs"] = {"numba_forward": mean, **figures}
     return result
 
 
@@ -161,11 +172,11 @@ def bench_twin_gpu(counts=(1024, 2048, 4096), window=2, min_seconds=5.0):
     result = {"cuda": True, "gpu": torch.cuda.get_device_name(0), "cpu_threads": numba.get_num_threads(),
               "window": window}
     for n in counts:
-        batch, reference = _numba_reference(n, rng, window, min_seconds)
+        batch, reference = _numba_reference(n, rng, window)
         actions = torch.tensor(batch, device="cuda")
         env = _warmed(diff.make(n, device="cuda", backend="twin"), actions)
-        twin = _twin_rates(env, actions, window, min_seconds, backward=False)
-        result[f"{n}_envs"] = {"numba_forward_cpu": reference, "twin_forward_cuda": twin,
-                               "twin_over_numba": twin["env_steps_per_s"] / reference["env_steps_per_s"],
+        numba_cpu, twin = _rates(reference, _twin_window(env, actions, window, False), n * window, min_seconds)
+        result[f"{n}_envs"] = {"numba_forward_cpu": numba_cpu, "twin_forward_cuda": twin,
+                               "twin_over_numba": twin["env_steps_per_s"] / numba_cpu["env_steps_per_s"],
                                "max_memory_gib": torch.cuda.max_memory_allocated() / 2 ** 30}
     return result
