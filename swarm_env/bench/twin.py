@@ -59,10 +59,10 @@ def _warmed(env, actions):
 def _twin_window(env, actions, window, backward):
     """A window of `window` steps of the differentiable env: forward under no_grad, or forward
     then the backward of the window's summed smooth reward to the actions (the graph cut after
-    it, as a short-horizon learner does). Every window starts from
-    the state the env is in at the call (_warmed in the sections), so every mode and env steps
-    the same states as the reference: run on, a faster env would reach others, whose pairs cost
-    differently (the engine's forward + backward read 2.4-3.4x the reference so)."""
+    it, as a short-horizon learner does). Every window starts from the state the env is in at
+    the call (_warmed in the sections), so every mode and env steps the same states as the
+    reference. Run on from window to window, a faster env would reach other states, whose
+    pairs cost differently: the engine's forward + backward read 2.5-3.4x the reference so."""
     import torch
 
     sync = torch.cuda.synchronize if env.device.type == "cuda" else (lambda: None)
