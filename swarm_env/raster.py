@@ -67,26 +67,37 @@ def number_density_raster(pos, dx, h, width, height, out):
                     out[j, i] += col_w[i - i_lo] * row_w
 
 
-@njit(cache=True)
-def _pairwise_sum(values, start, n):
-    """values[start:start + n] (float32) summed in numpy's pairwise order, so its bits: one by one
-    below 8 terms, eight running sums combined as a tree up to 128, halves (cut at a multiple of
-    8) beyond."""
+PAIRWISE_BLOCK = 128
+"""numpy's pairwise summation adds up to this many terms without splitting them in halves."""
+
+
+@njit(cache=True, inline="always")
+def _pairwise_block(values, start, n):
+    """values[start:start + n] (float32, n <= PAIRWISE_BLOCK) summed in numpy's pairwise order,
+    so its bits: one by one below 8 terms, else eight running sums combined as a tree. Inlined
+    by numba (a call per block row cost cell_shares 3x)."""
     if n < 8:
         total = np.float32(-0.0)
         for k in range(n):
             total += values[start + k]
         return total
-    if n <= 128:
-        sums = values[start:start + 8].copy()
-        whole = n - n % 8
-        for i in range(8, whole, 8):
-            for k in range(8):
-                sums[k] += values[start + i + k]
-        total = ((sums[0] + sums[1]) + (sums[2] + sums[3])) + ((sums[4] + sums[5]) + (sums[6] + sums[7]))
-        for i in range(whole, n):
-            total += values[start + i]
-        return total
+    sums = values[start:start + 8].copy()
+    whole = n - n % 8
+    for i in range(8, whole, 8):
+        for k in range(8):
+            sums[k] += values[start + i + k]
+    total = ((sums[0] + sums[1]) + (sums[2] + sums[3])) + ((sums[4] + sums[5]) + (sums[6] + sums[7]))
+    for i in range(whole, n):
+        total += values[start + i]
+    return total
+
+
+@njit(cache=True)
+def _pairwise_sum(values, start, n):
+    """values[start:start + n] (float32) summed in numpy's pairwise order: _pairwise_block up to
+    PAIRWISE_BLOCK terms, halves (cut at a multiple of 8) beyond."""
+    if n <= PAIRWISE_BLOCK:
+        return _pairwise_block(values, start, n)
     half = n // 2
     half -= half % 8
     return _pairwise_sum(values, start, half) + _pairwise_sum(values, start + half, n - half)
@@ -100,20 +111,16 @@ def cell_shares(fine, supersample, out):
     fine: float32 (rows s, cols s); out: float32 (rows, cols), written. The sums run in the
     order of numpy's fine.reshape(rows, s, cols, s).mean(axis=(1, 3)) (each block row's s
     terms pairwise, the rows one after another; the division by s^2), so the bits are that
-    mean's, which the target rasters were drawn with, at about a seventh of its time (49 x 49
-    cells of 4 x 4: 30 against 210 us).
+    mean's, which the target rasters were drawn with, at a twenty-fifth of its time (49 x 49
+    cells of 4 x 4: 8 against 210 us).
     """
     for a in range(out.shape[0]):
         for c in range(out.shape[1]):
             total = np.float32(0.0)
             for b in range(supersample):
                 row = fine[a * supersample + b]
-                if supersample < 8:
-                    # _pairwise_sum's first case, written out: a recursive function is a call
-                    part = np.float32(-0.0)
-                    for k in range(c * supersample, (c + 1) * supersample):
-                        part += row[k]
-                    total += part
+                if supersample <= PAIRWISE_BLOCK:
+                    total += _pairwise_block(row, c * supersample, supersample)
                 else:
                     total += _pairwise_sum(row, c * supersample, supersample)
             out[a, c] = total / np.float32(supersample * supersample)
