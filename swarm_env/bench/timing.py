@@ -21,22 +21,14 @@ import numpy as np
 
 def seconds_per_call(fn, min_seconds):
     """(wall, process CPU) seconds per call; CPU time shows what a shared machine took away."""
-    fn()  # compile / warm caches
-    calls = 0
-    start = time.perf_counter()
-    cpu = time.process_time()
-    while True:
-        fn()
-        calls += 1
-        elapsed = time.perf_counter() - start
-        if elapsed >= min_seconds:
-            return elapsed / calls, (time.process_time() - cpu) / calls
+    return interleaved_seconds_per_call([fn], min_seconds)[0]
 
 
 def interleaved_seconds_per_call(fns, min_seconds):
     """(wall, process CPU) seconds per call of each of fns, called in turn (a, b, a, b, ...) until
-    each has had min_seconds, after one untimed call each: a ratio of two of them then compares
-    them under the same load, which a shared machine changes from one minute to the next."""
+    each has had min_seconds, after one untimed call each (compile, warm caches): a ratio of two
+    of them then compares them under the same load, which a shared machine changes from one
+    minute to the next."""
     for fn in fns:
         fn()
     wall = [0.0] * len(fns)
