@@ -77,6 +77,9 @@ class SwarmHandSB3VecEnv(VecEnv):
         for key, values in infos.items():
             if key.startswith("_") or key in ("final_obs", "final_info"):
                 continue
+            if isinstance(values, np.ndarray) and values.ndim == 1 and values.dtype != object:
+                # one conversion per key: tolist() gives each entry as item() does
+                values = values.tolist()
             for i in range(self.num_envs):
                 value = values[i]
                 out[i][key] = value.item() if isinstance(value, np.generic) else value

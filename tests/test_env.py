@@ -273,6 +273,12 @@ def test_sb3_adapter_reports_terminal_observation_and_truncation():
         assert info["TimeLimit.truncated"] is True
         assert info["terminal_observation"].shape == obs[0].shape
         assert 0.0 <= info["iou"] <= 1.0
+    # SB3's per-env infos hold Python scalars, each the vector env's entry
+    obs, rewards, dones, infos = venv.step(np.zeros((2, 128), np.float32))
+    for key in ("iou", "aperture", *(f"reward_{name}" for name in task.REWARD_TERMS)):
+        assert [type(info[key]) for info in infos] == [float, float]
+    assert [type(info["preshape"]) for info in infos] == [str, str]
+    assert [info["preshape"] for info in infos] == [t.kind for t in venv.venv.targets]
 
 
 def test_pickled_env_continues_identically():

@@ -243,19 +243,19 @@ def _second_drift_slopes(x1, x_out, v_out, half):
 
 
 @njit(cache=True, error_model="numpy")
-def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, width, height, h, mass, rho0,
-                    b_const, gamma, alpha, beta, c0, drag, dt, clip_negative, no_slip, gap, gx, gy, gvx, gvy,
-                    gfield, workspace):
+def substep_adjoint(pos, vel, pos_out, vel_out, field, width, height, h, mass, rho0, b_const, gamma, alpha, beta,
+                    c0, drag, dt, clip_negative, no_slip, gap, gx, gy, gvx, gvy, gfield, workspace):
     """Adjoint of one sph.step_swarm substep of one swarm, from its start state.
 
-    xs, ys, vxs, vys (N,): the state before the substep [m], [m/s]; xs_out ... vys_out: the
-    state after it (as the engine computed it); field (Gy, Gx, 2);
+    pos, vel (N, 2): the state before the substep [m], [m/s] (read in place: rows of the
+    recorded history); pos_out, vel_out (N, 2): the state after it (as the engine computed
+    it); field (Gy, Gx, 2);
     the physical arguments as sph.step_swarm. gx, gy, gvx, gvy (N,): the adjoint of the
     state after the substep, overwritten with the adjoint of the state before it; gfield
     (Gy, Gx, 2): the field's adjoint, added to. workspace: (meta, built, nbr_start, nbr,
     wall_i, wall_j) as in sph.new_workspace, holding a Verlet list across calls.
     """
-    n = xs.shape[0]
+    n = pos.shape[0]
     half = 0.5 * dt
     support = sph.SUPPORT_RADIUS * h
     inv_h2 = 1.0 / (h * h)
@@ -269,8 +269,8 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
     vy1 = np.empty(n)
     jac = np.empty((4, n))  # the first drift's slopes dx1/dx, dvx1/dvx, dy1/dy, dvy1/dvy
     for i in range(n):
-        x1[i], vx1[i], jac[0, i], jac[1, i] = reflect_jacobian(xs[i] + half * vxs[i], vxs[i], width)
-        y1[i], vy1[i], jac[2, i], jac[3, i] = reflect_jacobian(ys[i] + half * vys[i], vys[i], height)
+        x1[i], vx1[i], jac[0, i], jac[1, i] = reflect_jacobian(pos[i, 0] + half * vel[i, 0], vel[i, 0], width)
+        y1[i], vy1[i], jac[2, i], jac[3, i] = reflect_jacobian(pos[i, 1] + half * vel[i, 1], vel[i, 1], height)
     # the substep's pairs: the Verlet list of workspace (reach 2h + SKIN h), rebuilt as
     # sph.step_swarm_in rebuilds it, whenever a particle has moved SKIN h / 2 since its build
     meta, built, nbr_start, nbr, wall_i, wall_j = workspace
@@ -326,8 +326,8 @@ def substep_adjoint(xs, ys, vxs, vys, xs_out, ys_out, vxs_out, vys_out, field, w
     fractions = np.empty((4, n))
     body_cells(x1, y1, width, height, field, cells, fractions)
     for k in range(n):
-        jx, jvx = _second_drift_slopes(x1[k], xs_out[k], vxs_out[k], half)
-        jy, jvy = _second_drift_slopes(y1[k], ys_out[k], vys_out[k], half)
+        jx, jvx = _second_drift_slopes(x1[k], pos_out[k, 0], vel_out[k, 0], half)
+        jy, jvy = _second_drift_slopes(y1[k], pos_out[k, 1], vel_out[k, 1], half)
         gxd = jx * gx[k]
         gyd = jy * gy[k]
         gvx2 = jvx * gvx[k] + half * gxd
@@ -541,12 +541,11 @@ def step_adjoint_swarms(pos_hist, vel_hist, field, width, height, h, mass, rho0,
         gfield[b] = 0.0
         workspace = _adjoint_workspace(pos_hist.shape[2], lists, b)
         for s in range(pos_hist.shape[1] - 2, -1, -1):
-            substep_adjoint(pos_hist[b, s, :, 0].copy(), pos_hist[b, s, :, 1].copy(), vel_hist[b, s, :, 0].copy(),
-                            vel_hist[b, s, :, 1].copy(), pos_hist[b, s + 1, :, 0].copy(),
-                            pos_hist[b, s + 1, :, 1].copy(), vel_hist[b, s + 1, :, 0].copy(),
-                            vel_hist[b, s + 1, :, 1].copy(), field[b], width, height, h, mass, rho0, b_const, gamma,
-                            alpha, beta, c0, drag, dt, clip_negative, no_slip, gap, gx, gy, gvx, gvy, gfield[b],
-                            workspace)
+            # the recorded rows themselves (C-contiguous (N, 2) views): eight copies per substep
+            # cost 4 % of the adjoint
+            substep_adjoint(pos_hist[b, s], vel_hist[b, s], pos_hist[b, s + 1], vel_hist[b, s + 1], field[b],
+                            width, height, h, mass, rho0, b_const, gamma, alpha, beta, c0, drag, dt, clip_negative,
+                            no_slip, gap, gx, gy, gvx, gvy, gfield[b], workspace)
         gpos[b, :, 0] = gx
         gpos[b, :, 1] = gy
         gvel[b, :, 0] = gvx

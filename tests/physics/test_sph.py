@@ -156,6 +156,40 @@ def test_body_force_field_is_bilinear_between_region_centres():
     assert sph.sample_body_accel(field, 1.0, 1.0, 1.0, 1.0)[0] == pytest.approx(12.0)
 
 
+def _bilinear_reference(field, x, y, width, height):
+    # the interpolation written out in Python floats (the same IEEE operations): clamp to
+    # the end regions' centres, then weight the four surrounding centres
+    def cell(x, length, cells):
+        if cells == 1:
+            return 0, 0, 0.0
+        u = min(max(x * cells / length - 0.5, 0.0), cells - 1.0)
+        k0 = min(max(int(u), 0), cells - 2)
+        return k0, k0 + 1, u - k0
+
+    i0, i1, fu = cell(x, width, field.shape[1])
+    j0, j1, fv = cell(y, height, field.shape[0])
+    w = ((1.0 - fu) * (1.0 - fv), fu * (1.0 - fv), (1.0 - fu) * fv, fu * fv)
+    return tuple(w[0] * field[j0, i0, c] + w[1] * field[j0, i1, c] + w[2] * field[j1, i0, c]
+                 + w[3] * field[j1, i1, c] for c in (0, 1))
+
+
+@pytest.mark.parametrize("rows, cols", [(1, 1), (1, 4), (3, 1), (2, 3), (6, 6)])
+def test_body_accels_is_sample_body_accel_at_every_particle_bit_for_bit(rows, cols):
+    rng = np.random.default_rng(rows * 10 + cols)
+    field = rng.uniform(-5.0, 5.0, (rows, cols, 2))
+    width, height = 1.3, 0.9
+    # inside, on both walls and on the region centres and borders
+    xs = np.concatenate([rng.uniform(0.0, width, 200), [0.0, width], (np.arange(2 * cols + 1) / (2 * cols)) * width,
+                         np.full(rows + 1, 0.5 * width)])
+    ys = np.concatenate([rng.uniform(0.0, height, 200), [height, 0.0], np.full(2 * cols + 1, 0.5 * height),
+                         (np.arange(rows + 1) / rows) * height])
+    axs, ays = np.empty_like(xs), np.empty_like(xs)
+    sph.body_accels(field, xs, ys, width, height, axs, ays)
+    for k in range(xs.size):
+        expected = _bilinear_reference(field, float(xs[k]), float(ys[k]), width, height)
+        assert (axs[k], ays[k]) == expected == sph.sample_body_accel(field, xs[k], ys[k], width, height)
+
+
 @pytest.mark.parametrize(
     "kwargs, field",
     [({"dx": 0.0}, "dx"), ({"dx": float("nan")}, "dx"), ({"c0": -1.0}, "c0"), ({"h_over_dx": 0}, "h_over_dx"),
