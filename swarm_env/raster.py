@@ -127,6 +127,25 @@ def cell_shares(fine, supersample, out):
 
 
 @njit(cache=True)
+def cell_values(pos, maps, box, out):
+    """Each particle's raster cell's value: out[b, p] = maps[b, j, i], (i, j) = the cell of
+    pos[b, p], int(x cells / box) clipped to [0, cells - 1] per axis (numpy's astype and clip,
+    so the same cells).
+
+    pos: float64 (B, N, 2) [m]; maps: (B, cells, cells), row 0 at the bottom; box [m]; out:
+    (B, N) of maps' dtype, written. One call for the batch: numpy's index arithmetic and
+    fancy indexing took five times as long at 16 swarms.
+    """
+    cells = maps.shape[1]
+    scale = cells / box
+    for b in range(pos.shape[0]):
+        for p in range(pos.shape[1]):
+            i = min(max(int(pos[b, p, 0] * scale), 0), cells - 1)
+            j = min(max(int(pos[b, p, 1] * scale), 0), cells - 1)
+            out[b, p] = maps[b, j, i]
+
+
+@njit(cache=True)
 def mask_iou(swarm_mask, target_mask):
     """Intersection over union |A and B| / |A or B| of two boolean rasters of equal shape.
 

@@ -21,9 +21,9 @@ from scipy.optimize import linear_sum_assignment
 from swarm_env import DEFAULT_MAX_EPISODE_STEPS
 from swarm_env.physics import PhysicsConfig, lattice_block, sph
 from swarm_env.physics.solver import kernel_args
-from swarm_env.raster import (SUMMARY_SIZE, VELOCITY_MAP_SCALE, cell_shares, step_and_summarise_batch,
-                              step_and_summarise_parallel, summarise_batch, summarise_batch_parallel,
-                              velocity_map_batch)
+from swarm_env.raster import (SUMMARY_SIZE, VELOCITY_MAP_SCALE, cell_shares, cell_values,
+                              step_and_summarise_batch, step_and_summarise_parallel, summarise_batch,
+                              summarise_batch_parallel, velocity_map_batch)
 from swarm_env.vision import FEATURE_NAMES, PRESHAPES, analyse, extract_features, render_preshape
 
 # The target raster is drawn at this many samples per cell side, then averaged: a cell
@@ -358,10 +358,9 @@ def potential(pos: np.ndarray, distance_maps: np.ndarray, cfg: EnvConfig) -> np.
     """The shaping potential Phi = -(mean over particles of the distance of the particle's raster
     cell to the target, Target.distance), float64 (B,). pos: float64 (B, N, 2) [m];
     distance_maps: (B, cells, cells), row 0 at the bottom."""
-    cells = distance_maps.shape[1]
-    index = np.clip((pos * (cells / cfg.box_size)).astype(np.int64), 0, cells - 1)
-    batch = np.arange(pos.shape[0])[:, None]
-    return -distance_maps[batch, index[..., 1], index[..., 0]].mean(axis=1, dtype=np.float64)
+    values = np.empty(pos.shape[:2], dtype=distance_maps.dtype)
+    cell_values(pos, distance_maps, cfg.box_size, values)
+    return -values.mean(axis=1, dtype=np.float64)
 
 
 def shaping_potential(pos: np.ndarray, distance_maps: np.ndarray, cfg: EnvConfig) -> np.ndarray:

@@ -1,10 +1,10 @@
-"""swarm_env.raster's target-raster kernel against the numpy expression it replaced."""
+"""swarm_env.raster's target-raster and cell-lookup kernels against the numpy expressions they replaced."""
 
 import numpy as np
 import pytest
 
 from swarm_env import task
-from swarm_env.raster import cell_shares
+from swarm_env.raster import cell_shares, cell_values
 
 
 @pytest.mark.parametrize("supersample", [1, 2, 3, 4, 7, 8, 9, 12, 17])
@@ -41,3 +41,19 @@ def test_a_drawn_targets_raster_is_the_block_mean_of_its_warped_silhouette():
     share = task.rasterise_target(target.silhouette, target.transform, cfg.box_size, cells, supersample)
     assert np.array_equal(share, expected)
     assert np.array_equal(share >= 0.5, target.mask)
+
+
+def test_cell_values_reads_the_cells_numpys_index_arithmetic_picks():
+    """cell_values against clip(astype(pos * cells / box)) and fancy indexing, the shaping
+    potential's lookup before: positions inside, on the walls and on cell borders."""
+    rng = np.random.default_rng(0)
+    box, cells = 1.3, 49
+    pos = rng.uniform(0.0, box, (5, 300, 2))
+    pos[0, :50] = (np.arange(100).reshape(50, 2) % cells) * (box / cells)  # on cell borders
+    pos[1, :4] = [[0.0, 0.0], [box, box], [0.0, box], [box, 0.0]]
+    maps = rng.uniform(0.0, 9.0, (5, cells, cells)).astype(np.float32)
+    index = np.clip((pos * (cells / box)).astype(np.int64), 0, cells - 1)
+    expected = maps[np.arange(5)[:, None], index[..., 1], index[..., 0]]
+    out = np.empty((5, 300), np.float32)
+    cell_values(pos, maps, box, out)
+    assert np.array_equal(out, expected)
