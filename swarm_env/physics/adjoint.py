@@ -75,14 +75,11 @@ def wall_slope(x, length, gap, c0):
 
 @njit(cache=True)
 def _cell_with_slope(x, length, cells):
-    # sph.interpolation_cell(x, length, cells) (the same operations, so the same f) and d f / d x:
-    # cells / length between the end regions' centres, 0 where f is clamped
-    if cells == 1:
-        return 0, 0, 0.0, 0.0
+    # sph.interpolation_cell(x, length, cells) (its cell_coordinate's operations, so the same f)
+    # and d f / d x: cells / length between the end regions' centres, 0 where f is clamped
     u_raw = x * cells / length - 0.5
-    u = min(max(u_raw, 0.0), cells - 1.0)
-    k0 = min(max(int(u), 0), cells - 2)
-    return k0, k0 + 1, u - k0, (cells / length if 0.0 < u_raw < cells - 1.0 else 0.0)
+    k0, k1, f = sph.split_cell(min(max(u_raw, 0.0), cells - 1.0), cells)
+    return k0, k1, f, (cells / length if 0.0 < u_raw < cells - 1.0 else 0.0)
 
 
 @njit(cache=True)
