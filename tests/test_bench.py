@@ -107,3 +107,22 @@ def test_every_timed_window_of_the_twin_section_starts_from_the_warmed_state(mon
     reference()
     reference()
     assert np.array_equal(starts[twin.WARM_STEPS], starts[twin.WARM_STEPS + 3])
+
+
+def test_ab_times_two_trees_engines_in_turn_and_checks_their_bits(tmp_path):
+    """The A/B command against this very tree: the same bits, a ratio near 1 is not asserted (a
+    shared machine), only that both trees were timed; a folder without an engine is an error."""
+    from pathlib import Path
+
+    from swarm_env.bench import ab
+
+    root = Path(ab.__file__).resolve().parents[2]
+    result = ab.compare(root, cases=("forward",), rounds=2, n_envs=2)
+    forward = result["forward"]
+    assert forward["same_bits"] is True
+    assert forward["base_us_per_env_step"] > 0 and forward["this_us_per_env_step"] > 0
+    assert forward["this_over_base"] > 0 and result["rounds"] == 2
+    with pytest.raises(ValueError, match="no swarm_env/physics/sph.py"):
+        ab.compare(tmp_path, cases=("forward",))
+    with pytest.raises(ValueError, match="unknown case"):
+        ab.compare(root, cases=("backward",))

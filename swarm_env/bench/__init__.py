@@ -15,7 +15,8 @@ with SECTIONS["x"] = bench_x below. Each module's docstring describes its sectio
   times, thread counts).
 
 The config fuzz is not a speed figure and has its own command, `python -m swarm_env.bench.fuzz
---steps 1000000 --json` (swarm_env.bench.fuzz).
+--steps 1000000 --json` (swarm_env.bench.fuzz). So has the engine's A/B against another tree, in
+one process (`python -m swarm_env.bench.ab --base DIR --json`, swarm_env.bench.ab).
 """
 
 from swarm_env.bench.engine import bench_scale, bench_sph, bench_step_split
