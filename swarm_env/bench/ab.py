@@ -23,13 +23,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 import types
 from pathlib import Path
 
-import numba
 import numpy as np
 
 from swarm_env.bench.timing import threads
@@ -84,17 +82,10 @@ def _env_states(n_envs: int):
 
 
 def _dam_break_state():
-    from swarm_env.physics.solver import PhysicsConfig, kernel_args, lattice_block, step_swarms
-    from swarm_env.physics.validate import GRAVITY
+    from swarm_env.physics.solver import kernel_args, step_swarms
+    from swarm_env.physics.validate import dam_break_start
 
-    dx = 0.03
-    nx, ny = round(1.0 / dx), round(2.0 / dx)
-    cfg = PhysicsConfig(box_width=4.0, box_height=4.0, dx=dx, c0=10.0 * math.sqrt(2.0 * GRAVITY * 2.0 * nx * dx),
-                        drag=0.0, max_body_accel=GRAVITY)
-    pos = lattice_block(nx, ny, dx)[None].copy()
-    vel = np.zeros_like(pos)
-    field = np.zeros((1, 1, 1, 2))
-    field[..., 1] = -GRAVITY
+    cfg, pos, vel, field, _ = dam_break_start(0.03)
     step_swarms(pos, vel, field, cfg, DAM_WARM_SUBSTEPS)
     return pos[0], vel[0], field[0], kernel_args(cfg, DAM_SUBSTEPS)
 

@@ -27,6 +27,7 @@ from numba import njit, prange
 
 from swarm_env.bench.timing import seconds_per_call, threads
 from swarm_env.physics import PhysicsConfig, lattice_block, solver, sph, step_swarms
+from swarm_env.physics.validate import dam_break_start
 
 PYSPH_DAM_BREAK_PARTICLE_STEPS_PER_S = 1.7e6
 
@@ -167,14 +168,7 @@ def bench_sph(min_seconds=2.0):
     """Section "sph": cases (a) dam break, one thread, and (b) 64 x 400 on all cores."""
     all_cores = numba.get_num_threads()
     # (a) the validation's dam break, after its first collapse (T ~ 0.7) so the pairs are mixed
-    dx = 0.03
-    width = round(1.0 / dx) * dx
-    cfg_a = PhysicsConfig(box_width=4.0, box_height=4.0, dx=dx, c0=10.0 * math.sqrt(2.0 * 9.81 * 2.0 * width),
-                          drag=0.0, max_body_accel=9.81)
-    pos = lattice_block(round(1.0 / dx), round(2.0 / dx), dx)[None].copy()
-    vel = np.zeros_like(pos)
-    gravity = np.zeros((1, 1, 1, 2))
-    gravity[..., 1] = -9.81
+    cfg_a, pos, vel, gravity, _ = dam_break_start(0.03)
     step_swarms(pos, vel, gravity, cfg_a, 1000)
     with threads(numba_threads=1):
         case_a = _case(pos, vel, gravity, cfg_a, 50, min_seconds)

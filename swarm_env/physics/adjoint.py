@@ -75,8 +75,8 @@ def wall_slope(x, length, gap, c0):
 
 @njit(cache=True)
 def _cell_with_slope(x, length, cells):
-    # sph.interpolation_cell(x, length, cells) (its cell_coordinate's operations, so the same f)
-    # and d f / d x: cells / length between the end regions' centres, 0 where f is clamped
+    # sph.split_cell(sph.cell_coordinate(x, length, cells), cells) (the same operations, so the
+    # same f) and d f / d x: cells / length between the end regions' centres, 0 where f is clamped
     u_raw = x * cells / length - 0.5
     k0, k1, f = sph.split_cell(min(max(u_raw, 0.0), cells - 1.0), cells)
     return k0, k1, f, (cells / length if 0.0 < u_raw < cells - 1.0 else 0.0)
@@ -87,7 +87,7 @@ def body_cells(xs, ys, width, height, field, cells, fractions):
     """Each particle's bilinear cell of sph.sample_body_accel and its slopes, for body_accel_adjoint.
 
     xs, ys (N,) [m]; field (Gy, Gx, 2) (its shape only). Writes cells int64 (4, N): i0, i1, j0,
-    j1 (sph.interpolation_cell's, by its operations, so the same weights), and fractions (4, N):
+    j1 (sph.split_cell's, by its operations, so the same weights), and fractions (4, N):
     fu, fv and d fu / dx, d fv / dy. One loop with no stores into shared cells, apart from the
     scatter of body_accel_adjoint (its divisions and conversions then overlap from particle to
     particle: the kick's adjoint took 32 ns a particle, against 45 with both in one loop).

@@ -151,28 +151,20 @@ def lattice_density(dx, h, mass):
 
 @njit(cache=True, inline="always")
 def cell_coordinate(x, length, cells):
-    """x in region-centre units, clamped to the end regions' centres: u = clamp(x cells / length
-    - 1/2, 0, cells - 1), so that region k's centre sits at u = k. x [m]; length [m]."""
+    """x in region-centre units for linear interpolation between the centres of ``cells`` equal
+    regions of [0, length]: u = clamp(x cells / length - 1/2, 0, cells - 1), so that region k's
+    centre sits at u = k, and within half a region of either end the end region's value holds.
+    x [m]; length [m]. split_cell gives the two regions and the weight."""
     return min(max(x * cells / length - 0.5, 0.0), cells - 1.0)
 
 
 @njit(cache=True, inline="always")
 def split_cell(u, cells):
     """(k0, k1, f) of a clamped cell coordinate u (cell_coordinate): the value at u is
-    (1 - f) value[k0] + f value[k1], k1 = k0 + 1 (k0 = k1 = 0, f = 0 for one region)."""
+    (1 - f) value[k0] + f value[k1] with f in [0, 1], k1 = k0 + 1 (k0 = k1 = 0, f = 0 for one
+    region)."""
     k0 = max(min(int(u), cells - 2), 0)
     return k0, min(k0 + 1, cells - 1), u - k0
-
-
-@njit(cache=True)
-def interpolation_cell(x, length, cells):
-    """Linear interpolation between the centres of ``cells`` equal regions of [0, length].
-
-    x: coordinate [m]. Returns (k0, k1, f): the value at x is (1 - f) value[k0] + f value[k1],
-    with k1 = k0 + 1 (or k0 when there is one region) and f in [0, 1]; within half a region
-    of either end the end region's value holds (f clamped).
-    """
-    return split_cell(cell_coordinate(x, length, cells), cells)
 
 
 @njit(cache=True, inline="always")

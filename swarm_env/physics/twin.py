@@ -87,7 +87,8 @@ def wall_accel(x, length, gap, c0):
 
 
 def _interpolation_cell(x, length, cells):
-    # sph.interpolation_cell: (k0, k1, f) with the value (1 - f) v[k0] + f v[k1]
+    # sph.split_cell(sph.cell_coordinate(x, length, cells), cells): (k0, k1, f) with the value
+    # (1 - f) v[k0] + f v[k1]
     if cells == 1:
         zero = torch.zeros_like(x, dtype=torch.int64)
         return zero, zero, torch.zeros_like(x)

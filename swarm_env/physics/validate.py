@@ -50,12 +50,11 @@ def load_experiment(path=None):
     return rows[:, header.index("T")], rows[:, header.index("Z_over_L")]
 
 
-def dam_break(dx=0.03, t_max=T_MAX, samples_per_unit_t=20, experiment=None):
-    """Run the dam break and compare it with the experiment. Returns a JSON-ready dict.
-
-    dx: particle spacing [m]; t_max: last T = t sqrt(2g/L); samples_per_unit_t: front
-    samples per unit of T; experiment: (T, Z/L) arrays, default the Koshizuka & Oka table above.
-    """
+def dam_break_start(dx=0.03):
+    """The dam break at rest: the water column 1 x 2 (rounded to whole spacings dx) in the 4 x 4
+    tank, under gravity. Returns (cfg, pos, vel, field, width): PhysicsConfig (c0 ten times the
+    fastest surge speed, no drag), float64 (1, N, 2) positions [m] and zero velocities, the
+    (1, 1, 1, 2) gravity field [m/s^2] and the column's width L [m]."""
     column = 1.0
     nx = max(1, round(column / dx))
     ny = max(1, round(2.0 * column / dx))
@@ -63,9 +62,18 @@ def dam_break(dx=0.03, t_max=T_MAX, samples_per_unit_t=20, experiment=None):
     cfg = PhysicsConfig(box_width=4.0, box_height=4.0, dx=dx, c0=10.0 * math.sqrt(2.0 * GRAVITY * 2.0 * width),
                         drag=0.0, max_body_accel=GRAVITY)
     pos = lattice_block(nx, ny, dx)[None].copy()
-    vel = np.zeros_like(pos)
     field = np.zeros((1, 1, 1, 2))
     field[..., 1] = -GRAVITY
+    return cfg, pos, np.zeros_like(pos), field, width
+
+
+def dam_break(dx=0.03, t_max=T_MAX, samples_per_unit_t=20, experiment=None):
+    """Run the dam break and compare it with the experiment. Returns a JSON-ready dict.
+
+    dx: particle spacing [m]; t_max: last T = t sqrt(2g/L); samples_per_unit_t: front
+    samples per unit of T; experiment: (T, Z/L) arrays, default the Koshizuka & Oka table above.
+    """
+    cfg, pos, vel, field, width = dam_break_start(dx)
     t_scale = math.sqrt(2.0 * GRAVITY / width)  # T = t * t_scale
     n_total = int(math.ceil(t_max / t_scale / cfg.dt))
     n_chunk = max(1, int(round(1.0 / samples_per_unit_t / t_scale / cfg.dt)))
