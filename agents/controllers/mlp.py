@@ -5,7 +5,8 @@ Tilki, Erkmen & Erkmen map six image features to a body-force class with a 6-5-1
 line_curve 20); the swarm then gets that class's body-force distribution. ``PaperMLP`` is the
 trained network with its normalisation and config (saved as ``mlp.pt`` in a run folder),
 ``PaperMLPController`` acts with it in SwarmHand-v0. Fitting it on the paper's 13 preshapes
-(Levenberg-Marquardt) is ``swarm_env.agents.training.paper_mlp``.
+(Levenberg-Marquardt), by default together with noisy copies of their features
+(``MLPConfig.input_noise``), is ``swarm_env.agents.training.paper_mlp``.
 """
 
 from __future__ import annotations
@@ -42,7 +43,8 @@ class MLPConfig:
     """Everything that determines a trained paper MLP.
 
     Attributes:
-        seed: seeds the Nguyen-Widrow weight initialisation (the only randomness).
+        seed: seeds the Nguyen-Widrow weight initialisation and the noisy copies (the only
+            randomness).
         hidden: tanh units in the single hidden layer (paper: 5).
         train_apertures: per kind, in ``BODY_FORCE_CLASS`` order, the apertures in
             [0, 1] of the canonical training preshapes. Default: the paper's
@@ -60,6 +62,18 @@ class MLPConfig:
         mu_dec: damping factor after an accepted step (trainlm ``mu_dec``), in (0, 1).
         mu_inc: damping factor after a rejected step (trainlm ``mu_inc``), > 1.
         mu_max: stop when the damping exceeds this (trainlm ``mu_max``).
+        input_noise: amplitude of the noisy copies of the training features, in [0, 0.5): in
+            each copy every indicator entry (features 0-4) above 0.5 moves down and every
+            other one up by U(0, input_noise), towards the patterns' boundary at 0.5, and the
+            aperture by U(-input_noise, input_noise), clipped to [0, 1].
+            The 13 preshapes' features are 0 or 1 to within 0.02, and a network fitted to
+            these 13 points alone reads a hand whose entries are a few tenths off anywhere
+            the initial weights happen to put it (93.7-96.2 % right over six seeds on the
+            independent renderer's dev images, against 95.4-96.4 % with these copies:
+            ``docs/vision/mlp_ceiling.py``); the copies keep each class's code around its
+            pattern (training with input noise, Bishop 1995). 0 with ``noise_copies`` 0: the
+            paper's fit on the 13 preshapes alone.
+        noise_copies: noisy copies of each training preshape (0: none).
     """
 
     seed: int = 0
@@ -81,6 +95,8 @@ class MLPConfig:
     mu_dec: float = 0.1
     mu_inc: float = 10.0
     mu_max: float = 1e10
+    input_noise: float = 0.1
+    noise_copies: int = 40
 
     def __post_init__(self) -> None:
         # Saved configs come back as lists; store tuples so the config stays hashable.
@@ -127,6 +143,11 @@ class MLPConfig:
             raise ValueError(f"mu_inc must be > 1, got {self.mu_inc!r}")
         if not self.mu_max > self.mu:
             raise ValueError(f"mu_max must exceed mu, got {self.mu_max!r}")
+        if not 0.0 <= self.input_noise < 0.5:
+            raise ValueError(f"input_noise must be in [0, 0.5), got {self.input_noise!r}")
+        if (isinstance(self.noise_copies, bool) or not isinstance(self.noise_copies, (int, np.integer))
+                or self.noise_copies < 0):
+            raise ValueError(f"noise_copies must be a non-negative integer, got {self.noise_copies!r}")
 
 
 def build_network(hidden: int) -> nn.Sequential:
@@ -214,7 +235,9 @@ class PaperMLP:
             if not isinstance(payload, dict) or payload.get("format") != _SAVE_FORMAT:
                 raise ValueError(f"not a {_SAVE_FORMAT} file")
             known = {f.name for f in fields(MLPConfig)}
-            config = MLPConfig(**{k: v for k, v in payload["config"].items() if k in known})
+            # a file from before the noisy copies was fitted on the 13 preshapes alone
+            saved = {"input_noise": 0.0, "noise_copies": 0, **payload["config"]}
+            config = MLPConfig(**{k: v for k, v in saved.items() if k in known})
             network = build_network(config.hidden)
             network.load_state_dict(payload["state_dict"])
             center = payload["input_center"].numpy()

@@ -8,7 +8,11 @@ Here the same network is trained on features extracted by
 ``swarm_env.vision.features.extract_features`` from images drawn by
 ``swarm_env.vision.preshapes.render_preshape`` (not on hand-typed vectors), with
 Levenberg-Marquardt as in MATLAB's ``trainlm`` (the toolbox default the paper
-most likely used), in float64, deterministically under a seed.
+most likely used), in float64, deterministically under a seed. By default each preshape's
+features also enter as ``MLPConfig.noise_copies`` noisy copies (``noisy_copies``), so that a hand
+whose features lie a little off the 13 points is read by its nearest pattern rather than by
+wherever the initial weights put it; ``MLPConfig(input_noise=0.0, noise_copies=0)`` is the
+paper's fit on the 13 points alone.
 
 ``python -m swarm_env.agents.training.paper_mlp`` trains the model and prints the paper's test table and
 the rounding accuracy over generated images as JSON.
@@ -155,12 +159,36 @@ def paper_test_set(config: MLPConfig) -> tuple[np.ndarray, np.ndarray, list[tupl
     return x, t, pairs
 
 
+# the noisy copies' own stream, apart from the Nguyen-Widrow draw that config.seed also seeds
+_NOISE_STREAM = 1
+
+
+def noisy_copies(features: np.ndarray, targets: np.ndarray, config: MLPConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The training set with ``config.noise_copies`` noisy copies of every row after it (see
+    ``MLPConfig.input_noise``): features (n (1 + copies), 6), targets repeated. Drawn from
+    ``np.random.default_rng((config.seed, 1))``; no copies when either setting is 0."""
+    x = check_features(features)
+    t = np.asarray(targets, dtype=np.float64)
+    if config.input_noise == 0.0 or config.noise_copies == 0:
+        return x, t
+    rng = np.random.default_rng((config.seed, _NOISE_STREAM))
+    copies = [x]
+    for _ in range(config.noise_copies):
+        shift = rng.uniform(0.0, config.input_noise, size=x.shape)
+        copy = np.where(x > 0.5, x - shift, x + shift)
+        copy[:, 5] = np.clip(x[:, 5] + rng.uniform(-config.input_noise, config.input_noise, size=len(x)), 0.0, 1.0)
+        copies.append(copy)
+    return np.vstack(copies), np.tile(t, config.noise_copies + 1)
+
+
 def fit_mlp(features: np.ndarray, targets: np.ndarray, config: MLPConfig) -> PaperMLP:
-    """Train the network on given features (n, 6) and class targets (n,) by Levenberg-Marquardt."""
+    """Train the network on given features (n, 6) and class targets (n,), with their noisy copies
+    (``noisy_copies``), by Levenberg-Marquardt."""
     x = check_features(features)
     t = np.asarray(targets, dtype=np.float64)
     if t.shape != (x.shape[0],) or not np.all(np.isfinite(t)):
         raise ValueError(f"targets must be finite with shape ({x.shape[0]},), got {np.shape(targets)}")
+    x, t = noisy_copies(x, t, config)
     lo, hi = x.min(axis=0), x.max(axis=0)
     center = 0.5 * (lo + hi)
     half_range = np.where(hi - lo > 1e-9, 0.5 * (hi - lo), 0.5)
@@ -201,7 +229,8 @@ def fit_mlp(features: np.ndarray, targets: np.ndarray, config: MLPConfig) -> Pap
 
 
 def train_paper_mlp(seed: int | None = None, config: MLPConfig | None = None) -> PaperMLP:
-    """Train the paper's MLP on the 13 canonical preshapes' extracted features.
+    """Train the paper's MLP on the 13 canonical preshapes' extracted features (and their noisy
+    copies, ``MLPConfig.noise_copies``).
 
     Args:
         seed: initialisation seed; overrides ``config.seed`` when given.

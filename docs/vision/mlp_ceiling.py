@@ -5,11 +5,13 @@
 Features of ``--n`` images of ``handgen.sample_set("dev", n, 0)`` are extracted once; the
 network (``swarm_env.agents.training.paper_mlp.fit_mlp``, Levenberg-Marquardt as trainlm) is then
 fitted on
-- "paper": the paper's 13 canonical preshapes (``paper_training_set``), seeds 0 .. seeds - 1;
-- "augmented_k": the 13 preshapes plus each drawn k = 4, 10, 20 more times by the project
+- "paper_exact": the paper's 13 canonical preshapes (``paper_training_set``) alone
+  (``input_noise`` 0), seeds 0 .. seeds - 1;
+- "paper": the same with MLPConfig's noisy copies of their features (the default), the same seeds;
+- "augmented_k": the 13 preshapes alone plus each drawn k = 4, 10, 20 more times by the project
   renderer at a random pose (mask or photo, half each; one fixed draw), seeds 0-4;
-- "dev_half": the 13 preshapes plus the first half of the dev images themselves, scored on the
-  second half, seeds 0-3;
+- "dev_half": the 13 preshapes alone plus the first half of the dev images themselves, scored on
+  the second half, seeds 0-3;
 and scored as the share of images whose rounded output is the right class. "pattern" is the
 indicator pattern's read (``features.pattern_class``) of the same features, for reference. One
 JSON object. The dev split only: the test split is for reporting.
@@ -71,18 +73,20 @@ def main(argv=None) -> dict:
     args = parser.parse_args(argv)
     x, kinds = dev_features(args.n)
     config = MLPConfig()
+    exact = replace(config, input_noise=0.0, noise_copies=0)
     x0, t0, pairs = paper_training_set(config)
     result = {"n_images": args.n, "split": "dev",
               "pattern": float(np.mean([pattern_class(f) == k for f, k in zip(x, kinds)]))}
-    result["paper"] = [right_share(fit_mlp(x0, t0, replace(config, seed=s)), x, kinds) for s in range(args.seeds)]
+    for name, base in (("paper_exact", exact), ("paper", config)):
+        result[name] = [right_share(fit_mlp(x0, t0, replace(base, seed=s)), x, kinds) for s in range(args.seeds)]
     for k in AUGMENT_KS:
         xa, ta = augmented_set(x0, t0, pairs, k)
-        result[f"augmented_{k}"] = [right_share(fit_mlp(xa, ta, replace(config, seed=s)), x, kinds) for s in range(5)]
+        result[f"augmented_{k}"] = [right_share(fit_mlp(xa, ta, replace(exact, seed=s)), x, kinds) for s in range(5)]
     half = args.n // 2
     readable = ~np.isnan(x[:half]).any(axis=1)
     xd = np.vstack([x0, x[:half][readable]])
     td = np.concatenate([t0, [BODY_FORCE_CLASS[k] for k in kinds[:half][readable]]])
-    result["dev_half"] = [right_share(fit_mlp(xd, td, replace(config, seed=s)), x[half:], kinds[half:])
+    result["dev_half"] = [right_share(fit_mlp(xd, td, replace(exact, seed=s)), x[half:], kinds[half:])
                           for s in range(4)]
     print(json.dumps(result))
     return result

@@ -5,8 +5,8 @@ import pytest
 import torch
 
 from swarm_env.agents.controllers.mlp import BODY_FORCE_CLASS, MLPConfig, PaperMLP
-from swarm_env.agents.training.paper_mlp import (PAPER_Y, fit_mlp, levenberg_marquardt, paper_table, rounding_report,
-                                       train_paper_mlp)
+from swarm_env.agents.training.paper_mlp import (PAPER_Y, fit_mlp, levenberg_marquardt, noisy_copies, paper_table,
+                                                 paper_training_set, rounding_report, train_paper_mlp)
 
 KINDS = tuple(BODY_FORCE_CLASS)
 
@@ -83,7 +83,51 @@ def test_paper_class_pattern_reproduced(model):
     errors = np.abs(np.array(table["output"]) - np.array(table["target"]))
     assert np.all(errors <= 0.25), table
     assert table["all_within_0.25"]
-    assert model.training["n_samples"] == 13
+    assert model.training["n_samples"] == 13 * (1 + MLPConfig().noise_copies)
+
+
+def test_noisy_copies_move_each_entry_towards_its_pattern_boundary_within_the_amplitude():
+    config = MLPConfig(input_noise=0.2, noise_copies=5, seed=3)
+    x = np.array([[1.0, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0, 1.0, 0.95], [0.3, 0.7, 0.5, 0.0, 1.0, 0.5]])
+    t = np.array([1.0, 15.0, 5.0])
+    xa, ta = noisy_copies(x, t, config)
+    assert xa.shape == (18, 6) and np.array_equal(ta, np.tile(t, 6))
+    assert np.array_equal(xa[:3], x)
+    copies = xa[3:].reshape(5, 3, 6)
+    shift = copies[..., :5] - x[None, :, :5]
+    inward = np.where(x[None, :, :5] > 0.5, -shift, shift)  # towards 0.5
+    assert np.all(inward >= 0.0) and np.all(inward <= 0.2) and inward.max() > 0.1
+    aperture = copies[..., 5] - x[None, :, 5]
+    assert np.all(np.abs(aperture) <= 0.2 + 1e-12) and aperture.min() < 0.0 < aperture.max()
+    assert np.all(copies[..., 5] >= 0.0) and np.all(copies[..., 5] <= 1.0)
+    assert (copies[:, 1, 5] == 1.0).any()  # aperture 0.95 + U(-0.2, 0.2), clipped
+    again, _ = noisy_copies(x, t, config)
+    assert np.array_equal(again, xa)
+    other, _ = noisy_copies(x, t, MLPConfig(input_noise=0.2, noise_copies=5, seed=4))
+    assert not np.array_equal(other, xa)
+    for none in (MLPConfig(input_noise=0.0), MLPConfig(noise_copies=0)):
+        plain, plain_t = noisy_copies(x, t, none)
+        assert np.array_equal(plain, x) and np.array_equal(plain_t, t)
+
+
+def test_the_paper_fit_alone_and_with_noisy_copies():
+    """input_noise 0 is the paper's fit on the 13 points; the copies keep the paper's table and
+    read features 0.15 off their pattern as its class (a mixed reading, as the independent
+    renderer's hands give), which the 13 points alone leave to the weights' start (seed 0 misreads
+    6 % of them; seeds 1-3 6-8 %)."""
+    x0, t0, _ = paper_training_set(MLPConfig())
+    exact = train_paper_mlp(seed=0, config=MLPConfig(input_noise=0.0, noise_copies=0))
+    assert exact.training["n_samples"] == 13 and exact.training["stop_reason"] == "tolerance"
+    noisy = train_paper_mlp(seed=0)
+    assert noisy.training["stop_reason"] == "tolerance"
+    np.testing.assert_allclose(noisy.predict(x0), t0, atol=1e-3)
+    assert paper_table(noisy)["all_within_0.25"]
+    rng = np.random.default_rng(0)
+    off = np.repeat(x0, 20, axis=0)
+    off[:, :5] = np.where(off[:, :5] > 0.5, off[:, :5] - 0.15, off[:, :5] + 0.15) + rng.uniform(-0.02, 0.02, (len(off), 5))
+    kinds = [KINDS[[BODY_FORCE_CLASS[k] for k in KINDS].index(c)] for c in np.repeat(t0, 20)]
+    assert noisy.classify(off) == kinds
+    assert exact.classify(off) != kinds
 
 
 def test_training_is_deterministic_under_seed(model):
@@ -103,6 +147,18 @@ def test_save_load_round_trip(model, tmp_path):
     assert loaded.config == model.config
     assert loaded.training == model.training
     assert loaded.classify(x) == model.classify(x)
+
+
+def test_a_file_from_before_the_noisy_copies_loads_as_the_fit_it_was(model, tmp_path):
+    path = model.save(tmp_path / "mlp.pt")
+    payload = torch.load(path, weights_only=True)
+    for name in ("input_noise", "noise_copies"):
+        del payload["config"][name]
+    torch.save(payload, path)
+    loaded = PaperMLP.load(path)
+    assert (loaded.config.input_noise, loaded.config.noise_copies) == (0.0, 0)
+    x = np.random.default_rng(1).uniform(0.0, 1.0, size=(20, 6))
+    assert np.array_equal(loaded.predict(x), model.predict(x))
 
 
 def test_load_errors_name_the_path(tmp_path):
@@ -141,6 +197,10 @@ def test_predict_shapes_and_bad_input(model):
         ({"mu_dec": 1.5}, "mu_dec"),
         ({"test_apertures": 0.5}, "test_apertures"),
         ({"tolerance": float("nan")}, "tolerance"),
+        ({"input_noise": 0.5}, "input_noise"),
+        ({"input_noise": -0.1}, "input_noise"),
+        ({"noise_copies": -1}, "noise_copies"),
+        ({"noise_copies": 2.0}, "noise_copies"),
     ],
 )
 def test_config_validation(kwargs, field):
