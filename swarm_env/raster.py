@@ -145,6 +145,25 @@ def cell_values(pos, maps, box, out):
             out[b, p] = maps[b, j, i]
 
 
+@njit(cache=True, nogil=True)
+def squared_distances(pos, sites):
+    """The squared distance of every particle to every site: float64 (N, M) [m^2], entry (p, s) =
+    (x_p - x_s)^2 + (y_p - y_s)^2, numpy's ((pos[:, None] - sites[None]) ** 2).sum(axis=2) bit for
+    bit (the same two squares, added in that order). pos (N, 2), sites (M, 2) [m]. The cost matrix
+    of the optimal-transport matching (task.assign_goals): numpy's (N, M, 2) temporary and its
+    reduction over a length-2 axis took 0.7 ms a swarm of 144, a fifth of the matching. nogil:
+    the matchings of a batch run on two threads (diff.DiffSwarmEnv.transport_goals)."""
+    out = np.empty((pos.shape[0], sites.shape[0]))
+    for p in range(pos.shape[0]):
+        x = pos[p, 0]
+        y = pos[p, 1]
+        for s in range(sites.shape[0]):
+            dx = x - sites[s, 0]
+            dy = y - sites[s, 1]
+            out[p, s] = dx * dx + dy * dy
+    return out
+
+
 @njit(cache=True)
 def mask_iou(swarm_mask, target_mask):
     """Intersection over union |A and B| / |A or B| of two boolean rasters of equal shape.

@@ -21,7 +21,7 @@ from scipy.optimize import linear_sum_assignment
 from swarm_env import DEFAULT_MAX_EPISODE_STEPS
 from swarm_env.physics import PhysicsConfig, lattice_block, sph
 from swarm_env.physics.solver import kernel_args
-from swarm_env.raster import (SUMMARY_SIZE, VELOCITY_MAP_SCALE, cell_shares, cell_values,
+from swarm_env.raster import (SUMMARY_SIZE, VELOCITY_MAP_SCALE, cell_shares, cell_values, squared_distances,
                               step_and_summarise_batch, step_and_summarise_parallel, summarise_batch,
                               summarise_batch_parallel, velocity_map_batch)
 from swarm_env.vision import FEATURE_NAMES, PRESHAPES, analyse, extract_features, render_preshape
@@ -382,7 +382,7 @@ def goal_sites(target: Target, cfg: EnvConfig) -> np.ndarray:
 def assign_goals(pos: np.ndarray, sites: np.ndarray) -> np.ndarray:
     """Each particle's goal, float64 (N, 2) [m]: a minimum-cost assignment of squared distances
     to distinct sites; with more particles than sites the rest head for their nearest site."""
-    cost = ((pos[:, None, :] - sites[None, :, :]) ** 2).sum(axis=2)
+    cost = squared_distances(pos, sites)
     particle, site = linear_sum_assignment(cost)
     goals = pos.copy()
     goals[particle] = sites[site]

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from swarm_env import task
-from swarm_env.raster import cell_shares, cell_values
+from swarm_env.raster import cell_shares, cell_values, squared_distances
 
 
 @pytest.mark.parametrize("supersample", [1, 2, 3, 4, 7, 8, 9, 12, 17])
@@ -57,3 +57,22 @@ def test_cell_values_reads_the_cells_numpys_index_arithmetic_picks():
     out = np.empty((5, 300), np.float32)
     cell_values(pos, maps, box, out)
     assert np.array_equal(out, expected)
+
+
+def test_squared_distances_has_the_bits_of_numpys_cost_matrix():
+    """The matching's cost matrix as ((pos[:, None] - sites[None]) ** 2).sum(axis=2) had it, byte for
+    byte (so the assignment is the same): random points, sites on the IoU raster's cell centres
+    (the goal sites), a site on a particle, one row or column."""
+    rng = np.random.default_rng(0)
+    box, cells = 1.3, 49
+    for trial in range(30):
+        n, m = (int(k) for k in rng.integers(1, 160, 2))
+        pos = rng.uniform(0.0, box, (n, 2))
+        sites = rng.uniform(0.0, box, (m, 2))
+        if trial % 2:
+            sites = (np.floor(sites * (cells / box)) + 0.5) * (box / cells)
+        sites[0] = pos[0]
+        expected = ((pos[:, None, :] - sites[None, :, :]) ** 2).sum(axis=2)
+        got = squared_distances(pos, sites)
+        assert got.shape == (n, m) and got.tobytes() == expected.tobytes()
+    assert squared_distances(np.zeros((1, 2)), np.array([[3.0, 4.0]])).tolist() == [[25.0]]
