@@ -1,4 +1,5 @@
-"""swarm_env.raster's target-raster and cell-lookup kernels against the numpy expressions they replaced."""
+"""swarm_env.raster's target-raster, cell-lookup and cost-matrix kernels against the numpy expressions
+they replaced."""
 
 import numpy as np
 import pytest
@@ -62,7 +63,7 @@ def test_cell_values_reads_the_cells_numpys_index_arithmetic_picks():
 def test_squared_distances_has_the_bits_of_numpys_cost_matrix():
     """The matching's cost matrix as ((pos[:, None] - sites[None]) ** 2).sum(axis=2) had it, byte for
     byte (so the assignment is the same): random points, sites on the IoU raster's cell centres
-    (the goal sites), a site on a particle, one row or column."""
+    (the goal sites), a site on a particle, and a one-by-one matrix."""
     rng = np.random.default_rng(0)
     box, cells = 1.3, 49
     for trial in range(30):
