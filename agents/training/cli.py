@@ -16,6 +16,7 @@ and calls it. It is the ``swarm-train`` command of an install (``run``) and, in 
     python train.py --algo apg --apg-policy mlp --env target_in_obs=false   # APG's MLP on the features
     python train.py --algo apg --no-apg-velocity   # APG without the velocity map (the default before)
     python train.py --algo apg --apg-conv-channels 64   # a wider conv policy (the long preset's)
+    python train.py --algo mlp --mlp-input-noise 0   # the paper's MLP fitted on its 13 preshapes alone
     python train.py --algo dagger        # the DAgger baseline into runs/dagger_seed0
     python train.py --algo ppo --timesteps 200000 --num-envs 16 --seed 1 --name try1
     python train.py --name try1 --resume --timesteps 400000   # continue try1 up to 400k steps
@@ -106,6 +107,9 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
     parser.add_argument("--apg-velocity", action=argparse.BooleanOptionalAction, default=defaults.apg.observe_velocity,
                         help="APG observes the velocity map (APGConfig.observe_velocity; on by default, "
                              "--no-apg-velocity for the observation before)")
+    parser.add_argument("--mlp-input-noise", type=float, default=None, metavar="A",
+                        help="amplitude of the noisy copies of the paper MLP's 13 training preshapes' features "
+                             f"(default {defaults.mlp_input_noise}; 0: the fit on the 13 points alone, as the paper)")
     parser.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                         help="a SwarmHand-v0 option (an EnvConfig field) for every learner of the run, its "
                              "value as JSON (true, 0.5, [8, 8], \"photo\"; a bare word is a string); repeat "
@@ -141,6 +145,8 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
                                   ("--apg-train-preshapes", args.apg_train_preshapes, "an APG option")):
             if value is not None:
                 parser.error(f"{flag} is {what}; --algo {args.algo} trains no APG")
+    if args.mlp_input_noise is not None and args.algo not in ("mlp", "all"):
+        parser.error(f"--mlp-input-noise is the paper MLP's; --algo {args.algo} trains no MLP")
     if args.apg_conv_channels is not None and args.apg_policy != "conv":
         parser.error(f"--apg-conv-channels is the width of APG's conv policy; --apg-policy {args.apg_policy} "
                      "has no conv layers")
@@ -169,6 +175,7 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
         timesteps = preset.total_timesteps if args.timesteps is None else args.timesteps
         return TrainConfig(algo=args.algo, total_timesteps=timesteps, num_envs=num_envs, apg=apg, env=env,
                            action_repeat=args.action_repeat,
+                           mlp_input_noise=defaults.mlp_input_noise if args.mlp_input_noise is None else args.mlp_input_noise,
                            seed=args.seed, out=args.out, name=name, resume=args.resume,
                            progress_bar=not args.no_progress, backend=args.backend,
                            ray_address=args.ray_address, num_env_runners=args.num_env_runners,

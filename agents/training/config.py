@@ -312,6 +312,10 @@ class TrainConfig:
     seed: int = 0
     """Seeds the MLP's initialisation, PPO's torch/numpy state and the training envs (env i
     gets seed + i); the eval env gets seed + EVAL_SEED_OFFSET."""
+    mlp_input_noise: float = 0.1
+    """The paper MLP's MLPConfig.input_noise (its default there too): the amplitude of the noisy
+    copies of its 13 training preshapes' features; 0 fits the 13 points alone, as the paper did
+    (swarm_env.agents.controllers.mlp.MLPConfig)."""
     resume: bool = False
     """Continue the run folder's PPO from its latest checkpoint (its saved config is used;
     only total_timesteps is taken from this config). PPO only: DAgger has no checkpoints."""
@@ -467,6 +471,8 @@ class TrainConfig:
             value = getattr(self, name)
             if not _is_real(value) or not low < value <= high:
                 raise ValueError(f"{name} must be a number in ({low}, {high}], got {value!r}")
+        if not _is_real(self.mlp_input_noise) or not 0.0 <= self.mlp_input_noise < 0.5:
+            raise ValueError(f"mlp_input_noise must be a number in [0, 0.5), got {self.mlp_input_noise!r}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
         if not _is_real(self.final_learning_rate) or self.final_learning_rate < 0:
@@ -611,6 +617,7 @@ class TrainConfig:
         data = _known_fields(cls, data)
         data.setdefault("action_repeat", 1)
         data.setdefault("lr_schedule", "constant")
+        data.setdefault("mlp_input_noise", 0.0)  # a run from before the noisy copies fitted none
         data["apg"] = APGConfig.from_dict(data.get("apg", {}))  # none before APG: it trained none (the MLP loads)
         if "env" in data:
             data["env"] = {k: tuple(v) if isinstance(v, list) else v for k, v in data["env"].items()}

@@ -39,11 +39,14 @@ from swarm_env.agents.training.throughput import ThroughputCallback, find_env_ti
 
 
 def train_mlp(cfg: TrainConfig, run_dir: Path) -> dict:
-    """Train the paper's MLP (seeded by cfg.seed) into mlp.pt and its test table into mlp_table.json."""
+    """Train the paper's MLP (seeded by cfg.seed, its noisy copies' amplitude cfg.mlp_input_noise) into
+    mlp.pt and its test table into mlp_table.json."""
+    from swarm_env.agents.controllers.mlp import MLPConfig
     from swarm_env.agents.training.paper_mlp import paper_table, train_paper_mlp
 
     start = time.perf_counter()
-    model = train_paper_mlp(seed=cfg.seed)
+    copies = MLPConfig.noise_copies if cfg.mlp_input_noise else 0  # the saved config then says "none"
+    model = train_paper_mlp(config=MLPConfig(seed=cfg.seed, input_noise=cfg.mlp_input_noise, noise_copies=copies))
     model.save(run_dir / "mlp.pt")
     table = paper_table(model)
     (run_dir / "mlp_table.json").write_text(json.dumps(table, indent=2))

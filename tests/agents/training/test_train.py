@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 
 import train
+from swarm_env.agents.controllers.mlp import MLPConfig, PaperMLP
 from swarm_env.agents.training import callbacks
 from swarm_env.agents.training import apg
 from swarm_env.agents.training.config import PRESETS, APGConfig, TrainConfig, read_run_config
+from swarm_env.agents.training.pipeline import train_mlp
 from swarm_env.agents.training.ppo import latest_checkpoint, load_policy_controller, make_vec_env, resume_state_path
 from swarm_env.env import SwarmHandEnv
 
@@ -498,6 +500,27 @@ def test_apg_flags_without_an_apg_to_apply_to_are_clear_errors(capsys):
     with pytest.raises(SystemExit):
         train.parse_args(["--algo", "apg", "--apg-conv-channels", "0"])
     assert "apg.conv_channels must be an integer >= 1" in capsys.readouterr().err
+
+
+def test_mlp_input_noise_is_the_mlps_and_honoured(tmp_path, capsys):
+    """--mlp-input-noise reaches the MLP stage and the saved model (0: the 13 preshapes alone, no
+    copies); the default is MLPConfig's; a value out of range or without an MLP to train is refused."""
+    assert TrainConfig().mlp_input_noise == MLPConfig().input_noise
+    assert train.parse_args(["--algo", "mlp", "--mlp-input-noise", "0"]).mlp_input_noise == 0.0
+    assert train.parse_args(["--mlp-input-noise", "0.2"]).mlp_input_noise == 0.2
+    for value, noise, copies, samples in ((0.0, 0.0, 0, 13), (0.2, 0.2, 40, 13 * 41)):
+        run = tmp_path / f"noise{value}"
+        run.mkdir()
+        train_mlp(TrainConfig(algo="mlp", mlp_input_noise=value), run)
+        model = PaperMLP.load(run / "mlp.pt")
+        assert (model.config.input_noise, model.config.noise_copies, model.training["n_samples"]) == \
+            (noise, copies, samples)
+    for argv, reason in ((["--algo", "ppo", "--mlp-input-noise", "0"], "--algo ppo trains no MLP"),
+                         (["--mlp-input-noise", "0.5"], "mlp_input_noise must be a number in [0, 0.5)")):
+        with pytest.raises(SystemExit):
+            train.parse_args(argv)
+        assert reason in capsys.readouterr().err
+    assert TrainConfig.from_dict({"algo": "mlp"}).mlp_input_noise == 0.0  # a run folder from before
 
 
 def test_unknown_algo_is_a_clear_error(capsys):
