@@ -75,11 +75,11 @@ def wall_slope(x, length, gap, c0):
 
 @njit(cache=True)
 def _cell_with_slope(x, length, cells):
-    # sph.split_cell(sph.cell_coordinate(x, length, cells), cells) (the same operations, so the
-    # same f) and d f / d x: cells / length between the end regions' centres, 0 where f is clamped
-    u_raw = x * cells / length - 0.5
-    k0, k1, f = sph.split_cell(min(max(u_raw, 0.0), cells - 1.0), cells)
-    return k0, k1, f, (cells / length if 0.0 < u_raw < cells - 1.0 else 0.0)
+    # sph.split_cell(sph.cell_coordinate(x, length, cells), cells) (so the same f) and d f / d x:
+    # cells / length between the end regions' centres, 0 where the coordinate is clamped
+    u = sph.cell_coordinate(x, length, cells)
+    k0, k1, f = sph.split_cell(u, cells)
+    return k0, k1, f, (cells / length if 0.0 < u < cells - 1.0 else 0.0)
 
 
 @njit(cache=True)
