@@ -67,7 +67,7 @@ def load_engine(root: Path, tag: str) -> tuple[types.ModuleType, types.ModuleTyp
 
 def _env_states(n_envs: int):
     """n_envs default env states after WARM_STEPS random steps, a random field, the kernel's
-    arguments and the adjoint's incoming gradients."""
+    arguments, the adjoint's incoming gradients and the substeps of an env step."""
     from swarm_env.vector import SwarmHandVectorEnv
 
     venv = SwarmHandVectorEnv(num_envs=n_envs)
@@ -78,7 +78,7 @@ def _env_states(n_envs: int):
     cfg = venv.config
     field = rng.uniform(-1.0, 1.0, (n_envs, cfg.region_rows, cfg.region_cols, 2)) * cfg.max_force
     grads = rng.standard_normal((2, *venv._pos.shape))
-    return venv._pos.copy(), venv._vel.copy(), field, venv._summary._physics, grads
+    return venv._pos.copy(), venv._vel.copy(), field, venv._summary._physics, grads, cfg.substeps
 
 
 def _dam_break_state():
@@ -92,7 +92,7 @@ def _dam_break_state():
 
 def _env_calls(sph, adjoint, cases, env):
     """forward (and adjoint) of one tree's modules on the env states: calls returning their outputs."""
-    pos, vel, field, args, grads = env
+    pos, vel, field, args, grads, substeps = env
     n_envs, n = pos.shape[:2]
     workspaces = sph.new_batch_workspace(n_envs, n)
 
@@ -104,7 +104,7 @@ def _env_calls(sph, adjoint, cases, env):
 
     calls = {"forward": forward}
     if "adjoint" in cases:
-        pos_hist = np.empty((n_envs, args[12] + 1, n, 2))
+        pos_hist = np.empty((n_envs, substeps + 1, n, 2))
         vel_hist = np.empty_like(pos_hist)
         recorded = sph.new_batch_workspace(n_envs, n)
         adjoint.step_swarms_recorded(pos.copy(), vel.copy(), field, *args, pos_hist, vel_hist, recorded)
