@@ -27,7 +27,8 @@ Pipeline (every stage is in ``analyse``, which the debugging CLI draws):
    Then: reject noise, median filter, opening, the largest component, pinholes filled.
 3. Forearm: where the mask meets the image border, a walk along the skeleton's ridge from the
    border stops at the wrist (where the stroke narrows to a finger, or at the palm's first
-   branch point); the arm's skeleton and its inscribed disks are removed, unless the walk
+   branch point; the outline's bumps are pruned from the skeleton it walks); the arm's skeleton
+   and its inscribed disks, cut straight across the arm at the wrist, are removed, unless the walk
    would cut a finger off (a palm at the border, its arm out of view) or ran through a
    stroke no wider than the rest (a finger cut by the border).
 4. Sobel edges give the perimeter P; the mean stroke width is w = 2 A / P (A = hand area).
@@ -62,8 +63,8 @@ import cv2
 import numpy as np
 
 from swarm_env.vision import segmenter
-from swarm_env.vision.kernels import (best_branch_split, foreground_pixels, outline_tip, skeleton_longest_path,
-                                      walk_from_tip, zhang_suen_thin)
+from swarm_env.vision.kernels import (best_branch_split, foreground_pixels, outline_tip, prune_spurs,
+                                      skeleton_longest_path, walk_from_tip, zhang_suen_thin)
 
 FEATURE_NAMES = ("line_edge", "u_fit", "v_fit", "two_curves_fit", "one_curve_fit", "aperture")
 INDICATOR_PATTERN = {
@@ -153,6 +154,12 @@ ARM_WIDENING = 1.6  # ... unless the walk's stroke is this much wider than the h
 # finger: the walk ran from a palm at the border into a finger, and there is no arm to cut.
 CUT_FINGER_SHARE = 0.2
 WRIST_DROP = 0.62  # the forearm ends where the stroke narrows below this share of its width
+# The wrist is a straight cut across the arm's axis, WRIST_CUT_SHIFT of the arm's radius beyond
+# the last inscribed disk's centre (dev seeds 5-8, 4,000 images: 0 -> 96.98 %, 0.5 -> 97.10 %,
+# 1 -> 96.85 % read right), reaching WRIST_CUT_PAD beyond the palm's and the arm's radii [px].
+WRIST_CUT_SHIFT = 0.5
+WRIST_CUT_PAD = 2.0
+SPUR_FLOOR = 3.0  # the forearm's walk ignores skeleton spurs shorter than this [px] (or the radius)
 PINHOLE_FRACTION = 0.02  # holes below this fraction of the hand's area are filled
 # Decision margins (dimensionless) and the logistic widths that soften them.
 LINE_SAG = 0.1  # whole stroke: sagitta / length below this -> one straight line
@@ -560,22 +567,59 @@ def _largest_component(binary: np.ndarray) -> np.ndarray:
     return (labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
 
 
+def _straighten_wrist(arm, crop, side, centre, radius, palm_radius):
+    """Make the arm's cut at the wrist straight, in place.
+
+    The arm's inscribed disks bite a round notch into a palm wider than the arm and leave the
+    palm's sides as horns beside it, which the skeleton and the branch tests then read as
+    fingers. Near the last disk (within palm_radius + radius + WRIST_CUT_PAD of its centre) the
+    arm is instead what lies behind a line across the arm's axis, WRIST_CUT_SHIFT radii beyond
+    the centre. The axis runs from the middle of the mask's contact with the border on the
+    given side (0 top, 1 left, 2 bottom, 3 right of the crop: the walk's first steps follow one
+    of the forks thinning leaves at the arm's cut end) to the centre.
+
+    arm: uint8 (H, W) crop of the arm's disks, changed; crop: the hand mask with its 2-pixel
+    margin; centre: the last disk's (row, col); radius, palm_radius: the arm's inscribed radius
+    there and the stroke's at the walk's stop [px]."""
+    r, c = int(centre[0]), int(centre[1])
+    line = (crop[2], crop[:, 2], crop[-3], crop[:, -3])[side]
+    middle = float(np.flatnonzero(line).mean())
+    entry = ((2.0, middle), (middle, 2.0), (crop.shape[0] - 3.0, middle), (middle, crop.shape[1] - 3.0))[side]
+    axis = np.array([r - entry[0], c - entry[1]])
+    norm = float(np.hypot(*axis))
+    if norm == 0.0:
+        return
+    reach = palm_radius + radius + WRIST_CUT_PAD
+    top, left = max(0, r - int(reach) - 1), max(0, c - int(reach) - 1)
+    rr, cc = np.mgrid[top:min(crop.shape[0], r + int(reach) + 2), left:min(crop.shape[1], c + int(reach) + 2)]
+    near = np.hypot(rr - r, cc - c) < reach
+    behind = (rr - r) * axis[0] + (cc - c) * axis[1] < WRIST_CUT_SHIFT * radius * norm
+    window = arm[top:top + rr.shape[0], left:left + rr.shape[1]]
+    window[near] = behind[near]
+
+
 def _cut_forearm(crop, skel, offset, shape):
     """Remove the forearm that enters the hand from the image border, at the wrist.
 
     crop: the hand mask cropped with a 2-pixel margin, skel its skeleton, offset the crop's
     (row, col) in the image of the given shape. From the skeleton pixel nearest the border
     (thinning leaves a fork, not always a tip, at the arm's cut end) the walk follows the
-    arm's ridge inward (``walk_from_tip``) until the stroke narrows to a finger or the
-    skeleton branches (the palm's fingers). Returns the skeleton without the walk (its largest
-    component) and the mask without the arm's inscribed disks along the walk; both unchanged
+    arm's ridge inward (``walk_from_tip``, on the skeleton without its spurs, ``prune_spurs``)
+    until the stroke narrows to a finger or the skeleton branches (the palm's fingers). Returns
+    the skeleton without the walk (its largest component) and the mask without the arm's
+    inscribed disks along the walk, cut straight at the wrist (``_straighten_wrist``); both unchanged
     when the mask does not touch the border, when the walk cut a finger's worth off beside
     what it keeps (CUT_FINGER_SHARE: a palm at the border, its arm out of view, whose walk
     ran into a finger), or when it kept less than MIN_HAND_SHARE of the skeleton along a
     stroke no wider than the rest (a finger cut by the border, no arm; ARM_WIDENING).
     On the dev split's masks with a forearm (1,346 of seeds 5-8) these two tests raise the
     share read right from 96.1 to 97.8 % (all 4,000 masks: 98.1 to 98.7 %), and on its photos
-    with a forearm (673) from 88.9 to 90.2 % (all 2,000: 91.2 to 91.6 %)."""
+    with a forearm (673) from 88.9 to 90.2 % (all 2,000: 91.2 to 91.6 %). The spurs' pruning
+    with the walk's step past one-pixel hooks, and then the straight wrist, raise the share of
+    those 4,000 images (masks and photos) read right from 96.58 to 96.68 and 97.10 % (forearm:
+    94.9 to 96.4 %); on seeds 0 and 3 (2,000, not tuned on) from 96.55 to 97.10 % (forearm:
+    96.0 to 97.6 %), eleven images fixed and none broken. The project's renderer never touches
+    the border, so its features (the env's observations) are unchanged."""
     h, w = shape
     r0, c0 = offset
     mask = crop[2:-2, 2:-2]
@@ -583,7 +627,10 @@ def _cut_forearm(crop, skel, offset, shape):
     if not any(touches):
         return skel, crop
     dist = cv2.distanceTransform(crop, cv2.DIST_L2, 3)
-    rows, cols = foreground_pixels(skel)
+    # The walk follows the ridge without the traces of the outline's bumps: a ragged arm's
+    # spurs read as branches, and the walk stopped on them short of the wrist.
+    ridge = prune_spurs(skel, dist, SPUR_FLOOR)
+    rows, cols = foreground_pixels(ridge)
     if rows.size < 3:
         return skel, crop
     far = 10 ** 6
@@ -595,7 +642,7 @@ def _cut_forearm(crop, skel, offset, shape):
     # lie within that many steps, and are no wrist.
     contact = max(int(mask[0].sum()) * touches[0], int(mask[-1].sum()) * touches[2],
                   int(mask[:, 0].sum()) * touches[1], int(mask[:, -1].sum()) * touches[3])
-    walk = walk_from_tip(skel, dist, int(rows[start]), int(cols[start]), WRIST_DROP,
+    walk = walk_from_tip(ridge, dist, int(rows[start]), int(cols[start]), WRIST_DROP,
                          int(0.8 * contact) + 2, skel.shape[0] + skel.shape[1])
     if len(walk) < 3:
         return skel, crop
@@ -617,6 +664,11 @@ def _cut_forearm(crop, skel, offset, shape):
     arm = np.zeros_like(crop)
     for (r, c), rad in zip(walk[:max(last, 0)], radii[:max(last, 0)]):
         cv2.circle(arm, (int(c), int(r)), int(rad + 1.5), 1, -1)
+    if last >= 2:
+        side = int(np.argmin([rows[start] + r0 if touches[0] else far, cols[start] + c0 if touches[1] else far,
+                              h - 1 - rows[start] - r0 if touches[2] else far,
+                              w - 1 - cols[start] - c0 if touches[3] else far]))
+        _straighten_wrist(arm, crop, side, walk[last - 1], float(radii[last - 1]), float(radii[-1]))
     hand = _largest_component(crop * (1 - arm))
     return cut_skel, hand
 

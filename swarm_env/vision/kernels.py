@@ -302,12 +302,29 @@ def _crossing_number(skel, r, c):
 
 
 @njit(cache=True)
+def _leads_on(skel, seen, r, c, rr, cc):
+    """Whether a walk at (r, c) that steps to its skeleton neighbour (rr, cc), marking every
+    neighbour of (r, c) seen, can step on from there: (rr, cc) has a skeleton neighbour that is
+    not seen and not a neighbour of (r, c)."""
+    dr, dc = neighbour_offsets()
+    h, w = skel.shape
+    for j in range(8):
+        r2 = rr + dr[j]
+        c2 = cc + dc[j]
+        if (0 <= r2 < h and 0 <= c2 < w and skel[r2, c2] != 0 and not seen[r2, c2]
+                and max(abs(r2 - r), abs(c2 - c)) > 1):
+            return True
+    return False
+
+
+@njit(cache=True)
 def walk_from_tip(skel, dist, start_r, start_c, drop, min_steps, max_steps):
     """Walk along a skeleton from a tip until the stroke narrows or branches.
 
     skel: (H, W) uint8 skeleton; dist: (H, W) float32 distance to the background (pixels);
     (start_r, start_c): a skeleton pixel, the tip the walk starts at; each step goes to the
-    unvisited neighbour of largest dist (along the ridge). After min_steps steps the walk stops
+    unvisited neighbour of largest dist (along the ridge) among those the walk can go on from
+    (``_leads_on``; the ragged cut end of an arm leaves one-pixel hooks), if any. After min_steps steps the walk stops
     once dist falls below drop * (the largest dist met so far), or at a branch point: the
     pixel or one of its skeleton neighbours has a crossing number >= 3 (a step can pass a
     branch pixel diagonally). max_steps bounds the walk. Returns an (n, 2) int64 array of the
@@ -326,6 +343,7 @@ def walk_from_tip(skel, dist, start_r, start_c, drop, min_steps, max_steps):
     while n <= max_steps:
         nr = -1
         nc = -1
+        best_leads_on = False
         branch = _crossing_number(skel, r, c) > 2
         for j in range(8):
             rr = r + dr[j]
@@ -334,9 +352,13 @@ def walk_from_tip(skel, dist, start_r, start_c, drop, min_steps, max_steps):
                 continue
             if _crossing_number(skel, rr, cc) > 2:
                 branch = True
-            if not seen[rr, cc] and (nr < 0 or dist[rr, cc] > dist[nr, nc]):
+            if seen[rr, cc]:
+                continue
+            leads_on = _leads_on(skel, seen, r, c, rr, cc)
+            if nr < 0 or (leads_on and not best_leads_on) or (leads_on == best_leads_on and dist[rr, cc] > dist[nr, nc]):
                 nr = rr
                 nc = cc
+                best_leads_on = leads_on
         if branch and n > min_steps:
             break
         if nr < 0:
@@ -356,6 +378,59 @@ def walk_from_tip(skel, dist, start_r, start_c, drop, min_steps, max_steps):
         if n > min_steps and dist[r, c] < drop * widest:
             break
     return out[:n]
+
+
+@njit(cache=True)
+def prune_spurs(skel, dist, floor):
+    """A copy of a skeleton without its spurs: the traces of bumps on a ragged outline.
+
+    From every tip (crossing number 1) the trace follows the skeleton, orthogonal steps first,
+    to the first junction (crossing number >= 3). A trace that reaches one in fewer than
+    max(floor, dist at the junction) steps stays inside the stroke's inscribed disk there: a
+    bump, not a branch, and its pixels (the junction's not) are removed. A finger leaves a palm
+    or a hand's base by more than the radius there, so it stays. One pass over the tips, in
+    row-major order.
+
+    skel: (H, W) uint8 skeleton; dist: (H, W) float32 distance to the background (pixels);
+    floor: the shortest trace kept at any junction (pixels). Returns (H, W) uint8.
+    """
+    dr, dc = neighbour_offsets()
+    h, w = skel.shape
+    out = skel.copy()
+    rows, cols = foreground_pixels(skel)
+    visited = np.zeros((h, w), np.int64)  # the trace's number (1 + index of its tip) where it has been
+    trace = np.empty((rows.size, 2), np.int64)
+    for t in range(rows.size):
+        r, c = rows[t], cols[t]
+        if _crossing_number(skel, r, c) != 1:
+            continue
+        mark = t + 1
+        n = 0
+        junction = False
+        while True:
+            visited[r, c] = mark
+            if n > 0 and _crossing_number(skel, r, c) >= 3:
+                junction = True
+                break
+            trace[n, 0] = r
+            trace[n, 1] = c
+            n += 1
+            nr = -1
+            nc = -1
+            for j in (0, 2, 4, 6, 1, 3, 5, 7):  # orthogonal neighbours first: a corner's
+                rr = r + dr[j]                  # diagonal is taken after its corner pixel
+                cc = c + dc[j]
+                if 0 <= rr < h and 0 <= cc < w and skel[rr, cc] != 0 and visited[rr, cc] != mark:
+                    nr = rr
+                    nc = cc
+                    break
+            if nr < 0:
+                break
+            r, c = nr, nc
+        if junction and n < max(floor, dist[r, c]):
+            for i in range(n):
+                out[trace[i, 0], trace[i, 1]] = 0
+    return out
 
 
 @njit(cache=True)

@@ -316,6 +316,36 @@ def test_forearm_cut_keeps_the_fingers(name, kind, rule, monkeypatch):
     assert pattern_class(analyse(path)["features"]) != kind  # the rule is what reads it right
 
 
+@pytest.mark.parametrize("name, kind, part", [
+    # an arm whose ragged outline left a skeleton spur: the walk stopped on it short of the wrist
+    ("forearm_spur_line.png", "line", "prune_spurs"),
+    # a palm wider than the arm: the disks' round notch left two horns beside the wrist
+    ("forearm_wide_palm_u.png", "u", "_straighten_wrist"),
+])
+def test_forearm_walk_and_wrist_cut(name, kind, part, monkeypatch):
+    """Masks of handgen's dev split (seeds 5 and 3) that the forearm cut misread before each part."""
+    from pathlib import Path
+
+    from swarm_env.vision import features
+
+    path = str(Path(__file__).parent / "data" / name)
+    assert pattern_class(analyse(path)["features"]) == kind
+    monkeypatch.setattr(features, part, {"prune_spurs": lambda skel, dist, floor: skel.copy(),
+                                         "_straighten_wrist": lambda *args: None}[part])
+    assert pattern_class(analyse(path)["features"]) != kind  # the part is what reads it right
+
+
+def test_forearm_walk_leaves_a_hooked_cut_end():
+    """A U mask of handgen's dev split (seed 3) whose arm's cut end thinned to a one-pixel hook:
+    the walk from the border stepped into it and stopped, and the arm stayed on (read as a line);
+    kernels' test_walk_from_tip_stops_at_the_branch_and_not_in_a_hook has the rule on its own."""
+    from pathlib import Path
+
+    info = analyse(str(Path(__file__).parent / "data" / "forearm_hooked_end_u.png"))
+    assert pattern_class(info["features"]) == "u"
+    assert not info["mask"][-1].any()  # the arm that entered from the bottom border is cut off
+
+
 def test_confidence():
     """In [0, 1]; every canonical preshape reads sure; a shape between two classes (a V whose
     arms bend a little: straight or curved?) reads less sure than the clear V."""

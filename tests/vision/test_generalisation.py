@@ -38,15 +38,16 @@ def test_masks_meet_the_targets(figures):
 
 def test_reached_levels_hold(figures):
     """Regression guard a margin below the levels reached with the shipped photo segmenter, on
-    these 100 images of each split: right 0.96 / 0.97 (dev / test), photos 0.94 / 0.96, paper
-    MLP 0.96 / 0.97 with its noisy training copies (fitted on the 13 preshapes alone 0.94 / 0.93,
-    which the test split's floor refuses). With the segmenters before and the MLP fitted on the 13
+    these 100 images of each split: right 0.98 / 0.98 (dev / test), photos 0.96 / 0.96, paper
+    MLP 0.98 / 0.98 with its noisy training copies and the forearm cut's straight wrist (before the
+    straight wrist 0.96 / 0.97, 0.94 / 0.96, 0.96 / 0.97); fitted on the 13 preshapes alone 0.98 /
+    0.95 (before the straight wrist 0.94 / 0.93; test_paper_mlp tells the two fits apart). With the segmenters before and the MLP fitted on the 13
     preshapes alone (right, photos, MLP): 14,000 photos x 22 epochs 0.97 / 0.98, 0.96 / 0.98,
     0.96 / 0.92; 12,000 x 20 0.95 / 0.94, 0.92 / 0.90, 0.94 / 0.90; the first segmenter, trained
     on handgen only, 0.97 / 0.92, 0.96 / 0.86, 0.96 / 0.88; the hand-made cues alone 0.90 / 0.86,
     0.82 / 0.74, 0.88 / 0.81, which fail these floors. The full test split's figures are below
     the issue's targets."""
-    right, photo, mlp = {"dev": (0.93, 0.9, 0.93), "test": (0.94, 0.92, 0.94)}[figures["split"]]
+    right, photo, mlp = {"dev": (0.96, 0.92, 0.96), "test": (0.95, 0.92, 0.95)}[figures["split"]]
     assert figures["pattern_right"] >= right, figures["pattern_right_per_class_and_style"]
     assert figures["pattern_right_per_style"]["photo"] >= photo
     assert figures["mlp_class_right"] >= mlp
@@ -69,8 +70,8 @@ def test_aperture_follows_the_drawn_gap_on_masks(figures):
 
 @pytest.mark.xfail(strict=True, raises=AssertionError,  # any other error is a failure, not the expected one
                    reason="issues 10 and 25's targets are not all reached: on these 100 images a "
-                          "split the pattern reads 0.96-0.97 right; on the full test split the paper "
-                          "MLP reads 96.8 % and the aperture's Spearman stays below 0.9 (README)")
+                          "split the pattern reads 0.98 right; on the full test split the paper "
+                          "MLP reads 97.0 %, u is read as line_curve 3 % and the aperture's Spearman stays below 0.9 (README)")
 def test_issue_targets(figures):
     assert figures["pattern_right"] >= 0.97
     assert min(figures["pattern_right_per_class"].values()) >= 0.93

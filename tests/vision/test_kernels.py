@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from swarm_env.vision import handgen
-from swarm_env.vision.kernels import thinning_table, zhang_suen_thin
+from swarm_env.vision.kernels import prune_spurs, thinning_table, walk_from_tip, zhang_suen_thin
 
 
 def _full_scan_thinning(mask):
@@ -70,3 +70,40 @@ def test_thin_shapes_have_known_skeletons():
     line[6, 2:10] = 1  # already one pixel wide: nothing to remove but its end pixels' B < 3 keeps them
     np.testing.assert_array_equal(zhang_suen_thin(line), line)
     assert not zhang_suen_thin(np.zeros((6, 6), np.uint8)).any()
+
+
+def _tee(spur: int) -> np.ndarray:
+    """A skeleton: a horizontal ridge (row 10, columns 2-37) with a vertical side branch of
+    ``spur`` pixels leaving it at column 20."""
+    skel = np.zeros((40, 40), np.uint8)
+    skel[10, 2:38] = 1
+    skel[11:11 + spur, 20] = 1
+    return skel
+
+
+def test_prune_spurs_removes_the_traces_shorter_than_the_radius():
+    dist = np.full((40, 40), 6.0, np.float32)  # the stroke's inscribed radius at the junction: 6 px
+    short, long = _tee(4), _tee(12)
+    pruned = prune_spurs(short, dist, 3.0)
+    np.testing.assert_array_equal(pruned, _tee(0))  # the 4-pixel spur goes, the ridge stays whole
+    np.testing.assert_array_equal(prune_spurs(long, dist, 3.0), long)  # a branch past the radius stays
+    np.testing.assert_array_equal(prune_spurs(short, np.zeros_like(dist), 5.0), _tee(0))  # the floor
+    np.testing.assert_array_equal(prune_spurs(short, np.zeros_like(dist), 4.0), short)
+    line = np.zeros((9, 9), np.uint8)
+    line[4, 1:8] = 1  # no junction: a lone stroke is no spur, however short
+    np.testing.assert_array_equal(prune_spurs(line, np.full((9, 9), 9.0, np.float32), 3.0), line)
+
+
+def test_walk_from_tip_stops_at_the_branch_and_not_in_a_hook():
+    dist = np.zeros((40, 40), np.float32)
+    dist[10, :] = np.arange(40, dtype=np.float32) / 4.0  # the ridge deepens toward the branch
+    skel = _tee(12)
+    walk = walk_from_tip(skel, dist, 10, 2, 0.1, 2, 100)
+    assert tuple(walk[0]) == (10, 2) and abs(int(walk[-1][1]) - 20) <= 1 and set(walk[:, 0]) == {10}
+    # A one-pixel hook at the start (the ragged cut end of an arm, row 11) that lies deeper than
+    # the ridge: the walk takes the ridge, which leads on, rather than stopping in the hook.
+    hooked = skel.copy()
+    hooked[11, 2] = 1
+    dist[11, 2] = 5.0
+    walk = walk_from_tip(hooked, dist, 10, 2, 0.1, 2, 100)
+    assert len(walk) > 10 and abs(int(walk[-1][1]) - 20) <= 1

@@ -10,10 +10,10 @@ from swarm_env.agents.training.paper_mlp import train_paper_mlp
 
 
 def test_report_names_the_files_it_writes(tmp_path):
-    """A tiny dev sweep (20 images of seed 0, with misreads among them, so the gallery is drawn):
+    """A tiny dev sweep (60 images of seed 0, with misreads among them, so the gallery is drawn):
     sweep.json lists the confusion matrices and the gallery, each exists, and the gallery is a
     JPEG with one row of tiles per misread image shown."""
-    report = vision_sweep.run("dev", n=20, project_n=0, seed=0, out=tmp_path, model=train_paper_mlp(seed=0))
+    report = vision_sweep.run("dev", n=60, project_n=0, seed=0, out=tmp_path, model=train_paper_mlp(seed=0))
     saved = json.loads((tmp_path / "sweep.json").read_text())
     assert saved["independent"]["files"] == report["independent"]["files"]
     files = report["independent"]["files"]
