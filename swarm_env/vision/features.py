@@ -618,7 +618,8 @@ def _cut_forearm(crop, skel, offset, shape):
     with the walk's step past one-pixel hooks, and then the straight wrist, raise the share of
     those 4,000 images (masks and photos) read right from 96.58 to 96.68 and 97.10 % (forearm:
     94.9 to 96.4 %); on seeds 0 and 3 (2,000, not tuned on) from 96.55 to 97.10 % (forearm:
-    96.0 to 97.6 %), eleven images fixed and none broken. The project's renderer never touches
+    96.0 to 97.6 %), eleven images fixed and none broken; on seeds 10-13 (4,000, read after the
+    change) from 96.18 to 96.65 % (forearm: 94.5 to 95.9 %). The project's renderer never touches
     the border, so its features (the env's observations) are unchanged."""
     h, w = shape
     r0, c0 = offset
