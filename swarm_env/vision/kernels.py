@@ -324,11 +324,11 @@ def walk_from_tip(skel, dist, start_r, start_c, drop, min_steps, max_steps):
     skel: (H, W) uint8 skeleton; dist: (H, W) float32 distance to the background (pixels);
     (start_r, start_c): a skeleton pixel, the tip the walk starts at; each step goes to the
     unvisited neighbour of largest dist (along the ridge) among those the walk can go on from
-    (``_leads_on``; the ragged cut end of an arm leaves one-pixel hooks), if any. After min_steps steps the walk stops
-    once dist falls below drop * (the largest dist met so far), or at a branch point: the
-    pixel or one of its skeleton neighbours has a crossing number >= 3 (a step can pass a
-    branch pixel diagonally). max_steps bounds the walk. Returns an (n, 2) int64 array of the
-    visited (row, col), the last being the stop.
+    (``_leads_on``; the ragged cut end of an arm leaves one-pixel hooks), if any. After
+    min_steps steps the walk stops once dist falls below drop * (the largest dist met so far),
+    or at a branch point: the pixel or one of its skeleton neighbours has a crossing number
+    >= 3 (a step can pass a branch pixel diagonally). max_steps bounds the walk. Returns an
+    (n, 2) int64 array of the visited (row, col), the last being the stop.
     """
     dr, dc = neighbour_offsets()
     h, w = skel.shape
@@ -355,7 +355,8 @@ def walk_from_tip(skel, dist, start_r, start_c, drop, min_steps, max_steps):
             if seen[rr, cc]:
                 continue
             leads_on = _leads_on(skel, seen, r, c, rr, cc)
-            if nr < 0 or (leads_on and not best_leads_on) or (leads_on == best_leads_on and dist[rr, cc] > dist[nr, nc]):
+            if (nr < 0 or (leads_on and not best_leads_on)
+                    or (leads_on == best_leads_on and dist[rr, cc] > dist[nr, nc])):
                 nr = rr
                 nc = cc
                 best_leads_on = leads_on
