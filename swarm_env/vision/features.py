@@ -567,7 +567,7 @@ def _largest_component(binary: np.ndarray) -> np.ndarray:
     return (labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
 
 
-def _straighten_wrist(arm, crop, side, centre, radius, palm_radius):
+def _straighten_wrist(arm, side, contact, centre, radius, palm_radius):
     """Make the arm's cut at the wrist straight, in place.
 
     The arm's inscribed disks bite a round notch into a palm wider than the arm and leave the
@@ -575,23 +575,23 @@ def _straighten_wrist(arm, crop, side, centre, radius, palm_radius):
     fingers. Near the last disk (within palm_radius + radius + WRIST_CUT_PAD of its centre) the
     arm is instead what lies behind a line across the arm's axis, WRIST_CUT_SHIFT radii beyond
     the centre. The axis runs from the middle of the mask's contact with the border on the
-    given side (0 top, 1 left, 2 bottom, 3 right of the crop: the walk's first steps follow one
-    of the forks thinning leaves at the arm's cut end) to the centre.
+    given side (0 top, 1 left, 2 bottom, 3 right: the walk's first steps follow one of the forks
+    thinning leaves at the arm's cut end) to the centre.
 
-    arm: uint8 (H, W) crop of the arm's disks, changed; crop: the hand mask with its 2-pixel
-    margin; centre: the last disk's (row, col); radius, palm_radius: the arm's inscribed radius
-    there and the stroke's at the walk's stop [px]."""
+    arm: uint8 (H, W) the arm's disks in the crop of the hand mask with its 2-pixel margin,
+    changed; contact: the mask's pixels along that border (without the margin); centre: the
+    last disk's (row, col) in the crop; radius, palm_radius: the arm's inscribed radius there
+    and the stroke's at the walk's stop [px]."""
     r, c = int(centre[0]), int(centre[1])
-    line = (crop[2], crop[:, 2], crop[-3], crop[:, -3])[side]
-    middle = float(np.flatnonzero(line).mean())
-    entry = ((2.0, middle), (middle, 2.0), (crop.shape[0] - 3.0, middle), (middle, crop.shape[1] - 3.0))[side]
+    middle = float((np.flatnonzero(contact) + 2).mean())  # in the crop, past its margin
+    entry = ((2.0, middle), (middle, 2.0), (arm.shape[0] - 3.0, middle), (middle, arm.shape[1] - 3.0))[side]
     axis = np.array([r - entry[0], c - entry[1]])
     norm = float(np.hypot(*axis))
     if norm == 0.0:
         return
     reach = palm_radius + radius + WRIST_CUT_PAD
     top, left = max(0, r - int(reach) - 1), max(0, c - int(reach) - 1)
-    rr, cc = np.mgrid[top:min(crop.shape[0], r + int(reach) + 2), left:min(crop.shape[1], c + int(reach) + 2)]
+    rr, cc = np.mgrid[top:min(arm.shape[0], r + int(reach) + 2), left:min(arm.shape[1], c + int(reach) + 2)]
     near = np.hypot(rr - r, cc - c) < reach
     behind = (rr - r) * axis[0] + (cc - c) * axis[1] < WRIST_CUT_SHIFT * radius * norm
     window = arm[top:top + rr.shape[0], left:left + rr.shape[1]]
@@ -634,15 +634,16 @@ def _cut_forearm(crop, skel, offset, shape):
     rows, cols = foreground_pixels(ridge)
     if rows.size < 3:
         return skel, crop
+    # Each ridge pixel's distance to the image border on every side the mask touches (in the
+    # order of touches: top, left, bottom, right); the walk starts nearest it.
     far = 10 ** 6
-    to_border = np.minimum(
-        np.minimum(np.where(touches[0], rows + r0, far), np.where(touches[2], h - 1 - rows - r0, far)),
-        np.minimum(np.where(touches[1], cols + c0, far), np.where(touches[3], w - 1 - cols - c0, far)))
-    start = int(np.argmin(to_border))
+    to_sides = np.stack([np.where(touches[0], rows + r0, far), np.where(touches[1], cols + c0, far),
+                         np.where(touches[2], h - 1 - rows - r0, far), np.where(touches[3], w - 1 - cols - c0, far)])
+    start = int(np.argmin(to_sides.min(axis=0)))
+    borders = (mask[0], mask[:, 0], mask[-1], mask[:, -1])
     # The arm's width where it crosses the border: the forks thinning leaves at its cut end
     # lie within that many steps, and are no wrist.
-    contact = max(int(mask[0].sum()) * touches[0], int(mask[-1].sum()) * touches[2],
-                  int(mask[:, 0].sum()) * touches[1], int(mask[:, -1].sum()) * touches[3])
+    contact = max(int(line.sum()) * touch for line, touch in zip(borders, touches))
     walk = walk_from_tip(ridge, dist, int(rows[start]), int(cols[start]), WRIST_DROP,
                          int(0.8 * contact) + 2, skel.shape[0] + skel.shape[1])
     if len(walk) < 3:
@@ -666,10 +667,8 @@ def _cut_forearm(crop, skel, offset, shape):
     for (r, c), rad in zip(walk[:max(last, 0)], radii[:max(last, 0)]):
         cv2.circle(arm, (int(c), int(r)), int(rad + 1.5), 1, -1)
     if last >= 2:
-        side = int(np.argmin([rows[start] + r0 if touches[0] else far, cols[start] + c0 if touches[1] else far,
-                              h - 1 - rows[start] - r0 if touches[2] else far,
-                              w - 1 - cols[start] - c0 if touches[3] else far]))
-        _straighten_wrist(arm, crop, side, walk[last - 1], float(radii[last - 1]), float(radii[-1]))
+        side = int(np.argmin(to_sides[:, start]))  # the border the walk started from
+        _straighten_wrist(arm, side, borders[side], walk[last - 1], float(radii[last - 1]), float(radii[-1]))
     hand = _largest_component(crop * (1 - arm))
     return cut_skel, hand
 

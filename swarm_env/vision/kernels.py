@@ -389,8 +389,8 @@ def prune_spurs(skel, dist, floor):
     to the first junction (crossing number >= 3). A trace that reaches one in fewer than
     max(floor, dist at the junction) steps stays inside the stroke's inscribed disk there: a
     bump, not a branch, and its pixels (the junction's not) are removed. A finger leaves a palm
-    or a hand's base by more than the radius there, so it stays. One pass over the tips, in
-    row-major order.
+    or a hand's base by more than the radius there, so it stays. Every trace reads the skeleton
+    it was given and writes only the copy, so the order of the tips does not matter.
 
     skel: (H, W) uint8 skeleton; dist: (H, W) float32 distance to the background (pixels);
     floor: the shortest trace kept at any junction (pixels). Returns (H, W) uint8.
