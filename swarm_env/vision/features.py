@@ -38,7 +38,8 @@ Pipeline (every stage is in ``analyse``, which the debugging CLI draws):
    stroke's median) the base is the palm; else the corner no smooth branch fits (two
    least-squares parabolas), or, where both branches then read curved, the corner where a
    straight stretch from a tip stops (a straight finger meeting a curled one bare). Each branch's sagitta (largest distance from its chord, over its
-   length), judged beyond the base (the palm's radius), says whether it is straight or curved.
+   length), judged beyond the base (the palm's radius), says whether it is straight or curved;
+   beside a mildly curved partner a branch must be straighter to count as straight.
 6. Scores: the stroke is one straight line, or two straight branches (V), one straight and
    one curved (line + curve), or two curved branches whose total turning tells a U (tips
    parallel or flaring, 180 degrees or less) from two curves bending toward each other (more).
@@ -166,6 +167,13 @@ LINE_SAG = 0.1  # whole stroke: sagitta / length below this -> one straight line
 LINE_SAG_WIDTH = 0.015
 BRANCH_SAG = 0.05  # one branch: sagitta / length below this -> straight
 BRANCH_SAG_WIDTH = 0.01
+# A straight finger beside a curved one (line + curve) is a contrast: beside a partner that is
+# only mildly curved (its sagitta below BRANCH_CONTRAST_TOP) a branch must be straighter to count
+# as straight, its margin lowered by BRANCH_CONTRAST_SLOPE x (BRANCH_CONTRAST_TOP - the partner's
+# sagitta), in proportion to how curved the partner reads. A U's two arms, both mildly curved,
+# then read as a U when one of them comes out a little straighter (dev seeds 5-8, chosen there).
+BRANCH_CONTRAST_TOP = 0.14
+BRANCH_CONTRAST_SLOPE = 0.3
 # Palm-less base (the fingers meet bare at a corner): a straight stretch from one tip that holds
 # (every point within BRANCH_SAG of its length, or STRAIGHT_FLOOR widths, of its chord) over
 # at least CORNER_REACH of the stroke and then turns by at least CORNER_TURN within
@@ -742,19 +750,30 @@ def _outline_tip(crop: np.ndarray, end: np.ndarray, direction: np.ndarray):
     return np.array([x, y]), travelled
 
 
+def _contrast_shift(partner_sag: float, partner_straight: float) -> float:
+    """How far a branch's straightness margin (BRANCH_SAG) is lowered beside a partner branch of
+    sagitta partner_sag that alone reads straight with probability partner_straight:
+    BRANCH_CONTRAST_SLOPE x (BRANCH_CONTRAST_TOP - partner_sag) x (1 - partner_straight), so 0
+    beside a straight partner and beside one curved beyond BRANCH_CONTRAST_TOP."""
+    return BRANCH_CONTRAST_SLOPE * max(0.0, BRANCH_CONTRAST_TOP - partner_sag) * (1.0 - partner_straight)
+
+
 def indicator_entries(sag_total: float, sag_a: float, sag_b: float, turning: float, gap: float) -> np.ndarray:
     """The six features from the stroke's measures (step 6 of the module doc): float32 (6,).
 
     sag_total: the whole stroke's sagitta over its length; sag_a, sag_b: each branch's, beyond
     the base; turning: the stroke's total turning [rad]; gap: the tip gap over the stroke
     length. Each class's score is a product of logistic tests: the stroke is straight
-    (LINE_SAG) or bent, each branch straight or curved (BRANCH_SAG), and two curved branches
-    are a U or two curves by the turning (INWARD_TURN). These values are the env's
+    (LINE_SAG) or bent, each branch straight or curved (BRANCH_SAG, lower beside a mildly
+    curved partner: BRANCH_CONTRAST_TOP), and two curved branches are a U or two curves by
+    the turning (INWARD_TURN). These values are the env's
     observation of its targets: a change of any margin moves the features of every target
     (and with them the shipped policies' recorded figures)."""
     p_line = _logistic((LINE_SAG - sag_total) / LINE_SAG_WIDTH)
-    straight_a = _logistic((BRANCH_SAG - sag_a) / BRANCH_SAG_WIDTH)
-    straight_b = _logistic((BRANCH_SAG - sag_b) / BRANCH_SAG_WIDTH)
+    alone_a = _logistic((BRANCH_SAG - sag_a) / BRANCH_SAG_WIDTH)
+    alone_b = _logistic((BRANCH_SAG - sag_b) / BRANCH_SAG_WIDTH)
+    straight_a = _logistic((BRANCH_SAG - _contrast_shift(sag_b, alone_b) - sag_a) / BRANCH_SAG_WIDTH)
+    straight_b = _logistic((BRANCH_SAG - _contrast_shift(sag_a, alone_a) - sag_b) / BRANCH_SAG_WIDTH)
     inward = _logistic((turning - INWARD_TURN) / INWARD_TURN_WIDTH)
     bent = 1.0 - p_line
     p_v = bent * straight_a * straight_b

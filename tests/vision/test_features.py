@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from swarm_env.vision.features import (BRANCH_SAG, FEATURE_NAMES, INDICATOR_PATTERN, INWARD_TURN, LINE_SAG,
+from swarm_env.vision.features import (BRANCH_CONTRAST_TOP, BRANCH_SAG, FEATURE_NAMES, INDICATOR_PATTERN, INWARD_TURN, LINE_SAG,
                                       analyse, extract_features, indicator_entries, main, pattern_class)
 from swarm_env.vision.preshapes import PRESHAPES, render_preshape
 
@@ -285,7 +285,7 @@ def test_line_meets_curve_at_a_bare_corner(name):
 @pytest.mark.parametrize("sags, turning, kind", [
     ((LINE_SAG - 0.05, 0.01, 0.01), 0.5, "line"),
     ((LINE_SAG + 0.2, 0.01, BRANCH_SAG - 0.03), 1.0, "v"),
-    ((LINE_SAG + 0.2, BRANCH_SAG + 0.03, BRANCH_SAG - 0.03), 2.0, "line_curve"),
+    ((LINE_SAG + 0.2, BRANCH_CONTRAST_TOP + 0.02, BRANCH_SAG - 0.03), 2.0, "line_curve"),
     ((LINE_SAG + 0.2, BRANCH_SAG + 0.05, BRANCH_SAG + 0.06), INWARD_TURN - 0.25, "u"),
     ((LINE_SAG + 0.2, BRANCH_SAG + 0.05, BRANCH_SAG + 0.06), INWARD_TURN + 0.25, "two_curves"),
 ])
@@ -295,6 +295,17 @@ def test_indicator_entries_decide_by_the_named_margins(sags, turning, kind):
     assert pattern_class(entries) == kind
     assert np.min(np.abs(entries[:5] - 0.5)) > 0.4  # 3 or more logistic widths from every margin: decided
     assert entries[5] == pytest.approx(0.0 if kind == "line" else 0.4, abs=0.02)  # the aperture of a bent stroke
+
+
+def test_a_branch_beside_a_mildly_curved_partner_must_be_straighter():
+    """A branch of sagitta 0.04 reads straight beside a clearly curved partner (a line + curve) and
+    curved beside a mildly curved one (a U whose arm came out a little straighter), where the
+    margin alone (BRANCH_SAG, 0.05) would call it straight both times."""
+    beside_curved = indicator_entries(LINE_SAG + 0.2, BRANCH_CONTRAST_TOP + 0.02, 0.04, 2.0, 0.4)
+    beside_mild = indicator_entries(LINE_SAG + 0.2, 0.07, 0.04, 2.0, 0.4)
+    assert pattern_class(beside_curved) == "line_curve"
+    assert pattern_class(beside_mild) == "u"
+    assert pattern_class(indicator_entries(LINE_SAG + 0.2, 0.04, 0.07, 2.0, 0.4)) == "u"  # either branch
 
 
 @pytest.mark.parametrize("name, kind, rule", [
@@ -323,12 +334,15 @@ def test_forearm_cut_keeps_the_fingers(name, kind, rule, monkeypatch):
     ("forearm_wide_palm_u.png", "u", "_straighten_wrist"),
 ])
 def test_forearm_walk_and_wrist_cut(name, kind, part, monkeypatch):
-    """Masks of handgen's dev split (seeds 5 and 3) that the forearm cut misread before each part."""
+    """Masks of handgen's dev split (seeds 5 and 3) that the forearm cut misread before each part.
+    The branch contrast (BRANCH_CONTRAST_SLOPE) reads the wide palm's U right on its own too, so it
+    is held off here to show each part's effect alone."""
     from pathlib import Path
 
     from swarm_env.vision import features
 
     path = str(Path(__file__).parent / "data" / name)
+    monkeypatch.setattr(features, "BRANCH_CONTRAST_SLOPE", 0.0)
     assert pattern_class(analyse(path)["features"]) == kind
     monkeypatch.setattr(features, part, {"prune_spurs": lambda skel, dist, floor: skel.copy(),
                                          "_straighten_wrist": lambda *args: None}[part])
