@@ -4,8 +4,8 @@ import cv2
 import numpy as np
 import pytest
 
-from swarm_env.vision.features import (BRANCH_CONTRAST_TOP, BRANCH_SAG, FEATURE_NAMES, INDICATOR_PATTERN, INWARD_TURN, LINE_SAG,
-                                      analyse, extract_features, indicator_entries, main, pattern_class)
+from swarm_env.vision.features import (BRANCH_CONTRAST_TOP, BRANCH_SAG, FEATURE_NAMES, INDICATOR_PATTERN, INWARD_TURN,
+                                      LINE_SAG, analyse, extract_features, indicator_entries, main, pattern_class)
 from swarm_env.vision.preshapes import PRESHAPES, render_preshape
 
 # The paper's pattern (Fig. 4 / matrix P) of the five indicator entries per class.
