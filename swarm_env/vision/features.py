@@ -750,6 +750,12 @@ def _outline_tip(crop: np.ndarray, end: np.ndarray, direction: np.ndarray):
     return np.array([x, y]), travelled
 
 
+def _straight(sag: float, margin: float = BRANCH_SAG) -> float:
+    """How surely a branch of sagitta sag (over its length) is straight: a logistic of its
+    margin below ``margin`` over BRANCH_SAG_WIDTH."""
+    return _logistic((margin - sag) / BRANCH_SAG_WIDTH)
+
+
 def _contrast_shift(partner_sag: float, partner_straight: float) -> float:
     """How far a branch's straightness margin (BRANCH_SAG) is lowered beside a partner branch of
     sagitta partner_sag that alone reads straight with probability partner_straight:
@@ -770,10 +776,8 @@ def indicator_entries(sag_total: float, sag_a: float, sag_b: float, turning: flo
     observation of its targets: a change of any margin moves the features of every target
     (and with them the shipped policies' recorded figures)."""
     p_line = _logistic((LINE_SAG - sag_total) / LINE_SAG_WIDTH)
-    alone_a = _logistic((BRANCH_SAG - sag_a) / BRANCH_SAG_WIDTH)
-    alone_b = _logistic((BRANCH_SAG - sag_b) / BRANCH_SAG_WIDTH)
-    straight_a = _logistic((BRANCH_SAG - _contrast_shift(sag_b, alone_b) - sag_a) / BRANCH_SAG_WIDTH)
-    straight_b = _logistic((BRANCH_SAG - _contrast_shift(sag_a, alone_a) - sag_b) / BRANCH_SAG_WIDTH)
+    straight_a = _straight(sag_a, BRANCH_SAG - _contrast_shift(sag_b, _straight(sag_b)))
+    straight_b = _straight(sag_b, BRANCH_SAG - _contrast_shift(sag_a, _straight(sag_a)))
     inward = _logistic((turning - INWARD_TURN) / INWARD_TURN_WIDTH)
     bent = 1.0 - p_line
     p_v = bent * straight_a * straight_b

@@ -38,11 +38,13 @@ def test_masks_meet_the_targets(figures):
 
 def test_reached_levels_hold(figures):
     """Regression guard a margin below the levels reached with the shipped photo segmenter, on
-    these 100 images of each split: right 0.98 / 0.98 (dev / test), photos 0.96 / 0.96, paper
-    MLP 0.98 / 0.98 with its noisy training copies and the forearm cut's straight wrist (before the
-    straight wrist 0.96 / 0.97, 0.94 / 0.96, 0.96 / 0.97); fitted on the 13 preshapes alone 0.98 /
-    0.95 (before the straight wrist 0.94 / 0.93; test_paper_mlp tells the two fits apart). With the segmenters before and the MLP fitted on the 13
-    preshapes alone (right, photos, MLP): 14,000 photos x 22 epochs 0.97 / 0.98, 0.96 / 0.98,
+    these 100 images of each split: right 0.98 / 0.99 (dev / test), photos 0.96 / 0.98, paper
+    MLP 0.98 / 0.98 with its noisy training copies, the forearm cut's straight wrist and the
+    branch contrast (before the branch contrast 0.98 / 0.98, 0.96 / 0.96, 0.98 / 0.98; before
+    the straight wrist 0.96 / 0.97, 0.94 / 0.96, 0.96 / 0.97); fitted on the 13 preshapes alone
+    0.98 / 0.95 before the branch contrast (before the straight wrist 0.94 / 0.93;
+    test_paper_mlp tells the two fits apart). With the segmenters before and the MLP fitted on
+    the 13 preshapes alone (right, photos, MLP): 14,000 photos x 22 epochs 0.97 / 0.98, 0.96 / 0.98,
     0.96 / 0.92; 12,000 x 20 0.95 / 0.94, 0.92 / 0.90, 0.94 / 0.90; the first segmenter, trained
     on handgen only, 0.97 / 0.92, 0.96 / 0.86, 0.96 / 0.88; the hand-made cues alone 0.90 / 0.86,
     0.82 / 0.74, 0.88 / 0.81, which fail these floors. The full test split's figures are below
@@ -70,7 +72,7 @@ def test_aperture_follows_the_drawn_gap_on_masks(figures):
 
 @pytest.mark.xfail(strict=True, raises=AssertionError,  # any other error is a failure, not the expected one
                    reason="issues 10 and 25's targets are not all reached: on these 100 images a "
-                          "split the pattern reads 0.98 right; on the full test split the paper "
+                          "split the pattern reads 0.98-0.99 right; on the full test split the paper "
                           "MLP reads 97.0 % and the pattern 97.2 %, at most 1 % of a class is read as "
                           "line_curve, and the aperture's Spearman stays below 0.9 (README)")
 def test_issue_targets(figures):
