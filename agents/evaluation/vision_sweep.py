@@ -9,8 +9,9 @@ paper MLP (``swarm_env.agents.training.paper_mlp.train_paper_mlp``, trained on t
 canonical hands) assigns to the right body-force class, the Spearman rank correlation of the aperture feature
 with the true aperture per class (``line`` has no aperture; where the renderer records the drawn
 fingers' tip gap over their length, also that gap's correlation with the true aperture, the
-ceiling any reading of the image meets since the camera's stretch, the rotation and the finger
-proportions move the gap too, and the feature's with the drawn gap), the exceptions raised on these
+ceiling any reading of the tip gap meets since the camera's stretch, the rotation and the finger
+proportions move the gap too, and the feature's and the measured tip gap's (``analyse(...)["gap"]``)
+with the drawn gap), the exceptions raised on these
 valid images, the median milliseconds per 256 x 256 image (the pipeline only, measured in
 this run), and how well ``analyse(...)["confidence"]`` ranks the misread images (the AUROC,
 and the misread share below and above ``LOW_CONFIDENCE``). The sources:
@@ -127,7 +128,7 @@ def measure(samples, model=None, keep_failures: int = GALLERY_ROWS) -> dict:
         records.append({"kind": kind, "style": style, "aperture": aperture, "read": read,
                         "ms": None if info is None else 1e3 * times[-1],
                         "mlp": mlp, "aperture_feature": None if feats is None else float(feats[5]),
-                        "drawn_gap": drawn_gap,
+                        "tip_gap": None if info is None else info["gap"], "drawn_gap": drawn_gap,
                         "confidence": 0.0 if info is None else info["confidence"],
                         "error": error})
         if (read != kind or (model is not None and mlp != kind)) and len(failures) < keep_failures:
@@ -141,13 +142,14 @@ def measure(samples, model=None, keep_failures: int = GALLERY_ROWS) -> dict:
     apertured = [kind for kind in PATTERN if kind != "line"]  # line has no aperture
     spearman = {kind: _spearman_of(per_class[kind], "aperture", "aperture_feature") for kind in apertured}
     # Where the renderer records the drawn gap: how well it ranks the true aperture (the ceiling
-    # of any reading of the image) and how faithfully the feature measures it.
+    # of any reading of the tip gap), and how faithfully the tip gap and the feature follow it.
     drawn_ceiling = {kind: _spearman_of(per_class[kind], "aperture", "drawn_gap") for kind in apertured}
-    spearman_per_style, feature_vs_drawn = {}, {}
+    spearman_per_style, feature_vs_drawn, gap_vs_drawn = {}, {}, {}
     for style in STYLES:
         rows = {kind: [r for r in per_class[kind] if r["style"] == style] for kind in apertured}
         spearman_per_style[style] = {kind: _spearman_of(rows[kind], "aperture", "aperture_feature") for kind in apertured}
         feature_vs_drawn[style] = {kind: _spearman_of(rows[kind], "drawn_gap", "aperture_feature") for kind in apertured}
+        gap_vs_drawn[style] = {kind: _spearman_of(rows[kind], "drawn_gap", "tip_gap") for kind in apertured}
     errors = [r["error"] for r in records if r["error"] is not None]
     labels = list(PATTERN) + ["none"]
     confusion = {k: {p: sum(1 for r in per_class[k] if r["read"] == p) for p in labels} for k in PATTERN}
@@ -162,6 +164,7 @@ def measure(samples, model=None, keep_failures: int = GALLERY_ROWS) -> dict:
         "aperture_spearman_per_style": spearman_per_style,
         "aperture_spearman_drawn_ceiling": drawn_ceiling,
         "aperture_spearman_feature_vs_drawn": feature_vs_drawn,
+        "aperture_spearman_tip_gap_vs_drawn": gap_vs_drawn,
         "exceptions": len(errors),
         "exception_messages": sorted(set(errors))[:10],
         "median_ms_per_image": 1e3 * float(np.median(times)) if times else None,

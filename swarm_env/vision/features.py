@@ -45,7 +45,9 @@ Pipeline (every stage is in ``analyse``, which the debugging CLI draws):
    parallel or flaring, 180 degrees or less) from two curves bending toward each other (more).
    Each test is a logistic of its margin, so entries are near 0 or 1 when the shape is clear.
    The aperture is the tip gap over the stroke length, the stroke carried on along its end
-   tangents to the outline (the skeleton stops about a radius short of each fingertip).
+   tangents to the outline (the skeleton stops about a radius short of each fingertip); where both
+   branches are curved (a U, two curves), the mean of that gap and the gap of an arc turning as
+   the stroke does.
 7. Confidence (``analyse(...)["confidence"]``, in [0, 1]): how sure the segmentation is
    (for a photo: how few of the segmenter's pixels away from the hand's outline are unsure
    and how small any second region is; from the hand-made cues, the chosen region's margin over the runner-up times
@@ -764,6 +766,12 @@ def _contrast_shift(partner_sag: float, partner_straight: float) -> float:
     return BRANCH_CONTRAST_SLOPE * max(0.0, BRANCH_CONTRAST_TOP - partner_sag) * (1.0 - partner_straight)
 
 
+def arc_gap(turning: float) -> float:
+    """The end-to-end gap over the length of a circular arc that turns by ``turning`` [rad]:
+    |2 sin(T/2)| / T (1 for a straight stroke, 2/pi for a half circle, 0 for a full one)."""
+    return 1.0 if turning < 1e-9 else abs(2.0 * math.sin(0.5 * turning)) / turning
+
+
 def indicator_entries(sag_total: float, sag_a: float, sag_b: float, turning: float, gap: float) -> np.ndarray:
     """The six features from the stroke's measures (step 6 of the module doc): float32 (6,).
 
@@ -772,7 +780,8 @@ def indicator_entries(sag_total: float, sag_a: float, sag_b: float, turning: flo
     length. Each class's score is a product of logistic tests: the stroke is straight
     (LINE_SAG) or bent, each branch straight or curved (BRANCH_SAG, lower beside a mildly
     curved partner: BRANCH_CONTRAST_TOP), and two curved branches are a U or two curves by
-    the turning (INWARD_TURN). These values are the env's
+    the turning (INWARD_TURN). The aperture is the tip gap; where both branches are curved, the
+    mean of the gap and arc_gap(turning). These values are the env's
     observation of its targets: a change of any margin moves the features of every target
     (and with them the shipped policies' recorded figures)."""
     p_line = _logistic((LINE_SAG - sag_total) / LINE_SAG_WIDTH)
@@ -782,10 +791,16 @@ def indicator_entries(sag_total: float, sag_a: float, sag_b: float, turning: flo
     bent = 1.0 - p_line
     p_v = bent * straight_a * straight_b
     p_lc = bent * (straight_a * (1 - straight_b) + straight_b * (1 - straight_a))
-    both_curved = bent * (1 - straight_a) * (1 - straight_b)
+    curved_pair = (1 - straight_a) * (1 - straight_b)
+    both_curved = bent * curved_pair
     p_tc = both_curved * inward
     p_u = both_curved * (1 - inward)
-    return np.clip(np.array([p_line + p_lc, p_u, p_v, p_tc, p_tc + p_lc, bent * min(1.0, gap)],
+    # Two curved branches (a U, two curves): the tip gap is averaged with the gap an arc of the
+    # stroke's turning would have. Both widen as the hand opens, and their errors are partly
+    # independent (a finger's length moves the gap, its flexion the turning). A V turns at its
+    # vertex, a line + curve partly at its base, not along an arc: they keep the tip gap.
+    aperture = gap + 0.5 * curved_pair * (arc_gap(turning) - gap)
+    return np.clip(np.array([p_line + p_lc, p_u, p_v, p_tc, p_tc + p_lc, bent * min(1.0, aperture)],
                             dtype=np.float32), 0.0, 1.0)
 
 

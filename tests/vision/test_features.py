@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from swarm_env.vision.features import (BRANCH_CONTRAST_TOP, BRANCH_SAG, FEATURE_NAMES, INDICATOR_PATTERN, INWARD_TURN,
-                                      LINE_SAG, analyse, extract_features, indicator_entries, main, pattern_class)
+                                      LINE_SAG, analyse, arc_gap, extract_features, indicator_entries, main,
+                                      pattern_class)
 from swarm_env.vision.preshapes import PRESHAPES, render_preshape
 
 # The paper's pattern (Fig. 4 / matrix P) of the five indicator entries per class.
@@ -294,7 +295,32 @@ def test_indicator_entries_decide_by_the_named_margins(sags, turning, kind):
     assert entries.dtype == np.float32 and entries.shape == (6,)
     assert pattern_class(entries) == kind
     assert np.min(np.abs(entries[:5] - 0.5)) > 0.4  # 3 or more logistic widths from every margin: decided
-    assert entries[5] == pytest.approx(0.0 if kind == "line" else 0.4, abs=0.02)  # the aperture of a bent stroke
+    # the aperture of a bent stroke: its tip gap, averaged with an arc's gap where both branches are curved
+    aperture = {"line": 0.0, "v": 0.4, "line_curve": 0.4}.get(kind, 0.5 * (0.4 + arc_gap(turning)))
+    assert entries[5] == pytest.approx(aperture, abs=0.02)
+
+
+def test_arc_gap_is_the_chord_of_an_arc():
+    assert arc_gap(0.0) == 1.0
+    assert arc_gap(np.pi) == pytest.approx(2.0 / np.pi)
+    assert arc_gap(2.0 * np.pi) == pytest.approx(0.0, abs=1e-12)
+    # a unit-length arc of radius 1 / T: chord 2 sin(T / 2) / T, measured from its end points
+    for turning in (0.3, 1.7, 3.9):
+        ends = np.array([np.sin(turning), 1.0 - np.cos(turning)]) / turning
+        assert arc_gap(turning) == pytest.approx(float(np.hypot(*ends)))
+    assert np.all(np.diff([arc_gap(t) for t in np.linspace(0.0, 2.0 * np.pi, 50)]) < 0)
+
+
+def test_a_curved_stroke_reads_its_aperture_from_its_gap_and_its_turning():
+    """Two curved branches: the aperture rises with the tip gap and as the turning falls (the arms
+    flare), and is the mean of the two readings; a V and a line + curve keep the tip gap."""
+    curved = (LINE_SAG + 0.2, BRANCH_SAG + 0.05, BRANCH_SAG + 0.06)
+    for turning in (2.0, 2.6, 3.0):
+        assert indicator_entries(*curved, turning, 0.5)[5] == pytest.approx(0.5 * (0.5 + arc_gap(turning)), abs=1e-3)
+        for straight_one in ((0.01, 0.01), (0.01, BRANCH_CONTRAST_TOP + 0.05)):
+            assert indicator_entries(LINE_SAG + 0.2, *straight_one, turning, 0.5)[5] == pytest.approx(0.5, abs=0.01)
+    assert indicator_entries(*curved, 2.6, 0.5)[5] > indicator_entries(*curved, 3.0, 0.5)[5]
+    assert indicator_entries(*curved, 3.0, 0.6)[5] > indicator_entries(*curved, 3.0, 0.5)[5]
 
 
 def test_a_branch_beside_a_mildly_curved_partner_must_be_straighter():

@@ -57,13 +57,14 @@ def test_reached_levels_hold(figures):
         assert rho is not None and rho >= 0.25, (kind, rho)  # 10 images a class: coarse
 
 
-def test_aperture_follows_the_drawn_gap_on_masks(figures):
-    """On masks the aperture feature ranks the hands as the drawn fingers' tip gap over their length
-    does (measured on these 10 masks a class, dev / test: u 0.88 / 0.93, v 0.98 / 0.98, two_curves
-    0.99 / 1.0, line_curve 0.99 / 0.96); the drawn gap's own rank correlation with the true
-    aperture, the ceiling of any reading, is reported beside it and stays below 1 (the camera's
-    stretch, the rotation and the finger proportions move the gap too)."""
-    for kind, rho in figures["aperture_spearman_feature_vs_drawn"]["mask"].items():
+def test_tip_gap_follows_the_drawn_gap_on_masks(figures):
+    """On masks the measured tip gap (analyse's "gap", the aperture feature's first reading) ranks
+    the hands as the drawn fingers' tip gap over their length does (measured on these 10 masks a
+    class, dev / test: u 0.90 / 0.93, v 0.99 / 0.98, two_curves 0.99 / 1.0, line_curve 0.99 /
+    0.96); the drawn gap's own rank correlation with the true aperture, the ceiling of any reading
+    of the gap, is reported beside it and stays below 1 (the camera's stretch, the rotation and the
+    finger proportions move the gap too)."""
+    for kind, rho in figures["aperture_spearman_tip_gap_vs_drawn"]["mask"].items():
         assert rho is not None and rho >= 0.8, (kind, rho)
     ceiling = figures["aperture_spearman_drawn_ceiling"]
     assert set(ceiling) == {"u", "v", "two_curves", "line_curve"}
