@@ -25,6 +25,7 @@ import time
 from dataclasses import fields, replace
 from pathlib import Path
 
+import numba
 import numpy as np
 import torch
 
@@ -201,6 +202,9 @@ def main(cfg: TrainConfig) -> dict:
         _rllib_trainer(cfg)  # fail before a run folder is made
     cfg, metrics = _prepare_run(cfg)
     run_dir = cfg.run_dir
+    # numba's threads first: under its OpenMP layer (NUMBA_THREADING_LAYER=omp, README) their
+    # launch resets the OpenMP thread count that torch shares, which would undo torch's setting
+    numba.get_num_threads()
     torch.set_num_threads(cfg.torch_threads)
     config = {"train": cfg.to_dict(), "env": cfg.env_config.to_dict()}
     print(json.dumps(config, indent=2, default=str))

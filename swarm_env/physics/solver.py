@@ -23,6 +23,8 @@ from swarm_env.physics import sph
 # spinning between parallel regions; on a loaded 2-core machine one prange region then
 # took 4-8 ms even when empty, against 20-30 us with numba's own workqueue layer. Chosen
 # before the first parallel launch, unless the user picked a layer (NUMBA_THREADING_LAYER).
+# With a short spin (GOMP_SPINCOUNT=1000, set before libgomp loads) OpenMP is faster still, but
+# not fork-safe and it shares its thread count with torch: README's speed section.
 if "NUMBA_THREADING_LAYER" not in os.environ:
     numba.config.THREADING_LAYER = "workqueue"
 

@@ -478,3 +478,29 @@ def test_the_report_says_which_kinds_apg_trained_on(tmp_path):
     weighted = tiny(tmp_path, train_preshapes=("u", "v", "v")).to_dict()
     assert "trained on the kinds u, v, v (uniform over the list)" in _apg_description(weighted)
     assert "trained on the kinds" not in _apg_description(tiny(tmp_path).to_dict())
+
+
+def test_openmp_threading_layer_keeps_torch_threads_and_every_bit(tmp_path):
+    """Under numba's OpenMP layer (NUMBA_THREADING_LAYER=omp, README's speed section) the launch of
+    numba's threads resets the OpenMP thread count torch shares; train.main launches them before
+    it sets torch_threads, so the run keeps its torch setting and its bits."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    try:
+        import numba.np.ufunc.omppool  # noqa: F401  (the layer needs libgomp)
+    except ImportError:
+        pytest.skip("numba's OpenMP layer cannot load here (no libgomp)")
+    cfg = tiny(tmp_path, name="workqueue")
+    train.main(cfg)
+    code = (f"import sys; sys.path.insert(0, {str(Path(train.__file__).resolve().parent)!r})\n"
+            "from dataclasses import replace\nimport numba, torch\nimport train\n"
+            "from swarm_env.agents.training.config import read_run_config\n"
+            f"train.main(replace(read_run_config({str(cfg.run_dir)!r}), name='omp'))\n"
+            "print(numba.threading_layer(), torch.get_num_threads())\n")
+    env = {**os.environ, "NUMBA_THREADING_LAYER": "omp", "GOMP_SPINCOUNT": "1000"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.split()[-2:] == ["omp", str(cfg.torch_threads)]
+    assert policy_bits(tmp_path / "omp") == policy_bits(cfg.run_dir)
