@@ -19,7 +19,8 @@ import pytest
 from swarm_env.agents.evaluation.pretrained import MANIFEST, SHIPPED_FILES
 
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPTS = {"swarm-train": "swarm_env.agents.training.cli:run", "swarm-eval": "swarm_env.agents.evaluation.cli:run"}
+SCRIPTS = {"swarm-train": "swarm_env.agents.training.command:run",
+           "swarm-eval": "swarm_env.agents.evaluation.command:run"}
 DIST_INFO = re.compile(r"swarm_env-[^/]+\.dist-info")
 
 

@@ -157,7 +157,8 @@ def throughput_line(figures: dict) -> str:
     """One printed line of ThroughputCallback.summary: both speeds and each part's share."""
     share = ", ".join(f"{name} {100 * value:.0f} %" for name, value in figures["share"].items())
     return (f"throughput: PPO as a whole {figures['ppo_env_steps_per_s']:.0f} env-steps/s, the env alone "
-            f"{figures['env_alone_env_steps_per_s']:.0f} env-steps/s; wall time: {share}")
+            f"{figures['env_alone_env_steps_per_s']:.0f} env-steps/s ({figures['threading_layer']} threads); "
+            f"wall time: {share}")
 
 
 def _prepare_run(cfg: TrainConfig) -> tuple[TrainConfig, dict]:

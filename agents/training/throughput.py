@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 
+import numba
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
@@ -95,13 +96,14 @@ class ThroughputCallback(BaseCallback):
         env (resets and steps), policy_forward_and_buffer (the rest of the rollouts: forward
         pass, VecNormalize, buffer, callbacks but evaluation), evaluation (the periodic
         held-out evaluations, given by the caller), ppo_update (epochs of minibatch updates
-        and logging), other (learn's own bookkeeping)."""
+        and logging), other (learn's own bookkeeping); and numba's threading layer, which
+        moves the env's speed (swarm_env.threads)."""
         env_s = self.timer.seconds - self._marks["env_s"]
         steps = self.timer.env_steps - self._marks["env_steps"]
         parts = {"env": env_s, "policy_forward_and_buffer": self.rollout_s - env_s - evaluation_s,
                  "evaluation": evaluation_s, "ppo_update": self.update_s,
                  "other": self.wall_s - self.rollout_s - self.update_s}
-        return {"env_steps": int(steps), "wall_s": self.wall_s,
+        return {"env_steps": int(steps), "wall_s": self.wall_s, "threading_layer": numba.threading_layer(),
                 "ppo_env_steps_per_s": steps / self.wall_s if self.wall_s > 0 else None,
                 "env_alone_env_steps_per_s": steps / env_s if env_s > 0 else None,
                 "seconds": parts,

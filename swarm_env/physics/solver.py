@@ -24,7 +24,8 @@ from swarm_env.physics import sph
 # took 4-8 ms even when empty, against 20-30 us with numba's own workqueue layer. Chosen
 # before the first parallel launch, unless the user picked a layer (NUMBA_THREADING_LAYER).
 # With a short spin (GOMP_SPINCOUNT=1000, set before libgomp loads) OpenMP is faster still, but
-# not fork-safe and it shares its thread count with torch: README's speed section.
+# not fork-safe and it shares its thread count with torch: the command lines take it
+# (swarm_env.threads), a library import does not.
 if "NUMBA_THREADING_LAYER" not in os.environ:
     numba.config.THREADING_LAYER = "workqueue"
 
