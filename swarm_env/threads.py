@@ -43,3 +43,12 @@ def prefer_openmp(environ=os.environ) -> bool:
     if "OMP_WAIT_POLICY" not in environ:
         environ.setdefault("GOMP_SPINCOUNT", SHORT_SPIN)
     return True
+
+
+def threading_layer() -> str:
+    """numba's threading layer in this process ("omp", "workqueue" or "tbb"), its threads launched
+    first if no parallel kernel has run yet (numba names the layer only once they are)."""
+    import numba
+
+    numba.get_num_threads()  # launches the threads
+    return numba.threading_layer()

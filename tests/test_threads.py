@@ -60,3 +60,9 @@ def test_a_fresh_process_runs_openmp_with_a_short_spin_and_the_same_bits():
     assert torch_first[:3] == ["False", "workqueue", "None"]  # libgomp loaded with its long spin
     assert chosen[:2] == ["False", "workqueue"]  # the user's choice is kept
     assert fresh[3] == torch_first[3] == chosen[3]  # the layer changes no bit
+
+
+def test_threading_layer_is_named_even_before_any_parallel_kernel():
+    code = "from swarm_env.threads import threading_layer; print(threading_layer())"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() in ("omp", "workqueue", "tbb")

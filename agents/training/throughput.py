@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import time
 
-import numba
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnvWrapper
+
+from swarm_env.threads import threading_layer
 
 
 class EnvTimer(VecEnvWrapper):
@@ -103,7 +104,7 @@ class ThroughputCallback(BaseCallback):
         parts = {"env": env_s, "policy_forward_and_buffer": self.rollout_s - env_s - evaluation_s,
                  "evaluation": evaluation_s, "ppo_update": self.update_s,
                  "other": self.wall_s - self.rollout_s - self.update_s}
-        return {"env_steps": int(steps), "wall_s": self.wall_s, "threading_layer": numba.threading_layer(),
+        return {"env_steps": int(steps), "wall_s": self.wall_s, "threading_layer": threading_layer(),
                 "ppo_env_steps_per_s": steps / self.wall_s if self.wall_s > 0 else None,
                 "env_alone_env_steps_per_s": steps / env_s if env_s > 0 else None,
                 "seconds": parts,
