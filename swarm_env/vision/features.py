@@ -47,7 +47,7 @@ Pipeline (every stage is in ``analyse``, which the debugging CLI draws):
    The aperture is the tip gap over the stroke length, the stroke carried on along its end
    tangents to the outline (the skeleton stops about a radius short of each fingertip); where both
    branches are curved (a U, two curves), the mean of that gap and the gap of an arc turning as
-   the stroke does.
+   the stroke does, the turning carried on over those last stretches at the stroke's mean rate.
 7. Confidence (``analyse(...)["confidence"]``, in [0, 1]): how sure the segmentation is
    (for a photo: how few of the segmenter's pixels away from the hand's outline are unsure
    and how small any second region is; from the hand-made cues, the chosen region's margin over the runner-up times
@@ -772,16 +772,18 @@ def arc_gap(turning: float) -> float:
     return 1.0 if turning < 1e-9 else abs(2.0 * math.sin(0.5 * turning)) / turning
 
 
-def indicator_entries(sag_total: float, sag_a: float, sag_b: float, turning: float, gap: float) -> np.ndarray:
+def indicator_entries(sag_total: float, sag_a: float, sag_b: float, turning: float, gap: float,
+                      arc_turning: float | None = None) -> np.ndarray:
     """The six features from the stroke's measures (step 6 of the module doc): float32 (6,).
 
     sag_total: the whole stroke's sagitta over its length; sag_a, sag_b: each branch's, beyond
     the base; turning: the stroke's total turning [rad]; gap: the tip gap over the stroke
-    length. Each class's score is a product of logistic tests: the stroke is straight
+    length; arc_turning: the turning the aperture's arc reads [rad] (default: turning; analyse
+    passes the turning carried on to the outline). Each class's score is a product of logistic tests: the stroke is straight
     (LINE_SAG) or bent, each branch straight or curved (BRANCH_SAG, lower beside a mildly
     curved partner: BRANCH_CONTRAST_TOP), and two curved branches are a U or two curves by
     the turning (INWARD_TURN). The aperture is the tip gap; where both branches are curved, the
-    mean of the gap and arc_gap(turning). These values are the env's
+    mean of the gap and arc_gap(arc_turning). These values are the env's
     observation of its targets: a change of any margin moves the features of every target
     (and with them the shipped policies' recorded figures)."""
     p_line = _logistic((LINE_SAG - sag_total) / LINE_SAG_WIDTH)
@@ -799,7 +801,8 @@ def indicator_entries(sag_total: float, sag_a: float, sag_b: float, turning: flo
     # stroke's turning would have. Both widen as the hand opens, and their errors are partly
     # independent (a finger's length moves the gap, its flexion the turning). A V turns at its
     # vertex, a line + curve partly at its base, not along an arc: they keep the tip gap.
-    aperture = gap + 0.5 * curved_pair * (arc_gap(turning) - gap)
+    arc = turning if arc_turning is None else arc_turning
+    aperture = gap + 0.5 * curved_pair * (arc_gap(arc) - gap)
     return np.clip(np.array([p_line + p_lc, p_u, p_v, p_tc, p_tc + p_lc, bent * min(1.0, aperture)],
                             dtype=np.float32), 0.0, 1.0)
 
@@ -867,8 +870,12 @@ def analyse(image) -> dict:
     tip_a, reach_a = _outline_tip(crop, pts[0], pts[0] - pts[PATH_POINTS // 10])
     tip_b, reach_b = _outline_tip(crop, pts[-1], pts[-1] - pts[-1 - PATH_POINTS // 10])
     gap = float(np.hypot(*(tip_b - tip_a))) / max(length + reach_a + reach_b, 1e-9)
+    # The turning between the path's end tangents misses the bend in those last stretches (a
+    # finger's last joint, on a stubby stroke): the aperture's arc carries the stroke's mean
+    # turning per length over them too.
+    arc_turning = turning * (length + reach_a + reach_b) / max(length, 1e-9)
 
-    features = indicator_entries(sag_total, sag_a, sag_b, turning, gap)
+    features = indicator_entries(sag_total, sag_a, sag_b, turning, gap, arc_turning)
     # The reading is only as sure as its segmentation and its least decided indicator entry.
     decision_margin = float(2.0 * np.min(np.abs(features[:5] - 0.5)))
     return {
@@ -877,7 +884,8 @@ def analyse(image) -> dict:
         "segmentation_margin": float(segmentation_margin), "decision_margin": decision_margin,
         "image": img, "mask": mask, "offset": (int(r0) - 2, int(c0) - 2), "edges": edges,
         "skeleton": skel, "path": pts, "split": k, "width": width, "length": length,
-        "sagitta": (sag_total, sag_a, sag_b), "turning_deg": math.degrees(turning), "gap": gap,
+        "sagitta": (sag_total, sag_a, sag_b), "turning_deg": math.degrees(turning),
+        "arc_turning_deg": math.degrees(arc_turning), "gap": gap,
     }
 
 

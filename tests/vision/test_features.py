@@ -321,6 +321,25 @@ def test_a_curved_stroke_reads_its_aperture_from_its_gap_and_its_turning():
             assert indicator_entries(LINE_SAG + 0.2, *straight_one, turning, 0.5)[5] == pytest.approx(0.5, abs=0.01)
     assert indicator_entries(*curved, 2.6, 0.5)[5] > indicator_entries(*curved, 3.0, 0.5)[5]
     assert indicator_entries(*curved, 3.0, 0.6)[5] > indicator_entries(*curved, 3.0, 0.5)[5]
+    # the arc reads arc_turning where one is given; the class reads the turning still
+    carried = indicator_entries(*curved, 3.0, 0.5, arc_turning=3.4)
+    assert carried[5] == pytest.approx(0.5 * (0.5 + arc_gap(3.4)), abs=1e-3)
+    assert np.array_equal(carried[:5], indicator_entries(*curved, 3.0, 0.5)[:5])
+
+
+@pytest.mark.parametrize("total_deg", [150.0, 180.0])
+def test_the_arc_turning_carries_the_bend_on_to_the_outline(total_deg):
+    """A thin circular stroke turning by total_deg: the path's end tangents, a radius and the trim
+    short of each end, miss about 20 degrees of it; carried on to the outline at the stroke's
+    mean rate, the turning misses less than half as much (4 and 8 degrees measured)."""
+    img = np.zeros((256, 256), np.uint8)
+    t = np.radians(np.linspace(-90.0 - total_deg / 2, -90.0 + total_deg / 2, 200))
+    centre_line = np.stack([128 + 70 * np.cos(t), 110 - 70 * np.sin(t)], 1)
+    cv2.polylines(img, [np.round(centre_line * 16).astype(np.int32)], False, 255, 10, cv2.LINE_AA, 4)
+    info = analyse(img)
+    shortfall = total_deg - info["turning_deg"]
+    assert shortfall > 10.0
+    assert abs(info["arc_turning_deg"] - total_deg) < 0.5 * shortfall
 
 
 def test_a_branch_beside_a_mildly_curved_partner_must_be_straighter():
