@@ -77,7 +77,7 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
                         help="mlp, apg (from reward, through the simulator's gradients), ppo (from reward "
                              "alone, model-free), dagger (imitation of the oracle), all (mlp, apg, then ppo)")
     parser.add_argument("--preset", choices=tuple(PRESETS), default="default",
-                        help="the budgets of APG and PPO and APG's width (default: the 12-minute job; long: "
+                        help="the budgets of APG and PPO and APG's width (default: the 11-18 minute job; long: "
                              "the budgets and width that made the shipped policies, about 80 minutes here); "
                              "--apg-env-steps, --timesteps, --apg-conv-channels and --apg-train-preshapes override")
     parser.add_argument("--timesteps", type=int, default=None,

@@ -646,9 +646,9 @@ PRESETS = {
     "default": Preset(APGConfig.env_steps, TrainConfig.total_timesteps),
     "long": Preset(apg_env_steps=3_600_000, total_timesteps=1_500_000, apg_conv_channels=64),
 }
-"""The presets. "default" is ``python train.py``'s job (about 12 minutes here: APG 896k env
-steps, PPO 300k decisions = 1.2M env steps; 11.4 min on numba's OpenMP layer, which the command
-line takes, against 15.3 on workqueue). "long" is 4x APG's and 5x PPO's budget (3.6M env
+"""The presets. "default" is ``python train.py``'s job (11-18 minutes here: APG 896k env
+steps, PPO 300k decisions = 1.2M env steps; 11.4 and 16.4 min in two runs on numba's OpenMP
+layer, which the command line takes, 15.3 in one on workqueue). "long" is 4x APG's and 5x PPO's budget (3.6M env
 steps, 1.5M decisions = 6M env steps) with APG's conv policy 64 channels wide; it made the
 policies shipped in the package (README). Measured here (seed 0, the target map observed): APG
 51.8 min at 64 channels on the velocity map (1,160 env-steps/s, light jobs beside it; 42.3 min at
