@@ -779,10 +779,10 @@ def indicator_entries(sag_total: float, sag_a: float, sag_b: float, turning: flo
     sag_total: the whole stroke's sagitta over its length; sag_a, sag_b: each branch's, beyond
     the base; turning: the stroke's total turning [rad]; gap: the tip gap over the stroke
     length; arc_turning: the turning the aperture's arc reads [rad] (default: turning; analyse
-    passes the turning carried on to the outline). Each class's score is a product of logistic tests: the stroke is straight
-    (LINE_SAG) or bent, each branch straight or curved (BRANCH_SAG, lower beside a mildly
-    curved partner: BRANCH_CONTRAST_TOP), and two curved branches are a U or two curves by
-    the turning (INWARD_TURN). The aperture is the tip gap; where both branches are curved, the
+    passes the turning carried on to the outline). Each class's score is a product of logistic
+    tests: the stroke is straight (LINE_SAG) or bent, each branch straight or curved (BRANCH_SAG,
+    lower beside a mildly curved partner: BRANCH_CONTRAST_TOP), and two curved branches are a U
+    or two curves by the turning (INWARD_TURN). The aperture is the tip gap; where both branches are curved, the
     mean of the gap and arc_gap(arc_turning). These values are the env's
     observation of its targets: a change of any margin moves the features of every target
     (and with them the shipped policies' recorded figures)."""
