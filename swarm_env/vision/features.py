@@ -782,8 +782,8 @@ def indicator_entries(sag_total: float, sag_a: float, sag_b: float, turning: flo
     passes the turning carried on to the outline). Each class's score is a product of logistic
     tests: the stroke is straight (LINE_SAG) or bent, each branch straight or curved (BRANCH_SAG,
     lower beside a mildly curved partner: BRANCH_CONTRAST_TOP), and two curved branches are a U
-    or two curves by the turning (INWARD_TURN). The aperture is the tip gap; where both branches are curved, the
-    mean of the gap and arc_gap(arc_turning). These values are the env's
+    or two curves by the turning (INWARD_TURN). The aperture is the tip gap; where both branches
+    are curved, the mean of the gap and arc_gap(arc_turning). These values are the env's
     observation of its targets: a change of any margin moves the features of every target
     (and with them the shipped policies' recorded figures)."""
     p_line = _logistic((LINE_SAG - sag_total) / LINE_SAG_WIDTH)
@@ -869,11 +869,12 @@ def analyse(image) -> dict:
     # gap and the length are those of the stroke carried on to the outline along its end tangents.
     tip_a, reach_a = _outline_tip(crop, pts[0], pts[0] - pts[PATH_POINTS // 10])
     tip_b, reach_b = _outline_tip(crop, pts[-1], pts[-1] - pts[-1 - PATH_POINTS // 10])
-    gap = float(np.hypot(*(tip_b - tip_a))) / max(length + reach_a + reach_b, 1e-9)
+    carried_length = length + reach_a + reach_b
+    gap = float(np.hypot(*(tip_b - tip_a))) / max(carried_length, 1e-9)
     # The turning between the path's end tangents misses the bend in those last stretches (a
     # finger's last joint, on a stubby stroke): the aperture's arc carries the stroke's mean
     # turning per length over them too.
-    arc_turning = turning * (length + reach_a + reach_b) / max(length, 1e-9)
+    arc_turning = turning * carried_length / max(length, 1e-9)
 
     features = indicator_entries(sag_total, sag_a, sag_b, turning, gap, arc_turning)
     # The reading is only as sure as its segmentation and its least decided indicator entry.
