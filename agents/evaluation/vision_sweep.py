@@ -8,10 +8,12 @@ indicator entries follow the paper's pattern (overall, per class, per style), th
 paper MLP (``swarm_env.agents.training.paper_mlp.train_paper_mlp``, trained on the project renderer's
 canonical hands) assigns to the right body-force class, the Spearman rank correlation of the aperture feature
 with the true aperture per class (``line`` has no aperture; where the renderer records the drawn
-fingers' tip gap over their length, also that gap's correlation with the true aperture, the
-ceiling any reading of the tip gap meets since the camera's stretch, the rotation and the finger
-proportions move the gap too, and the feature's and the measured tip gap's (``analyse(...)["gap"]``)
-with the drawn gap), the exceptions raised on these
+fingers' tip gap over their length and their turning from tip to tip, also each one's correlation
+with the true aperture, the ceiling any reading of the gap, or of the turning, meets since the
+camera's stretch, the rotation and the finger proportions and flexions move them too; the
+feature's and the measured tip gap's (``analyse(...)["gap"]``) correlation with the drawn gap; and
+the aperture's correlation when the pipeline reads the image's exact silhouette instead, what a
+perfect segmentation would give), the exceptions raised on these
 valid images, the median milliseconds per 256 x 256 image (the pipeline only, measured in
 this run), and how well ``analyse(...)["confidence"]`` ranks the misread images (the AUROC,
 and the misread share below and above ``LOW_CONFIDENCE``). The sources:
@@ -53,7 +55,7 @@ TILE = 192  # side of one picture in the gallery [px]
 def project_samples(n: int, seed: int = 0, size: int = 256):
     """n images of the project's renderer: class i mod 5, style (i // 5) mod 2, aperture and
     pose from ``np.random.default_rng([PROJECT_KEY, seed, i])``; yields (image, kind,
-    aperture, style, None): its drawn gap is not recorded."""
+    aperture, style, None): its drawn geometry is not recorded."""
     for i in range(n):
         rng = np.random.default_rng([PROJECT_KEY, seed, i])
         kind, style = PRESHAPES[i % len(PRESHAPES)], STYLES[(i // len(PRESHAPES)) % len(STYLES)]
@@ -62,10 +64,14 @@ def project_samples(n: int, seed: int = 0, size: int = 256):
 
 
 def independent_samples(split: str, n: int, seed: int = 0, size: int = 256):
-    """n images of ``handgen.sample_set(split, n, seed)`` as (image, kind, aperture, style,
-    drawn gap: the drawn fingers' tip gap over their stroke length, None for a line)."""
+    """n images of ``handgen.sample_set(split, n, seed)`` as (image, kind, aperture, style, truth):
+    truth holds the drawn fingers' tip gap over their stroke length ("drawn_gap") and their turning
+    from tip to tip ("drawn_turning_deg"; both None for a line), and the exact silhouette
+    ("silhouette", uint8 {0, 255}, forearm included)."""
     for hand in handgen.sample_set(split, n, seed, size=size):
-        yield hand.image, hand.kind, hand.aperture, hand.style, hand.params["drawn_gap"]
+        yield hand.image, hand.kind, hand.aperture, hand.style, {
+            "drawn_gap": hand.params["drawn_gap"], "drawn_turning_deg": hand.params["drawn_turning_deg"],
+            "silhouette": hand.silhouette}
 
 
 def _spearman(x, y) -> float | None:
@@ -107,11 +113,23 @@ def _low_confidence(records) -> dict:
             "misread_below": misread(low), "misread_above": misread(high)}
 
 
+def _exact_aperture(truth) -> float | None:
+    """The aperture entry the pipeline reads from a sample's exact silhouette (None where the
+    renderer records none, or where it raises: the image itself is what the exceptions count)."""
+    if truth is None:
+        return None
+    try:
+        return float(analyse(truth["silhouette"])["features"][5])
+    except ValueError:
+        return None
+
+
 def measure(samples, model=None, keep_failures: int = GALLERY_ROWS) -> dict:
-    """Run the pipeline on (image, kind, aperture, style, drawn gap or None) samples; returns the
-    figures (see the module docstring) and, under "failures", up to keep_failures misread samples."""
+    """Run the pipeline on (image, kind, aperture, style, truth or None) samples (truth as
+    independent_samples gives it); returns the figures (see the module docstring) and, under
+    "failures", up to keep_failures misread samples."""
     records, failures, times = [], [], []
-    for image, kind, aperture, style, drawn_gap in samples:
+    for image, kind, aperture, style, truth in samples:
         start = time.perf_counter()
         try:
             info = analyse(image)
@@ -128,7 +146,12 @@ def measure(samples, model=None, keep_failures: int = GALLERY_ROWS) -> dict:
         records.append({"kind": kind, "style": style, "aperture": aperture, "read": read,
                         "ms": None if info is None else 1e3 * times[-1],
                         "mlp": mlp, "aperture_feature": None if feats is None else float(feats[5]),
-                        "tip_gap": None if info is None else info["gap"], "drawn_gap": drawn_gap,
+                        "tip_gap": None if info is None else info["gap"],
+                        "drawn_gap": None if truth is None else truth["drawn_gap"],
+                        # negated, so that like the gap it rises with the aperture in every class
+                        "drawn_unturning": (None if truth is None or truth["drawn_turning_deg"] is None
+                                            else -truth["drawn_turning_deg"]),
+                        "exact_aperture_feature": _exact_aperture(truth),
                         "confidence": 0.0 if info is None else info["confidence"],
                         "error": error})
         if (read != kind or (model is not None and mlp != kind)) and len(failures) < keep_failures:
@@ -141,15 +164,18 @@ def measure(samples, model=None, keep_failures: int = GALLERY_ROWS) -> dict:
     per_style = {s: [r for r in records if r["style"] == s] for s in STYLES}
     apertured = [kind for kind in PATTERN if kind != "line"]  # line has no aperture
     spearman = {kind: _spearman_of(per_class[kind], "aperture", "aperture_feature") for kind in apertured}
-    # Where the renderer records the drawn gap: how well it ranks the true aperture (the ceiling
-    # of any reading of the tip gap), and how faithfully the tip gap and the feature follow it.
+    # Where the renderer records the drawn geometry: how well its gap and its turning rank the true
+    # aperture (the ceilings of any reading of either), how faithfully the tip gap and the feature
+    # follow the drawn gap, and what the pipeline reads from the exact silhouette.
     drawn_ceiling = {kind: _spearman_of(per_class[kind], "aperture", "drawn_gap") for kind in apertured}
-    spearman_per_style, feature_vs_drawn, gap_vs_drawn = {}, {}, {}
+    turning_ceiling = {kind: _spearman_of(per_class[kind], "aperture", "drawn_unturning") for kind in apertured}
+    spearman_per_style, feature_vs_drawn, gap_vs_drawn, exact = {}, {}, {}, {}
     for style in STYLES:
         rows = {kind: [r for r in per_class[kind] if r["style"] == style] for kind in apertured}
         spearman_per_style[style] = {kind: _spearman_of(rows[kind], "aperture", "aperture_feature") for kind in apertured}
         feature_vs_drawn[style] = {kind: _spearman_of(rows[kind], "drawn_gap", "aperture_feature") for kind in apertured}
         gap_vs_drawn[style] = {kind: _spearman_of(rows[kind], "drawn_gap", "tip_gap") for kind in apertured}
+        exact[style] = {kind: _spearman_of(rows[kind], "aperture", "exact_aperture_feature") for kind in apertured}
     errors = [r["error"] for r in records if r["error"] is not None]
     labels = list(PATTERN) + ["none"]
     confusion = {k: {p: sum(1 for r in per_class[k] if r["read"] == p) for p in labels} for k in PATTERN}
@@ -163,6 +189,8 @@ def measure(samples, model=None, keep_failures: int = GALLERY_ROWS) -> dict:
         "aperture_spearman": spearman,
         "aperture_spearman_per_style": spearman_per_style,
         "aperture_spearman_drawn_ceiling": drawn_ceiling,
+        "aperture_spearman_drawn_turning_ceiling": turning_ceiling,
+        "aperture_spearman_exact_silhouette": exact,
         "aperture_spearman_feature_vs_drawn": feature_vs_drawn,
         "aperture_spearman_tip_gap_vs_drawn": gap_vs_drawn,
         "exceptions": len(errors),

@@ -60,9 +60,10 @@ class HandImage:
     image: uint8 (S, S) mask or (S, S, 3) BGR photo; silhouette: uint8 (S, S) {0, 255} of the
     hand with its forearm; hand: the same without the forearm; kind, aperture: the class and
     its true aperture; style; forearm: whether a forearm enters from the border; params: the
-    drawn variation (for failure analysis), and ``drawn_gap``, the drawn fingers' tip gap over
-    their stroke length (None for a line): how far the aperture's rank can be read from the image
-    at all, since the camera's stretch, the rotation and the finger proportions move it too.
+    drawn variation (for failure analysis), ``drawn_gap``, the drawn fingers' tip gap over their
+    stroke length, and ``drawn_turning_deg``, their total turning from tip to tip (both None for
+    a line): how far the aperture's rank can be read from the image at all, since the camera's
+    stretch, the rotation, the finger proportions and flexions move them too.
     """
 
     image: np.ndarray
@@ -247,7 +248,7 @@ def _geometry(kind, a, rng, size):
     params = {"finger_width_px": 2.0 * radius * px, "hand_extent_px": extent * px,
               "rotation_deg": math.degrees(rotation), "mirror": mirror, "stretch": stretch,
               "palm": palm, "palm_ratio": palm_r / radius if palm else 0.0,
-              "drawn_gap": _drawn_gap(chains)}
+              "drawn_gap": _drawn_gap(chains), "drawn_turning_deg": _drawn_turning(chains)}
     return chains, palm_ring, arm, params
 
 
@@ -260,6 +261,21 @@ def _drawn_gap(chains):
     (a, _), (b, _) = chains
     length = sum(float(np.hypot(*np.diff(p, axis=0).T).sum()) for p in (a, b)) + float(np.hypot(*(a[0] - b[0])))
     return float(np.hypot(*(a[-1] - b[-1]))) / length
+
+
+def _drawn_turning(chains):
+    """The total turning [degrees] of the drawn fingers' joint chains from one tip to the other,
+    through their bases (joined by a straight step where they are apart), in pixels, so after the
+    camera's stretch and rotation: what analyse's turning measures on an exact silhouette. None
+    for one finger (line)."""
+    if len(chains) != 2:
+        return None
+    (a, _), (b, _) = chains
+    joined = float(np.hypot(*(a[0] - b[0]))) < 1e-9
+    path = np.vstack([a[::-1], b[1:] if joined else b])
+    heading = np.arctan2(*np.diff(path, axis=0).T[::-1])
+    turn = np.diff(heading)
+    return abs(math.degrees(float(np.sum((turn + np.pi) % (2 * np.pi) - np.pi))))
 
 
 def _silhouettes(chains, palm_ring, arm, size):

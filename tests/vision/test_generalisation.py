@@ -71,6 +71,21 @@ def test_tip_gap_follows_the_drawn_gap_on_masks(figures):
     assert all(rho is not None and 0.0 < rho < 1.0 for rho in ceiling.values()), ceiling
 
 
+def test_the_drawn_turning_ranks_a_u_better_than_its_gap(figures):
+    """The drawn fingers' turning ranks the true aperture too, below 1 like the gap, and for a U
+    far better than the gap (on these 20 hands a class, dev / test: 0.91 / 0.85 against 0.74 /
+    0.46; on 2,000 dev images of seed 20, 0.90 against 0.71): why a U's aperture entry reads its
+    turning beside its tip gap. The pipeline's reading of each image's exact silhouette is reported
+    per style beside the image's own."""
+    turning = figures["aperture_spearman_drawn_turning_ceiling"]
+    assert set(turning) == {"u", "v", "two_curves", "line_curve"}
+    assert all(rho is not None and 0.0 < rho < 1.0 for rho in turning.values()), turning
+    assert turning["u"] > figures["aperture_spearman_drawn_ceiling"]["u"] + 0.1
+    exact = figures["aperture_spearman_exact_silhouette"]
+    assert set(exact) == {"mask", "photo"}
+    assert all(rho is not None for per in exact.values() for rho in per.values()), exact
+
+
 @pytest.mark.xfail(strict=True, raises=AssertionError,  # any other error is a failure, not the expected one
                    reason="issues 10 and 25's targets are not all reached: on these 100 images a "
                           "split the pattern reads 0.98-0.99 right; on the full test split the paper "

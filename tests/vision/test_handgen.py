@@ -32,6 +32,28 @@ def test_splits_are_deterministic_and_disjoint():
     assert not any(np.array_equal(a, b) for a, b in zip(dev, other_seed))
 
 
+def test_drawn_turning_follows_the_class_geometry():
+    """The drawn fingers' turning from tip to tip (params["drawn_turning_deg"]), median of 30 hands
+    of one seed each at aperture 0 and 1: a U's arms end parallel (180 degrees) and flare by up to
+    30 degrees each (120), a V opens from 28 to 90 degrees (turning 152 -> 90), and every class
+    turns less as the hand opens, each hand at both apertures drawn with the same variation. The
+    medians were 179 / 122, 149 / 84, 268 / 199 and 213 / 157 when this was written; a line has
+    none."""
+    def turning(kind, aperture):
+        return np.array([handgen.render_hand(kind, aperture, np.random.default_rng([9, s])).params["drawn_turning_deg"]
+                         for s in range(30)])
+
+    assert handgen.render_hand("line", 0.5, np.random.default_rng(0)).params["drawn_turning_deg"] is None
+    closed, opened = turning("u", 0.0), turning("u", 1.0)
+    assert abs(np.median(closed) - 180.0) < 8.0 and abs(np.median(opened) - 120.0) < 8.0
+    closed, opened = turning("v", 0.0), turning("v", 1.0)
+    assert abs(np.median(closed) - 152.0) < 8.0 and abs(np.median(opened) - 90.0) < 8.0
+    for kind in ("two_curves", "line_curve"):
+        closed, opened = turning(kind, 0.0), turning(kind, 1.0)
+        assert np.median(closed) - np.median(opened) > 40.0, kind
+        assert np.mean(opened < closed) >= 0.9, kind
+
+
 def test_truth_and_styles():
     hands = list(handgen.sample_set("dev", 40))
     assert [h.kind for h in hands[:5]] == list(PRESHAPES)
