@@ -269,15 +269,13 @@ def substep_adjoint(pos, vel, pos_out, vel_out, field, width, height, h, mass, r
         x1[i], vx1[i], jac[0, i], jac[1, i] = reflect_jacobian(pos[i, 0] + half * vel[i, 0], vel[i, 0], width)
         y1[i], vy1[i], jac[2, i], jac[3, i] = reflect_jacobian(pos[i, 1] + half * vel[i, 1], vel[i, 1], height)
     # the substep's pairs: the Verlet list of workspace (reach 2h + SKIN h), rebuilt as
-    # sph.step_swarm_in rebuilds it, whenever a particle has moved SKIN h / 2 since its build
+    # sph.step_swarm_in rebuilds it, whenever sph.list_holds says it may miss a pair
     meta, built, nbr_start, nbr, wall_i, wall_j = workspace
     skin = sph.SKIN * h
-    rebuild = meta[0] != 1
+    flags = np.empty(n, dtype=np.int64)
     for i in range(n):
-        if rebuild:
-            break
-        rebuild = (x1[i] - built[0, i]) ** 2 + (y1[i] - built[1, i]) ** 2 > (0.5 * skin) ** 2
-    if rebuild:
+        flags[i] = sph.wall_flags(x1[i], y1[i], width, height, support)
+    if not (meta[0] == 1 and sph.list_holds(x1, y1, flags, built, width, height, support, skin)):
         count, nwall = sph.build_neighbour_list(x1, y1, width, height, support + skin, support + 0.5 * skin,
                                                 nbr_start, nbr, wall_i, wall_j)
         meta[0] = 1 if count <= nbr.shape[0] else 0
@@ -299,9 +297,6 @@ def substep_adjoint(pos, vel, pos_out, vel_out, field, width, height, h, mass, r
     ent = np.empty((ENTRY_ROWS, cap))
     rho = np.empty(n)
     sph.density_pass(x1, y1, h, nbr_start, nbr, rho, pair_f)
-    flags = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        flags[i] = sph.wall_flags(x1[i], y1[i], width, height, support)
     need = 3 * n + 6 * nwall
     ghost_ts = np.empty(2 * need, dtype=np.int32)
     ghost_f = np.empty((need, 5))

@@ -28,8 +28,9 @@ is weakest.
 
 Neighbour search: a Verlet list (build_neighbour_list) of the pairs within 2h + SKIN h,
 found through a cell grid of cells at least that wide (3 x 3 stencil over the occupied
-cells only) and rebuilt whenever a particle has moved SKIN h / 2 since the last build, so
-it always holds every pair within 2h (most env steps build it once). Particles keep their
+cells only) and rebuilt whenever a particle has moved SKIN h / 2 since the last build
+relative to the swarm's common motion, or has come near a wall it was not near then
+(list_holds), so it always holds every pair within 2h. Particles keep their
 own order in structure-of-arrays form; each pair is visited once (i < j, ascending j), the
 density pass records its separation and exp(-R^2) for the force pass, and per-particle
 terms (p/rho^2) are computed once per particle. Candidates beyond 2h are evaluated
@@ -61,7 +62,7 @@ from numba import njit, prange
 SUPPORT_RADIUS = 2.0  # K of eq. 3: the kernel support is r < K h
 CUT = np.exp(-SUPPORT_RADIUS ** 2)  # exp(-R^2) at the cut
 # Verlet skin over h: the neighbour list holds the pairs within (2 + SKIN) h and is rebuilt
-# once a particle has moved SKIN h / 2 since its build
+# once a particle has moved SKIN h / 2 since its build, relative to the swarm's common motion
 SKIN = 0.3
 
 
@@ -287,6 +288,52 @@ def wall_flags(x, y, width, height, margin):
     if height - y < margin:
         fl |= 8
     return fl
+
+
+@njit(cache=True)
+def list_holds(xs, ys, flags, built, width, height, support, skin):
+    """Whether a Verlet list built from the positions built (2, N) [m] (build_neighbour_list at
+    reach support + skin, wall margin support + skin / 2) still holds, at xs, ys (N,) [m],
+    every pair within support and every wall candidate pair; flags (N,): wall_flags at margin
+    support of the positions now.
+
+    Pairs: with d_i the displacement since the build, |r_ij| >= |r_ij(built)| - |d_i - d_j| and,
+    for any vector c, |d_i - d_j| <= |d_i - c| + |d_j - c|; so a pair missing from the list
+    (farther than support + skin at the build) is still beyond support while every
+    |d_i - c| <= skin / 2. c is the centre of the displacements' bounding box: a swarm that
+    drifts as a whole keeps its list, where the test of |d_i| alone rebuilt it whenever the
+    swarm had gone skin / 2. Walls fix no frame: a particle now within support of a wall must
+    have been within the wall margin of it at the build, where its wall candidates were
+    listed. The list's order depends on the particle indices only, so the step's bits do not
+    depend on when the list was built.
+    """
+    n = xs.shape[0]
+    lo_x = np.inf
+    hi_x = -np.inf
+    lo_y = np.inf
+    hi_y = -np.inf
+    for i in range(n):
+        dxi = xs[i] - built[0, i]
+        dyi = ys[i] - built[1, i]
+        lo_x = min(lo_x, dxi)
+        hi_x = max(hi_x, dxi)
+        lo_y = min(lo_y, dyi)
+        hi_y = max(hi_y, dyi)
+    cx = 0.5 * (lo_x + hi_x)
+    cy = 0.5 * (lo_y + hi_y)
+    limit2 = (0.5 * skin) ** 2
+    for i in range(n):
+        dxi = xs[i] - built[0, i] - cx
+        dyi = ys[i] - built[1, i] - cy
+        if not dxi * dxi + dyi * dyi <= limit2:  # also a non-finite position
+            return False
+    margin = support + 0.5 * skin
+    for i in range(n):
+        if flags[i] != 0:  # most particles are near no wall
+            then = wall_flags(built[0, i], built[1, i], width, height, margin)
+            if flags[i] & ~then != 0:
+                return False
+    return True
 
 
 @njit(cache=True)
@@ -679,10 +726,10 @@ def step_swarm_recording(pos, vel, field, width, height, h, mass, rho0, b_const,
     vel_hist (n_substeps + 1, N, 2) [m], [m/s] (for the adjoint), or nothing where they have
     no rows (step_swarm_in).
 
-    The Verlet list (build_neighbour_list, reach 2h + SKIN h) is rebuilt whenever a
-    particle is more than SKIN h / 2 from where it stood at the list's build, so it always
-    holds every pair within 2h; a list left in the workspace by an earlier call is reused on
-    the same test, whatever happened to the particles in between. Because the list's order
+    The Verlet list (build_neighbour_list, reach 2h + SKIN h) is rebuilt whenever list_holds
+    says it may miss a pair within 2h, so it always holds every pair within 2h; a list left
+    in the workspace by an earlier call is reused on the same test, whatever happened to the
+    particles in between. Because the list's order
     depends only on particle indices and candidates beyond 2h add exactly 0, the result
     does not depend on when, or whether, the list was rebuilt: 10 substeps in one call and
     4 + 6 in two, with or without the workspace, give the same bits. A list that outgrows
@@ -694,7 +741,6 @@ def step_swarm_recording(pos, vel, field, width, height, h, mass, rho0, b_const,
     support = SUPPORT_RADIUS * h
     skin = SKIN * h
     reach = support + skin
-    moved2 = (0.5 * skin) ** 2
     w_scale = mass / (np.pi * h * h)
     xs = pos[:, 0].copy()
     ys = pos[:, 1].copy()
@@ -721,15 +767,9 @@ def step_swarm_recording(pos, vel, field, width, height, h, mass, rho0, b_const,
         for i in range(n):
             xs[i], vxs[i] = reflect_into_box(xs[i] + half * vxs[i], vxs[i], width)
             ys[i], vys[i] = reflect_into_box(ys[i] + half * vys[i], vys[i], height)
-        rebuild = not valid
-        if valid:
-            for i in range(n):
-                dxi = xs[i] - built[0, i]
-                dyi = ys[i] - built[1, i]
-                if dxi * dxi + dyi * dyi > moved2:
-                    rebuild = True
-                    break
-        if rebuild:
+        for i in range(n):
+            flags[i] = wall_flags(xs[i], ys[i], width, height, support)
+        if not (valid and list_holds(xs, ys, flags, built, width, height, support, skin)):
             while True:
                 count, nwall = build_neighbour_list(xs, ys, width, height, reach, support + 0.5 * skin,
                                                     nbr_start, nbr, wall_i, wall_j)
@@ -745,8 +785,6 @@ def step_swarm_recording(pos, vel, field, width, height, h, mass, rho0, b_const,
             built[1, :] = ys
             valid = True
         total_pairs += density_pass(xs, ys, h, nbr_start, nbr, rho, pair_f)
-        for i in range(n):
-            flags[i] = wall_flags(xs[i], ys[i], width, height, support)
         need = 3 * n + 6 * nwall
         if need > ghost_f.shape[0]:
             # image entries beyond the workspace's buffers (a swarm along the walls: the

@@ -295,6 +295,70 @@ def test_verlet_list_holds_exactly_the_pairs_within_reach_in_index_order():
     assert sph.build_neighbour_list(xs, ys, width, height, reach, margin, *small)[0] == count
 
 
+def _listed(xs, ys, width, height, h, skin):
+    """The candidate pairs and wall candidate pairs of a list built at (xs, ys), as sets."""
+    start, nbr, wall_i, wall_j = _list_buffers(len(xs), 60_000)
+    _, nwall = sph.build_neighbour_list(xs, ys, width, height, 2.0 * h + skin, 2.0 * h + 0.5 * skin, start,
+                                        nbr, wall_i, wall_j)
+    pairs = {(i, int(nbr[q])) for i in range(len(xs)) for q in range(start[i], start[i + 1])}
+    return pairs, set(zip(wall_i[:nwall].tolist(), wall_j[:nwall].tolist()))
+
+
+def _list_holds(now, built, width, height, h, skin):
+    flags = np.array([sph.wall_flags(x, y, width, height, 2.0 * h) for x, y in now], dtype=np.int64)
+    return sph.list_holds(now[:, 0].copy(), now[:, 1].copy(), flags, np.ascontiguousarray(built.T), width, height,
+                          2.0 * h, skin)
+
+
+def test_list_holds_while_the_swarm_moves_as_a_whole_and_keeps_off_new_walls():
+    """A block near the left wall, moved 0.5 h as a whole (more than the skin's half, 0.15 h,
+    which the test of each displacement alone rebuilt on), keeps its list; one particle moved
+    0.4 h more than the rest does not (0.2 h from the displacements' centre), nor does the block
+    moved 1.5 h towards the wall it was 3.4 h from (now 1.9 h: inside 2h, where its list has no
+    wall candidates), nor a non-finite position."""
+    width = height = 1.0
+    h, skin = 0.02, 0.3 * 0.02
+    block = lattice_block(10, 10, h / 1.3, origin=(0.06, 0.4))
+    assert 2.15 * h < block[:, 0].min() < 3.4 * h  # beyond the wall margin of the left wall
+    assert _list_holds(block + [0.3 * h, -0.4 * h], block, width, height, h, skin)
+    shoved = block + [0.3 * h, -0.4 * h]
+    shoved[37] += [0.4 * h, 0.0]
+    assert not _list_holds(shoved, block, width, height, h, skin)
+    assert not _list_holds(block - [1.5 * h, 0.0], block, width, height, h, skin)
+    assert not _list_holds(block + [np.nan, 0.0], block, width, height, h, skin)
+
+
+def test_a_list_that_holds_has_every_pair_and_wall_pair_within_2h():
+    """Fuzz of list_holds' bound: clumps anywhere in the box (some against its walls), moved as a
+    whole by up to 1.5 h and each particle by up to 0.1 h more (clipped into the box). Wherever
+    list_holds says the list built before the move still holds, it lists every pair now within
+    2h and every pair now within 2h of each other and of the same wall; both answers occur, and
+    the list holds after moves the test of each displacement alone rebuilt on."""
+    rng = np.random.default_rng(17)
+    width, height, h = 0.6, 0.5, 0.02
+    skin = 0.3 * h
+    answers, lenient = set(), 0
+    for _ in range(120):
+        centres = rng.uniform(0.0, 1.0, (4, 2)) * [width, height]
+        built = np.clip(centres[rng.integers(0, 4, 150)] + rng.normal(0.0, 2.0 * h, (150, 2)), 0.0, [width, height])
+        shift = rng.uniform(-1.5, 1.5, 2) * h
+        angle = rng.uniform(0.0, 2.0 * np.pi, 150)
+        jitter = rng.uniform(0.0, 0.1, (150, 1)) * h * np.stack([np.cos(angle), np.sin(angle)], 1)
+        now = np.clip(built + shift + jitter, 0.0, [width, height])
+        holds = _list_holds(now, built, width, height, h, skin)
+        answers.add(holds)
+        if not holds:
+            continue
+        lenient += bool(np.any(np.hypot(*(now - built).T) > 0.5 * skin))
+        pairs, wall_pairs = _listed(built[:, 0].copy(), built[:, 1].copy(), width, height, h, skin)
+        d2 = (now[:, None, 0] - now[None, :, 0]) ** 2 + (now[:, None, 1] - now[None, :, 1]) ** 2
+        close = list(zip(*np.nonzero(np.triu(d2 < (2.0 * h) ** 2, k=1))))
+        assert all((int(i), int(j)) in pairs for i, j in close)
+        flags = [sph.wall_flags(x, y, width, height, 2.0 * h) for x, y in now]
+        assert all((int(i), int(j)) in wall_pairs for i, j in close if flags[i] & flags[j])
+    assert answers == {True, False} and lenient >= 20, lenient
+
+
 def test_density_and_forces_do_not_depend_on_when_the_list_was_built():
     rng = np.random.default_rng(5)
     width, height, h = 0.6, 0.6, 0.025
@@ -345,11 +409,12 @@ def test_density_and_forces_do_not_depend_on_when_the_list_was_built():
 
 
 def test_fast_swarm_rebuilds_the_list_within_a_call_and_stays_bitwise_reproducible():
-    # 3 m/s across 0.15 h per substep: the list is rebuilt every substep or two
+    # 3 m/s as a whole with a spread of 2 m/s: the particles scatter fast enough from one
+    # another that the list is rebuilt every substep or two (20 builds in the 40 substeps)
     cfg = PhysicsConfig(dx=0.04, drag=0.0, max_body_accel=0.0)
     rng = np.random.default_rng(9)
     pos = lattice_block(8, 8, cfg.dx, origin=(0.3, 0.3))[None].copy()
-    vel = np.ascontiguousarray(np.broadcast_to([3.0, -2.0], pos.shape) + rng.normal(0.0, 0.2, pos.shape))
+    vel = np.ascontiguousarray(np.broadcast_to([3.0, -2.0], pos.shape) + rng.normal(0.0, 2.0, pos.shape))
     field = np.zeros((1, 1, 1, 2))
     p1, v1 = pos.copy(), vel.copy()
     step_swarms(p1, v1, field, cfg, 40)
