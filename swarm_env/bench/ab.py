@@ -5,8 +5,8 @@ On a shared machine the wall and CPU figures of one run and the next swing by up
 trees run one after the other compare the load as much as the code. Here the physics modules of
 the tree at DIR (``DIR/swarm_env/physics/sph.py`` and ``adjoint.py``, e.g. a ``git worktree`` of
 an earlier commit) and of this tree are loaded side by side (numba's cache off, so each compiles
-its own source), and every round times each case for both, one after the other, in process CPU
-seconds on one thread. For each case the JSON gives both trees' median per call, the median of
+its own source), and every round times each case for both, one after the other (which tree
+goes first alternating from round to round), in process CPU seconds on one thread. For each case the JSON gives both trees' median per call, the median of
 the rounds' ratios (this tree over base) and whether the two gave the same bits:
 
 - "forward": ``sph.step_swarm_in`` on each of ``--envs`` default env states (30 env steps of
@@ -156,9 +156,12 @@ def compare(base: Path, cases=CASES, rounds: int = 20, n_envs: int = 64) -> dict
     with threads(numba_threads=1):
         outputs = {tag: {case: fn() for case, fn in tree.items()} for tag, tree in calls.items()}
         seconds = {(tag, case): [] for tag in calls for case in cases}
-        for _ in range(rounds):
+        for round_ in range(rounds):
+            # the tree timed second runs on the states the first just warmed in the caches: the
+            # order alternates, else the same code read 0.96-0.99 of itself
+            order = ("base", "this") if round_ % 2 == 0 else ("this", "base")
             for case in cases:
-                for tag in calls:
+                for tag in order:
                     start = time.process_time()
                     calls[tag][case]()
                     seconds[tag, case].append(time.process_time() - start)

@@ -272,10 +272,7 @@ def substep_adjoint(pos, vel, pos_out, vel_out, field, width, height, h, mass, r
     # sph.step_swarm_in rebuilds it, whenever sph.list_holds says it may miss a pair
     meta, built, nbr_start, nbr, wall_i, wall_j = workspace
     skin = sph.SKIN * h
-    flags = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        flags[i] = sph.wall_flags(x1[i], y1[i], width, height, support)
-    if not (meta[0] == 1 and sph.list_holds(x1, y1, flags, built, width, height, support, skin)):
+    if not (meta[0] == 1 and sph.list_holds(x1, y1, built, width, height, support, skin)):
         count, nwall = sph.build_neighbour_list(x1, y1, width, height, support + skin, support + 0.5 * skin,
                                                 nbr_start, nbr, wall_i, wall_j)
         meta[0] = 1 if count <= nbr.shape[0] else 0
@@ -297,6 +294,9 @@ def substep_adjoint(pos, vel, pos_out, vel_out, field, width, height, h, mass, r
     ent = np.empty((ENTRY_ROWS, cap))
     rho = np.empty(n)
     sph.density_pass(x1, y1, h, nbr_start, nbr, rho, pair_f)
+    flags = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        flags[i] = sph.wall_flags(x1[i], y1[i], width, height, support)
     need = 3 * n + 6 * nwall
     ghost_ts = np.empty(2 * need, dtype=np.int32)
     ghost_f = np.empty((need, 5))
@@ -340,7 +340,10 @@ def substep_adjoint(pos, vel, pos_out, vel_out, field, width, height, h, mass, r
     # inputs, branch-free (every candidate written, the count advanced only for those within
     # 2h), particle by particle in the list's order; their adjoints are computed in one flat
     # loop that LLVM vectorises (_entries_adjoint) and scattered particle by particle, i's
-    # own share summed in registers (a store-to-load chain on x_i's adjoint otherwise)
+    # own share summed in registers (a store-to-load chain on x_i's adjoint otherwise): first
+    # the pressure terms' and the densities' adjoints, which the densities' own adjoint needs
+    # complete, then, in one pass with it, the positions' and the velocities' (one scatter of
+    # each position's two terms instead of two passes: the adjoint 4 % faster)
     active = 0
     for i in range(n):
         act_start[i] = active
@@ -367,37 +370,16 @@ def substep_adjoint(pos, vel, pos_out, vel_out, field, width, height, h, mass, r
     act_start[n] = active
     _entries_adjoint(ent, active, h, eps, f_scale, visc, beta, inv_h2)
     for i in range(n):
-        sx = 0.0
-        sy = 0.0
-        svx = 0.0
-        svy = 0.0
         spt = 0.0
         srho = 0.0
         for k in range(act_start[i], act_start[i + 1]):
             j = np.uint64(act_j[k])
-            grx = ent[9, k]
-            gry = ent[10, k]
-            c = ent[11, k]
-            crx = c * ent[0, k]
-            cry = c * ent[1, k]
             gpt = ent[12, k]
             grho = ent[13, k]
-            sx += grx
-            gx1[j] -= grx
-            sy += gry
-            gy1[j] -= gry
-            svx += crx
-            gvx1[j] -= crx
-            svy += cry
-            gvy1[j] -= cry
             spt += gpt
             g_pt[j] += gpt
             srho += grho
             g_rho[j] += grho
-        gx1[i] += sx
-        gy1[i] += sy
-        gvx1[i] += svx
-        gvy1[i] += svy
         g_pt[i] += spt
         g_rho[i] += srho
     for e in range(nghost):
@@ -428,7 +410,8 @@ def substep_adjoint(pos, vel, pos_out, vel_out, field, width, height, h, mass, r
         g_pt[b] += gpt
         g_rho[a] += grho
         g_rho[b] += grho
-    # pressure terms into densities, densities into positions (dW_s/dr = -2 w r / h^2)
+    # pressure terms into densities, densities into positions (dW_s/dr = -2 w r / h^2) beside the
+    # pair forces' adjoint of the positions and the velocities
     for k in range(n):
         g_rho[k] += g_pt[k] * dpterm[k]
     slope = -2.0 * inv_h2 * w_scale
@@ -436,17 +419,30 @@ def substep_adjoint(pos, vel, pos_out, vel_out, field, width, height, h, mass, r
         g_rho_i = g_rho[i]
         sx = 0.0
         sy = 0.0
+        svx = 0.0
+        svy = 0.0
         for k in range(act_start[i], act_start[i + 1]):
             j = np.uint64(act_j[k])
+            rx = ent[0, k]
+            ry = ent[1, k]
             coef = (g_rho_i + g_rho[j]) * slope * ent[2, k]
-            cx = coef * ent[0, k]
-            cy = coef * ent[1, k]
-            sx += cx
-            gx1[j] -= cx
-            sy += cy
-            gy1[j] -= cy
+            c = ent[11, k]
+            tx = ent[9, k] + coef * rx
+            ty = ent[10, k] + coef * ry
+            crx = c * rx
+            cry = c * ry
+            sx += tx
+            gx1[j] -= tx
+            sy += ty
+            gy1[j] -= ty
+            svx += crx
+            gvx1[j] -= crx
+            svy += cry
+            gvy1[j] -= cry
         gx1[i] += sx
         gy1[i] += sy
+        gvx1[i] += svx
+        gvy1[i] += svy
     for e in range(nghost):
         a = ghost_ts[2 * e]
         b = ghost_ts[2 * e + 1]

@@ -291,23 +291,33 @@ def wall_flags(x, y, width, height, margin):
 
 
 @njit(cache=True)
-def list_holds(xs, ys, flags, built, width, height, support, skin):
+def list_holds(xs, ys, built, width, height, support, skin):
     """Whether a Verlet list built from the positions built (2, N) [m] (build_neighbour_list at
     reach support + skin, wall margin support + skin / 2) still holds, at xs, ys (N,) [m],
-    every pair within support and every wall candidate pair; flags (N,): wall_flags at margin
-    support of the positions now.
+    every pair within support and every wall candidate pair.
 
     Pairs: with d_i the displacement since the build, |r_ij| >= |r_ij(built)| - |d_i - d_j| and,
     for any vector c, |d_i - d_j| <= |d_i - c| + |d_j - c|; so a pair missing from the list
     (farther than support + skin at the build) is still beyond support while every
-    |d_i - c| <= skin / 2. c is the centre of the displacements' bounding box: a swarm that
-    drifts as a whole keeps its list, where the test of |d_i| alone rebuilt it whenever the
-    swarm had gone skin / 2. Walls fix no frame: a particle now within support of a wall must
-    have been within the wall margin of it at the build, where its wall candidates were
-    listed. The list's order depends on the particle indices only, so the step's bits do not
-    depend on when the list was built.
+    |d_i - c| <= skin / 2. First c = 0, every particle within skin / 2 of where it stood (then
+    no particle can have come near a new wall either); where that fails, c is the centre of
+    the displacements' bounding box, so that a swarm that drifts as a whole keeps its list, and
+    as walls fix no frame, a particle now within support of a wall must also have been within
+    the wall margin of it at the build, where its wall candidates were listed. The list's order
+    depends on the particle indices only, so the step's bits do not depend on when the list was
+    built.
     """
     n = xs.shape[0]
+    limit2 = (0.5 * skin) ** 2
+    near = True
+    for i in range(n):
+        dxi = xs[i] - built[0, i]
+        dyi = ys[i] - built[1, i]
+        if not dxi * dxi + dyi * dyi <= limit2:  # also a non-finite position
+            near = False
+            break
+    if near:
+        return True
     lo_x = np.inf
     hi_x = -np.inf
     lo_y = np.inf
@@ -321,18 +331,15 @@ def list_holds(xs, ys, flags, built, width, height, support, skin):
         hi_y = max(hi_y, dyi)
     cx = 0.5 * (lo_x + hi_x)
     cy = 0.5 * (lo_y + hi_y)
-    limit2 = (0.5 * skin) ** 2
+    margin = support + 0.5 * skin
     for i in range(n):
         dxi = xs[i] - built[0, i] - cx
         dyi = ys[i] - built[1, i] - cy
-        if not dxi * dxi + dyi * dyi <= limit2:  # also a non-finite position
+        if not dxi * dxi + dyi * dyi <= limit2:
             return False
-    margin = support + 0.5 * skin
-    for i in range(n):
-        if flags[i] != 0:  # most particles are near no wall
-            then = wall_flags(built[0, i], built[1, i], width, height, margin)
-            if flags[i] & ~then != 0:
-                return False
+        now = wall_flags(xs[i], ys[i], width, height, support)
+        if now != 0 and now & ~wall_flags(built[0, i], built[1, i], width, height, margin) != 0:
+            return False
     return True
 
 
@@ -767,9 +774,7 @@ def step_swarm_recording(pos, vel, field, width, height, h, mass, rho0, b_const,
         for i in range(n):
             xs[i], vxs[i] = reflect_into_box(xs[i] + half * vxs[i], vxs[i], width)
             ys[i], vys[i] = reflect_into_box(ys[i] + half * vys[i], vys[i], height)
-        for i in range(n):
-            flags[i] = wall_flags(xs[i], ys[i], width, height, support)
-        if not (valid and list_holds(xs, ys, flags, built, width, height, support, skin)):
+        if not (valid and list_holds(xs, ys, built, width, height, support, skin)):
             while True:
                 count, nwall = build_neighbour_list(xs, ys, width, height, reach, support + 0.5 * skin,
                                                     nbr_start, nbr, wall_i, wall_j)
@@ -785,6 +790,8 @@ def step_swarm_recording(pos, vel, field, width, height, h, mass, rho0, b_const,
             built[1, :] = ys
             valid = True
         total_pairs += density_pass(xs, ys, h, nbr_start, nbr, rho, pair_f)
+        for i in range(n):
+            flags[i] = wall_flags(xs[i], ys[i], width, height, support)
         need = 3 * n + 6 * nwall
         if need > ghost_f.shape[0]:
             # image entries beyond the workspace's buffers (a swarm along the walls: the

@@ -305,14 +305,14 @@ def _listed(xs, ys, width, height, h, skin):
 
 
 def _list_holds(now, built, width, height, h, skin):
-    flags = np.array([sph.wall_flags(x, y, width, height, 2.0 * h) for x, y in now], dtype=np.int64)
-    return sph.list_holds(now[:, 0].copy(), now[:, 1].copy(), flags, np.ascontiguousarray(built.T), width, height,
+    return sph.list_holds(now[:, 0].copy(), now[:, 1].copy(), np.ascontiguousarray(built.T), width, height,
                           2.0 * h, skin)
 
 
 def test_list_holds_while_the_swarm_moves_as_a_whole_and_keeps_off_new_walls():
-    """A block near the left wall, moved 0.5 h as a whole (more than the skin's half, 0.15 h,
-    which the test of each displacement alone rebuilt on), keeps its list; one particle moved
+    """A block near the left wall, each particle moved up to 0.14 h, keeps its list (within the
+    skin's half, 0.15 h, of where it stood); moved 0.5 h as a whole (which the test of each
+    displacement alone rebuilt on), it keeps it too; one particle moved
     0.4 h more than the rest does not (0.2 h from the displacements' centre), nor does the block
     moved 1.5 h towards the wall it was 3.4 h from (now 1.9 h: inside 2h, where its list has no
     wall candidates), nor a non-finite position."""
@@ -320,6 +320,8 @@ def test_list_holds_while_the_swarm_moves_as_a_whole_and_keeps_off_new_walls():
     h, skin = 0.02, 0.3 * 0.02
     block = lattice_block(10, 10, h / 1.3, origin=(0.06, 0.4))
     assert 2.15 * h < block[:, 0].min() < 3.4 * h  # beyond the wall margin of the left wall
+    angle = np.random.default_rng(3).uniform(0.0, 2.0 * np.pi, len(block))
+    assert _list_holds(block + 0.14 * h * np.stack([np.cos(angle), np.sin(angle)], 1), block, width, height, h, skin)
     assert _list_holds(block + [0.3 * h, -0.4 * h], block, width, height, h, skin)
     shoved = block + [0.3 * h, -0.4 * h]
     shoved[37] += [0.4 * h, 0.0]
