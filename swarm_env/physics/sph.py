@@ -28,9 +28,10 @@ is weakest.
 
 Neighbour search: a Verlet list (build_neighbour_list) of the pairs within 2h + SKIN h,
 found through a cell grid of cells at least that wide (3 x 3 stencil over the occupied
-cells only) and rebuilt whenever a particle has moved SKIN h / 2 since the last build
-relative to the swarm's common motion, or has come near a wall it was not near then
-(list_holds), so it always holds every pair within 2h. Particles keep their
+cells only) and kept while every particle is within SKIN h / 2 of where it stood at the
+build, or else of where the swarm's common motion has carried it and no particle has come
+near a wall it was not near then (list_holds), so it always holds every pair within 2h.
+Particles keep their
 own order in structure-of-arrays form; each pair is visited once (i < j, ascending j), the
 density pass records its separation and exp(-R^2) for the force pass, and per-particle
 terms (p/rho^2) are computed once per particle. Candidates beyond 2h are evaluated
@@ -62,7 +63,8 @@ from numba import njit, prange
 SUPPORT_RADIUS = 2.0  # K of eq. 3: the kernel support is r < K h
 CUT = np.exp(-SUPPORT_RADIUS ** 2)  # exp(-R^2) at the cut
 # Verlet skin over h: the neighbour list holds the pairs within (2 + SKIN) h and is rebuilt
-# once a particle has moved SKIN h / 2 since its build, relative to the swarm's common motion
+# once a particle has moved SKIN h / 2 since its build, both absolutely and relative to the
+# swarm's common motion (list_holds)
 SKIN = 0.3
 
 

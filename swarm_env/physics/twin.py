@@ -30,12 +30,13 @@ Neighbours: a fixed-capacity list per swarm, as JAX-SPH does: for every particle
 the particles within (2 + sph.SKIN) h, found from the detached positions by one dense
 distance matrix (N^2 per swarm: fine up to a few thousand particles; beyond that a cell
 grid would be needed) and padded to the batch's largest count, rebuilt whenever a particle
-has moved SKIN h / 2 since the build (the engine's Verlet list measures the displacements
-from the swarm's common motion, sph.list_holds: either test keeps every pair within 2h). The
-list is a constant of the graph; every distance, kernel value and cut-off test is recomputed
-from the live positions, so the result is differentiable in the positions (and the velocities
-and the field) everywhere except on the measure-zero sets where a pair crosses r = 2h, a
-particle hits a wall, the pressure clip switches, or a particle crosses a region centre.
+has moved SKIN h / 2 since the build (the engine's Verlet list is also kept where the
+particles are within it of the swarm's common motion, sph.list_holds: either test keeps every
+pair within 2h). The list is a constant of the graph; every distance, kernel value and
+cut-off test is recomputed from the live positions, so the result is differentiable in the
+positions (and the velocities and the field) everywhere except on the measure-zero sets where
+a pair crosses r = 2h, a particle hits a wall, the pressure clip switches, or a particle
+crosses a region centre.
 
 Images: an image of b can only reach a when a and b are both within 2h of that wall, so only
 the particles within 2h of a wall (few, in the task) evaluate the image terms, through the
