@@ -6,8 +6,9 @@ trees run one after the other compare the load as much as the code. Here the phy
 the tree at DIR (``DIR/swarm_env/physics/sph.py`` and ``adjoint.py``, e.g. a ``git worktree`` of
 an earlier commit) and of this tree are loaded side by side (numba's cache off, so each compiles
 its own source), and every round times each case for both, one after the other (which tree
-goes first alternating from round to round), in process CPU seconds on one thread. For each case the JSON gives both trees' median per call, the median of
-the rounds' ratios (this tree over base) and whether the two gave the same bits:
+goes first alternating from round to round), in process CPU seconds on one thread. For each
+case the JSON gives both trees' median per call, the median of the rounds' ratios (this tree
+over base) and whether the two gave the same bits:
 
 - "forward": ``sph.step_swarm_in`` on each of ``--envs`` default env states (30 env steps of
   random actions after ``reset(seed=0)``, a random force field), us an env step;

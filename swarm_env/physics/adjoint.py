@@ -343,7 +343,7 @@ def substep_adjoint(pos, vel, pos_out, vel_out, field, width, height, h, mass, r
     # own share summed in registers (a store-to-load chain on x_i's adjoint otherwise): first
     # the pressure terms' and the densities' adjoints, which the densities' own adjoint needs
     # complete, then, in one pass with it, the positions' and the velocities' (one scatter of
-    # each position's two terms instead of two passes: the adjoint 4 % faster)
+    # each position's two terms instead of two passes: the adjoint about 3 % faster)
     active = 0
     for i in range(n):
         act_start[i] = active

@@ -31,11 +31,10 @@ found through a cell grid of cells at least that wide (3 x 3 stencil over the oc
 cells only) and kept while every particle is within SKIN h / 2 of where it stood at the
 build, or else of where the swarm's common motion has carried it and no particle has come
 near a wall it was not near then (list_holds), so it always holds every pair within 2h.
-Particles keep their
-own order in structure-of-arrays form; each pair is visited once (i < j, ascending j), the
-density pass records its separation and exp(-R^2) for the force pass, and per-particle
-terms (p/rho^2) are computed once per particle. Candidates beyond 2h are evaluated
-branch-free and add exactly 0. exp(-R^2) is a polynomial in plain arithmetic (gaussian,
+Particles keep their own order in structure-of-arrays form; each pair is visited once (i < j,
+ascending j), the density pass records its separation and exp(-R^2) for the force pass, and
+per-particle terms (p/rho^2) are computed once per particle. Candidates beyond 2h are
+evaluated branch-free and add exactly 0. exp(-R^2) is a polynomial in plain arithmetic (gaussian,
 relative error < 3e-13), evaluated for all candidates of the density pass in one flat loop
 that LLVM vectorises, between a gather of the separations and a scatter of the sums; the
 force pass has the same three loops (its per-pair terms, a division among them, in the flat
@@ -738,12 +737,12 @@ def step_swarm_recording(pos, vel, field, width, height, h, mass, rho0, b_const,
     The Verlet list (build_neighbour_list, reach 2h + SKIN h) is rebuilt whenever list_holds
     says it may miss a pair within 2h, so it always holds every pair within 2h; a list left
     in the workspace by an earlier call is reused on the same test, whatever happened to the
-    particles in between. Because the list's order
-    depends only on particle indices and candidates beyond 2h add exactly 0, the result
-    does not depend on when, or whether, the list was rebuilt: 10 substeps in one call and
-    4 + 6 in two, with or without the workspace, give the same bits. A list that outgrows
-    the workspace is built in scratch of this call and not kept; image entries that outgrow
-    its buffers are scratch of the call and leave the list kept.
+    particles in between. Because the list's order depends only on particle indices and
+    candidates beyond 2h add exactly 0, the result does not depend on when, or whether, the
+    list was rebuilt: 10 substeps in one call and 4 + 6 in two, with or without the workspace,
+    give the same bits. A list that outgrows the workspace is built in scratch of this call
+    and not kept; image entries that outgrow its buffers are scratch of the call and leave the
+    list kept.
     """
     meta, built, nbr_start, nbr, wall_i, wall_j, pair_f, ghost_ts, ghost_f = workspace
     n = pos.shape[0]

@@ -312,10 +312,10 @@ def _list_holds(now, built, width, height, h, skin):
 def test_list_holds_while_the_swarm_moves_as_a_whole_and_keeps_off_new_walls():
     """A block near the left wall, each particle moved up to 0.14 h, keeps its list (within the
     skin's half, 0.15 h, of where it stood); moved 0.5 h as a whole (which the test of each
-    displacement alone rebuilt on), it keeps it too; one particle moved
-    0.4 h more than the rest does not (0.2 h from the displacements' centre), nor does the block
-    moved 1.5 h towards the wall it was 3.4 h from (now 1.9 h: inside 2h, where its list has no
-    wall candidates), nor a non-finite position."""
+    displacement alone rebuilt on), it keeps it too; one particle moved 0.4 h more than the rest
+    does not (0.2 h from the displacements' centre), nor does the block moved 1.5 h towards the
+    wall it was 3.4 h from (now 1.9 h: inside 2h, where its list has no wall candidates), nor a
+    non-finite position."""
     width = height = 1.0
     h, skin = 0.02, 0.3 * 0.02
     block = lattice_block(10, 10, h / 1.3, origin=(0.06, 0.4))
