@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from swarm_env.vision.features import (BRANCH_CONTRAST_TOP, BRANCH_SAG, FEATURE_NAMES, INDICATOR_PATTERN, INWARD_TURN,
-                                      LINE_SAG, analyse, arc_gap, extract_features, indicator_entries, main,
-                                      pattern_class)
+                                      LINE_SAG, _open_bridged_tips, analyse, arc_gap, extract_features,
+                                      indicator_entries, main, pattern_class)
 from swarm_env.vision.preshapes import PRESHAPES, render_preshape
 
 # The paper's pattern (Fig. 4 / matrix P) of the five indicator entries per class.
@@ -437,3 +437,20 @@ def test_outline_tip_runs_to_the_mask_edge():
     assert abs(tip[1] - 8.0) <= 0.5 and travelled <= 2.5
     tip, travelled = _outline_tip(bar, np.array([20.0, 10.0]), np.zeros(2))  # no direction
     assert np.array_equal(tip, [20.0, 10.0]) and travelled == 0.0
+
+
+def test_a_photo_region_with_a_hole_is_opened_through_its_thinnest_wall():
+    """Two fingertips the segmentation joined leave a ring: _open_bridged_tips cuts it open where
+    its wall is thinnest (the bridge), so the skeleton has two tips again; a region without a
+    hole is returned as it is."""
+    ring = np.zeros((80, 80), np.uint8)
+    cv2.circle(ring, (40, 40), 25, 1, -1)
+    cv2.circle(ring, (40, 44), 17, 0, -1)  # the hole sits low: the wall is thinnest at the bottom
+    opened = _open_bridged_tips(ring)
+    contours, hierarchy = cv2.findContours(opened, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    assert all(h[3] < 0 for h in hierarchy[0])  # no hole left
+    cut = np.argwhere((ring == 1) & (opened == 0))
+    assert 0 < len(cut) < 20 and cut[:, 0].min() > 60  # a few pixels, in the bottom wall
+    solid = np.zeros((80, 80), np.uint8)
+    cv2.circle(solid, (40, 40), 25, 1, -1)
+    assert _open_bridged_tips(solid) is solid
