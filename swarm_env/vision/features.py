@@ -145,6 +145,14 @@ UNSURE_SCALE = 0.1
 # grids' best 0.94 (within the noise of 500 photos), so it stays.
 SECOND_OPINION_MARGIN = 0.7
 CUES_SURE = 0.8
+# The cues' region wins only where the network's mean P over it is at least CUES_AGREE. On the
+# dev split (seeds 21 and 22, 1,500 photos each) the cues won on 40 photos of each seed, 5 of
+# them a clutter object the network gave a mean P of at most 0.02 (IoU with the hand 0); photos read
+# right (without the test -> mean P >= 0.1 / 0.3 / 0.5): 0.955 -> 0.959 / 0.959 / 0.957 (seed 21),
+# 0.957 -> 0.959 / 0.961 / 0.961 (seed 22); the network alone 0.955 / 0.959. With the weights
+# trained with hard clutter (make_segmenter's hard_share): 0.963 -> 0.966 / 0.966 / 0.966 and
+# 0.960 -> 0.961 / 0.962 / 0.963, the network alone 0.963 / 0.963.
+CUES_AGREE = 0.3
 # GrabCut's refinement of the chosen photo region (see _grabcut_refine).
 GRABCUT_CORE = 0.25
 GRABCUT_BAND = 0.04
@@ -405,8 +413,10 @@ def _segment_photo(img: np.ndarray):
     only along its outline), o the other components' area per hand pixel (a second hand-like
     region is a rival), clipped to [0, 1]. Below SECOND_OPINION_MARGIN the
     hand-made cues (``_photo_candidates``) segment the photo too, and their region wins where
-    their margin exceeds both this one and CUES_SURE; where no component reaches
-    MIN_HAND_FRACTION of the image, they decide alone."""
+    their margin exceeds both this one and CUES_SURE and the network does not rule it out (its
+    mean P over their region at least CUES_AGREE: the cues can be sure of a skin-coloured stick or
+    box the network gives a P of about 0); where no component reaches MIN_HAND_FRACTION of the
+    image, they decide alone."""
     prob = segmenter.hand_probability(img)
     fg = (prob > 0.5).astype(np.uint8)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(fg, connectivity=8)
@@ -422,7 +432,8 @@ def _segment_photo(img: np.ndarray):
     region = (labels == hand).astype(np.uint8)
     if margin < SECOND_OPINION_MARGIN:
         other, other_margin = _photo_candidates(img)
-        if other is not None and other_margin > max(margin, CUES_SURE):
+        if (other is not None and other_margin > max(margin, CUES_SURE)
+                and float(prob[other > 0].mean()) >= CUES_AGREE):
             return other, other_margin
     return region, margin
 

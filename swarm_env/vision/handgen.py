@@ -51,6 +51,8 @@ _SKIN_RGB = np.array([[250, 224, 205], [236, 192, 160], [224, 172, 135], [198, 1
                       [160, 105, 70], [120, 75, 48], [88, 54, 36], [58, 38, 28]], np.float64)
 _SUB = 16  # sub-pixel precision of the drawing calls (coordinates * 2**4)
 NO_PALM_SHARE = 1.0 / 3.0  # hands drawn without a palm (fingers only: cropped or occluded)
+HARD_SKIN_SHARE = 0.6  # hard clutter: share of the objects in the hand's own skin tone
+HARD_TOUCH_SHARE = 0.8  # hard clutter: share of the objects that touch the hand
 
 
 @dataclass(frozen=True)
@@ -298,17 +300,22 @@ def _skin_bgr(rng):
     return np.clip(rgb[::-1], 0, 255)
 
 
-def _clutter(img, rng, size, hand_alpha):
-    """Rectangles, ellipses and bars of random colours; some skin-like, some touching the hand."""
+def _clutter(img, rng, size, hand_alpha, own_skin=None):
+    """Rectangles, ellipses and bars of random colours; some skin-like, some touching the hand.
+    Given the hand's own skin tone (BGR), the clutter is hard (``render_hand(hard_clutter=True)``):
+    HARD_SKIN_SHARE of the objects take that tone, a brightness of 0.8-1.2 times it (the person's
+    other hand or arm), and HARD_TOUCH_SHARE touch the hand."""
     ys, xs = np.nonzero(hand_alpha > 0.5)
+    skin_share, touch_share = (0.3, 0.4) if own_skin is None else (HARD_SKIN_SHARE, HARD_TOUCH_SHARE)
     for _ in range(int(rng.integers(2, 8))):
-        if rng.random() < 0.3:
+        if rng.random() < skin_share:
             # Skin-like: another skin tone (another person's arm, wood, cardboard).
-            colour = np.clip(_skin_bgr(rng) * rng.uniform(0.8, 1.2), 0, 255)
+            tone = _skin_bgr(rng) if own_skin is None else own_skin
+            colour = np.clip(tone * rng.uniform(0.8, 1.2), 0, 255)
         else:
             colour = rng.uniform(0, 255, 3)
         layer = np.zeros((size, size), np.uint8)
-        if xs.size and rng.random() < 0.4:
+        if xs.size and rng.random() < touch_share:
             # Touch the hand: anchor the object on a point of its outline.
             j = int(rng.integers(xs.size))
             cx, cy = xs[j] + rng.normal(0, 0.05 * size), ys[j] + rng.normal(0, 0.05 * size)
@@ -333,8 +340,8 @@ def _clutter(img, rng, size, hand_alpha):
         img[:] = img * (1 - alpha) + colour.astype(np.float32) * alpha
 
 
-def _photo(hand_sil, rng, size):
-    """A photo of the hand silhouette (uint8 alpha, forearm included)."""
+def _photo(hand_sil, rng, size, hard_clutter=False):
+    """A photo of the hand silhouette (uint8 alpha, forearm included); hard_clutter: see _clutter."""
     yy, xx = np.mgrid[0:size, 0:size].astype(np.float32) / size
     base = rng.uniform(0, 255, 3).astype(np.float32)
     other = rng.uniform(0, 255, 3).astype(np.float32)
@@ -345,7 +352,7 @@ def _photo(hand_sil, rng, size):
     img = img + (18.0 * coarse)[..., None]
     alpha = hand_sil.astype(np.float32) / 255.0
     skin = _skin_bgr(rng)
-    _clutter(img, rng, size, alpha)
+    _clutter(img, rng, size, alpha, skin if hard_clutter else None)
     # Cylindrical shading: darker toward the outline (distance to the edge over the finger radius).
     dist = cv2.distanceTransform((hand_sil > 127).astype(np.uint8), cv2.DIST_L2, 5)
     depth = np.clip(dist / max(1.0, float(np.percentile(dist[dist > 0], 60)) if (dist > 0).any()
@@ -388,9 +395,12 @@ def _mask_style(sil, rng, size):
 
 
 def render_hand(kind: str, aperture: float, rng: np.random.Generator, *, size: int = 256,
-                style: str = "mask") -> HandImage:
+                style: str = "mask", hard_clutter: bool = False) -> HandImage:
     """Draw one hand of class ``kind`` at true ``aperture`` in [0, 1] with every variation
-    drawn from ``rng``. style: "mask" or "photo"; size >= 64 pixels."""
+    drawn from ``rng``. style: "mask" or "photo"; size >= 64 pixels. hard_clutter (photos only;
+    the splits never set it, the segmenter's training does for a share of its photos): most
+    clutter objects take the hand's own skin tone and touch it, the scene where a finger is
+    lost against an object of its colour."""
     if kind not in KINDS:
         raise ValueError(f"unknown hand kind {kind!r}; expected one of {KINDS}")
     if not 0.0 <= float(aperture) <= 1.0:
@@ -399,10 +409,12 @@ def render_hand(kind: str, aperture: float, rng: np.random.Generator, *, size: i
         raise ValueError(f"unknown style {style!r}; expected one of {STYLES}")
     if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 64:
         raise ValueError(f"size must be an integer >= 64, got {size!r}")
+    if hard_clutter and style != "photo":
+        raise ValueError(f"hard_clutter draws a photo's clutter; style is {style!r}")
     size = int(size)
     chains, palm_ring, arm, params = _geometry(kind, float(aperture), rng, size)
     hand, whole = _silhouettes(chains, palm_ring, arm, size)
-    image = _photo(whole, rng, size) if style == "photo" else _mask_style(whole, rng, size)
+    image = _photo(whole, rng, size, hard_clutter) if style == "photo" else _mask_style(whole, rng, size)
     return HandImage(image, (whole > 127).astype(np.uint8) * 255, (hand > 127).astype(np.uint8) * 255,
                      kind, float(aperture), style, arm is not None, params)
 

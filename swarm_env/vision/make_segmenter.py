@@ -3,14 +3,15 @@
     python -m swarm_env.vision.make_segmenter [--images 16000] [--epochs 26] [--seed 0] [--out PATH]
 
 Photos of the independent renderer's ``dev`` split (``handgen.render_hand`` in style "photo",
-seeded ``[handgen.SPLITS["dev"], SegmenterConfig.data_seed, i]``; the ``test`` split is never
-drawn) and, a ``project_share`` of them, of the project's renderer (``preshapes``), at half the
-working size, with their exact silhouettes (forearm included) averaged down
-to the same grid as soft targets, train ``segmenter.network()`` by Adam on binary cross-entropy
-plus the soft Dice loss, each batch turned by one of the square's eight symmetries. A further
-``val_images`` photos of another seed measure the IoU of the thresholded mask at the
-working size. The weights file records the config, the figures and the time it took. The same
-config on the same machine gives the same weights (torch seeded, one data order).
+seeded ``[handgen.SPLITS["dev"], SegmenterConfig.data_seed, i]``, a ``hard_share`` of them with
+hard clutter; the ``test`` split is never drawn) and, a ``project_share`` of them, of the
+project's renderer (``preshapes``), at half the working size, with their exact silhouettes
+(forearm included) averaged down to the same grid as soft targets, train
+``segmenter.network()`` by Adam on binary cross-entropy plus the soft Dice loss, each batch
+turned by one of the square's eight symmetries. A further ``val_images`` photos of another seed
+measure the IoU of the thresholded mask at the working size. The weights file records the
+config, the figures and the time it took. The same config on the same machine gives the same
+weights (torch seeded, one data order).
 """
 
 from __future__ import annotations
@@ -64,6 +65,14 @@ class SegmenterConfig:
     with the analysis of 2026-12-18 (the 12,000 x 20 weights re-measured: 0.912 / 0.99; with the
     hand-made cues' second opinion, the pipeline, 0.91 / 1.0): 14,000 photos and 22 epochs 0.932 /
     0.96 (pipeline 0.934 / 1.0); these defaults, 16,000 and 26, 0.938 / 1.0 (pipeline 0.936 / 1.0)"""
+    hard_share: float = 0.25
+    """share of the independent renderer's training photos drawn with hard clutter
+    (``handgen.render_hand(hard_clutter=True)``: most objects in the hand's own skin tone,
+    touching it), where the network trained without them lost whole fingers over clutter of
+    their colour; validation photos never are. Measured on the dev split (16,000 photos, 26
+    epochs, 0 -> 0.25; the pipeline's photos read right, seeds 21 and 22 of 1,500 photos, 23 and
+    24 of 750): 0.959 -> 0.966, 0.961 -> 0.962, 0.949 -> 0.969, 0.955 -> 0.965; validation IoU
+    mean 0.936 -> 0.937"""
     threads: int = 2
     """torch CPU threads while training"""
 
@@ -74,17 +83,19 @@ class SegmenterConfig:
                 raise ValueError(f"SegmenterConfig.{name} must be a positive integer, got {value!r}")
         if not self.lr > 0.0:
             raise ValueError(f"SegmenterConfig.lr must be positive, got {self.lr!r}")
-        if not 0.0 <= self.project_share <= 1.0:
-            raise ValueError(f"SegmenterConfig.project_share must be in [0, 1], got {self.project_share!r}")
+        for name in ("project_share", "hard_share"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"SegmenterConfig.{name} must be in [0, 1], got {getattr(self, name)!r}")
         if not self.dice_weight >= 0.0:
             raise ValueError(f"SegmenterConfig.dice_weight must be >= 0, got {self.dice_weight!r}")
 
 
-def _handgen_photo(i: int, seed: int, size: int):
-    """Photo i of the independent renderer's dev split at this seed, and its silhouette."""
+def _handgen_photo(i: int, seed: int, size: int, hard: bool = False):
+    """Photo i of the independent renderer's dev split at this seed (with hard clutter if hard),
+    and its silhouette."""
     rng = np.random.default_rng([handgen.SPLITS["dev"], seed, i])
     hand = handgen.render_hand(handgen.KINDS[i % len(handgen.KINDS)], float(rng.uniform(0.0, 1.0)), rng,
-                               size=size, style="photo")
+                               size=size, style="photo", hard_clutter=hard)
     return hand.image, hand.silhouette
 
 
@@ -100,15 +111,17 @@ def _project_photo(i: int, seed: int, size: int):
     return photo, cv2.medianBlur(mask, 3)
 
 
-def labelled_photos(n: int, seed: int, project_share: float = 0.0, size: int = 256):
+def labelled_photos(n: int, seed: int, project_share: float = 0.0, size: int = 256, hard_share: float = 0.0):
     """n photos, the first round(n project_share) of the project's renderer and the rest of the
-    independent renderer's dev split, as (images uint8 (n, size/2, size/2, 3) half size, soft
-    targets float32 (n, size/2, size/2), silhouettes uint8 (n, size, size) {0, 255})."""
+    independent renderer's dev split (the first hard_share of those with hard clutter), as
+    (images uint8 (n, size/2, size/2, 3) half size, soft targets float32 (n, size/2, size/2),
+    silhouettes uint8 (n, size, size) {0, 255})."""
     n_project = round(n * project_share)
+    n_hard = round((n - n_project) * hard_share)
     images, targets, silhouettes = [], [], []
     for i in range(n):
         image, silhouette = (_project_photo(i, seed, size) if i < n_project
-                             else _handgen_photo(i - n_project, seed, size))
+                             else _handgen_photo(i - n_project, seed, size, i - n_project < n_hard))
         images.append(segmenter.half_size(image))
         targets.append(cv2.resize(silhouette.astype(np.float32) / 255.0, (size // 2, size // 2),
                                   interpolation=cv2.INTER_AREA))
@@ -134,7 +147,7 @@ def train(cfg: SegmenterConfig, log=print):
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     start = time.perf_counter()
-    images, targets, _ = labelled_photos(cfg.images, cfg.data_seed, cfg.project_share)
+    images, targets, _ = labelled_photos(cfg.images, cfg.data_seed, cfg.project_share, hard_share=cfg.hard_share)
     log(f"{cfg.images} training photos drawn in {time.perf_counter() - start:.0f} s")
     y_all = torch.from_numpy(targets)
     net = segmenter.network()

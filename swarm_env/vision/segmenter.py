@@ -5,8 +5,9 @@ longer side), to the logit of "hand" (forearm included) per pixel of that half-s
 probability is upsampled bilinearly to the working size and thresholded at 1/2. Its weights
 (``segmenter.npz`` beside this module) are made by ``python -m swarm_env.vision.make_segmenter``
 from photos of the independent renderer's ``dev`` split (``swarm_env.vision.handgen``; never from
-its ``test`` split) and, 8 % of them, of the project's own renderer (``preshapes``), with their
-exact silhouettes; the file records how it was made.
+its ``test`` split; a quarter of those with hard clutter, objects of the hand's own skin tone
+touching it) and, 8 % of them, of the project's own renderer (``preshapes``), with their exact
+silhouettes; the file records how it was made.
 
 Architecture (``SegmenterNet``): LEVELS resolutions, each two 3 x 3 convolutions with batch
 normalisation and ReLU, halved by 2 x 2 max pooling on the way down; on the way up each level

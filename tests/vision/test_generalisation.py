@@ -87,11 +87,11 @@ def test_the_drawn_turning_ranks_a_u_better_than_its_gap(figures):
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError,  # any other error is a failure, not the expected one
-                   reason="issues 10 and 25's targets are not all reached: on these 100 images a "
-                          "split the pattern reads 0.98-0.99 right; on the full test split the paper "
-                          "MLP reads 97.0 % and the pattern 97.2 %, at most 1 % of a class is read as "
-                          "line_curve, and the aperture's Spearman stays below 0.9; on 2,000 test "
-                          "images the v photos read 90.5 % right (README)")
+                   reason="issues 10 and 25's aperture target is not reached: the aperture's "
+                          "Spearman stays below 0.9 (for v and line_curve so do the drawn gap's and "
+                          "turning's ceilings on this renderer); the rest hold on 2,000 test images: "
+                          "pattern 97.75 %, MLP 97.8 %, every class x style cell >= 93.5 %, at most "
+                          "1.5 % of a class read as line_curve (README)")
 def test_issue_targets(figures):
     assert figures["pattern_right"] >= 0.97
     assert min(figures["pattern_right_per_class"].values()) >= 0.93

@@ -3,6 +3,7 @@
 import ast
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -85,11 +86,30 @@ def test_tip_gap_grows_with_the_aperture():
         assert gaps[0] < gaps[1] < gaps[2], (kind, gaps)
 
 
+def test_hard_clutter_takes_the_hands_tone_beside_it():
+    """The same hand drawn with hard clutter: the same geometry, and the ring of pixels just
+    outside its silhouette is more often near the hand's colour (the segmenter's training's hard
+    case; when written, 19 % of those pixels within 40 of the hand's median BGR, against 5.7 %)."""
+    near = {False: [], True: []}
+    for i in range(24):
+        hands = {hard: handgen.render_hand(handgen.KINDS[i % 5], 0.5, np.random.default_rng([7, i]),
+                                           size=128, style="photo", hard_clutter=hard) for hard in near}
+        np.testing.assert_array_equal(hands[False].silhouette, hands[True].silhouette)
+        inside = cv2.erode(hands[False].silhouette, np.ones((3, 3), np.uint8)) > 0
+        ring = (cv2.dilate(hands[False].silhouette, np.ones((9, 9), np.uint8)) > 0) & (hands[False].silhouette == 0)
+        for hard, hand in hands.items():
+            image = hand.image.astype(np.float64)
+            tone = np.median(image[inside], axis=0)
+            near[hard].append(np.mean(np.linalg.norm(image[ring] - tone, axis=1) < 40.0))
+    assert np.mean(near[True]) > 2.0 * np.mean(near[False]), (np.mean(near[True]), np.mean(near[False]))
+
+
 @pytest.mark.parametrize("call, match", [
     (lambda: handgen.render_hand("fist", 0.5, np.random.default_rng(0)), "unknown hand kind"),
     (lambda: handgen.render_hand("v", 1.5, np.random.default_rng(0)), "aperture"),
     (lambda: handgen.render_hand("v", 0.5, np.random.default_rng(0), style="x"), "style"),
     (lambda: handgen.render_hand("v", 0.5, np.random.default_rng(0), size=16), "size"),
+    (lambda: handgen.render_hand("v", 0.5, np.random.default_rng(0), hard_clutter=True), "hard_clutter"),
     (lambda: list(handgen.sample_set("train", 2)), "split"),
     (lambda: list(handgen.sample_set("dev", 0)), "positive"),
 ])

@@ -21,8 +21,9 @@ def test_shipped_weights_load_and_say_how_they_were_made():
 
 def test_masks_of_test_photos_match_their_silhouettes():
     """Photos of the test split (never drawn by make_segmenter): the photo segmentation covers the
-    true silhouette (forearm included) better than the hand-made cues alone. Measured when this
-    was written, on these 20 photos: IoU mean 0.937, median 0.951 (the cues: 0.767, 0.877; the
+    true silhouette (forearm included) better than the hand-made cues alone. On these 20 photos,
+    with the shipped weights (trained with a quarter of hard-clutter photos): IoU mean 0.935, median
+    0.957 (the cues: 0.767, 0.877; without the hard clutter, when this was written: 0.937, 0.951; the
     weights of 14,000 photos x 22 epochs: 0.924, 0.952; 12,000 x 20: 0.920, 0.943; the first
     segmenter, trained on handgen only, with the margin counting the outline: 0.867, 0.911)."""
     ious = {"segmentation": [], "cues": []}
@@ -71,6 +72,7 @@ def test_make_segmenter_is_reproducible_and_writes_a_loadable_file(tmp_path):
     ({"lr": 0.0}, "lr must be positive"),
     ({"dice_weight": -1.0}, "dice_weight must be >= 0"),
     ({"project_share": 1.5}, "project_share must be in"),
+    ({"hard_share": -0.1}, "hard_share must be in"),
 ])
 def test_bad_configs_are_named(change, match):
     with pytest.raises(ValueError, match=match):
@@ -88,21 +90,27 @@ def test_missing_or_foreign_weights_are_clear_errors(tmp_path):
 
 def test_an_unsure_segmentation_asks_the_hand_made_cues(monkeypatch):
     """Below SECOND_OPINION_MARGIN the cues' region replaces the network's where their margin
-    exceeds the network's and CUES_SURE; above it, or where theirs is smaller, the network's stands."""
+    exceeds the network's and CUES_SURE and the network's mean P over it reaches CUES_AGREE;
+    above it, where theirs is smaller, or on a region the network rules out, the network's stands."""
     img = np.zeros((256, 256, 3), np.uint8)
     prob = np.zeros((256, 256), np.float32)
     prob[60:200, 100:150] = 1.0  # 7,000 hand pixels
     rows = round(0.4 * features.UNSURE_SCALE * 7000 / 20)
     prob[100:100 + rows, 115:135] = 0.6  # unsure inside, far from the outline: margin about e^-0.4 = 0.67
-    cues = np.zeros((256, 256), np.uint8)
-    cues[50:100, 50:100] = 1
+    on_hand = np.zeros((256, 256), np.uint8)
+    on_hand[60:130, 100:150] = 1  # the upper half of the network's region: mean P above 0.9
+    off_hand = np.zeros((256, 256), np.uint8)
+    off_hand[50:100, 30:80] = 1  # where the network's P is 0
     monkeypatch.setattr(segmenter, "hand_probability", lambda image: prob.copy())
     monkeypatch.setattr(features, "CUES_SURE", 0.8)
-    for cue_margin, threshold, wins in ((0.9, 0.6, False), (0.9, 0.7, True), (0.75, 0.7, False), (0.5, 0.7, False)):
+    for cues, cue_margin, threshold, wins in ((on_hand, 0.9, 0.6, False), (on_hand, 0.9, 0.7, True),
+                                              (on_hand, 0.75, 0.7, False), (on_hand, 0.5, 0.7, False),
+                                              (off_hand, 0.9, 0.7, False)):
         monkeypatch.setattr(features, "SECOND_OPINION_MARGIN", threshold)
         monkeypatch.setattr(features, "_photo_candidates", lambda image: (cues, cue_margin))
         region, margin = features._segment_photo(img)
-        assert (region[70, 70] == 1) == wins and (margin == cue_margin) == wins, (cue_margin, threshold)
+        assert region[60:200, 100:150].any() and region[:, :90].sum() == 0
+        assert (region[150, 125] == 0) == wins and (margin == cue_margin) == wins, (cue_margin, threshold)
 
 
 def test_without_a_hand_sized_region_the_hand_made_cues_decide(monkeypatch):
