@@ -46,8 +46,10 @@ class SwarmHandSB3VecEnv(VecEnv):
         obs, rewards, terminated, truncated, infos = self.venv.step(self._actions)
         dones = terminated | truncated
         per_env = self._split(infos)
-        for i in np.flatnonzero(dones):
-            per_env[i] = self._split(infos["final_info"])[i]
+        ended = np.flatnonzero(dones)
+        final = self._split(infos["final_info"]) if ended.size else None
+        for i in ended:
+            per_env[i] = final[i]
             per_env[i]["terminal_observation"] = infos["final_obs"][i]
             per_env[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
         return obs, rewards.astype(np.float32), dones, per_env

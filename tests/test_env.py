@@ -269,9 +269,12 @@ def test_sb3_adapter_reports_terminal_observation_and_truncation():
         obs, rewards, dones, infos = venv.step(np.zeros((2, 128), np.float32))
         assert rewards.dtype == np.float32
     assert dones.all()
-    for info in infos:
+    for i, info in enumerate(infos):
         assert info["TimeLimit.truncated"] is True
         assert info["terminal_observation"].shape == obs[0].shape
+        # each env's info is its own last step's (final_info), not the new episode's
+        terms = sum(value for key, value in info.items() if key.startswith("reward_"))
+        assert rewards[i] != 0.0 and abs(terms - rewards[i]) < 1e-6, (i, terms, rewards)
         assert 0.0 <= info["iou"] <= 1.0
     # SB3's per-env infos hold Python scalars, each the vector env's entry
     obs, rewards, dones, infos = venv.step(np.zeros((2, 128), np.float32))
