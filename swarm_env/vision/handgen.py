@@ -309,7 +309,8 @@ def _clutter(img, rng, size, hand_alpha, own_skin=None):
     skin_share, touch_share = (0.3, 0.4) if own_skin is None else (HARD_SKIN_SHARE, HARD_TOUCH_SHARE)
     for _ in range(int(rng.integers(2, 8))):
         if rng.random() < skin_share:
-            # Skin-like: another skin tone (another person's arm, wood, cardboard).
+            # Skin-like: another skin tone (another person's arm, wood, cardboard), or in hard
+            # clutter the hand's own (this person's other hand or arm).
             tone = _skin_bgr(rng) if own_skin is None else own_skin
             colour = np.clip(tone * rng.uniform(0.8, 1.2), 0, 255)
         else:
